@@ -1,0 +1,90 @@
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from sklearn.utils import Bunch
+
+from ..io import (
+    read_frame_list,
+    read_frame_list_detections,
+    read_image_sizes,
+    read_kitti_detections,
+    read_kitti_labels,
+)
+
+#: Cascade R-CNN candidates below this score are not embedded (see ``DESCR``).
+CASCADE_MIN_SCORE = 0.01
+
+DESCR = """\
+KITTI object detection, validation split (3DOP/MV3D, 3769 frames), real data
+----------------------------------------------------------------------------
+ground_truth  KITTI label_2 of the val frames, every class kept (DontCare, Van, ...):
+              14,385 Car, 2,280 Pedestrian, 893 Cyclist objects.
+lidar         'pointgnn': Point-GNN (public car_auto_T3_train checkpoint, LiDAR only), Car,
+              16,057 boxes; scores are unnormalised (0.25 to 187), alpha is always 0;
+              266 frames have no box. From vishnuu95/PointGnnNAttention @ db592a99.
+cameras       'fpointnet': the 2D detector of Frustum-PointNets, Car/Pedestrian/Cyclist,
+              29,789 boxes on 3764 frames, scores >= 0.01, boxes not clipped to the image.
+              From charlesq34/frustum-pointnets @ 2ffdd345.
+              'cascade_rcnn': Cascade R-CNN 2D candidates (the CLOCs inputs), kept at
+              score >= 0.01 (26,621 of the 111,896 val boxes; the rest score below 0.01 and
+              were left out to keep the package small). Its Pedestrian/Cyclist AP on val
+              suggests it saw val in training: an optimistic camera.
+              From RickOnEarth/pointpillars_based_CLOCs @ d0ce0a2f.
+image_sizes   frame, width, height of every val image.
+frames        the 3769 val frame ids.
+
+Licence: the KITTI data and everything derived from it here are CC BY-NC-SA 3.0
+(non-commercial, share-alike), attribution: A. Geiger, P. Lenz, R. Urtasun, "Are we ready
+for Autonomous Driving? The KITTI Vision Benchmark Suite", CVPR 2012. See
+valid_sklearn/datasets/data/LICENSE.txt.
+"""
+
+
+def _data_dir() -> Path:
+    return Path(str(resources.files("valid_sklearn.datasets") / "data"))
+
+
+def load_kitti_val() -> Bunch:
+    """Load the embedded KITTI val split: ground truth, a LiDAR and two camera detectors.
+
+    Everything is read from package data with the package's own readers; nothing is
+    downloaded.
+
+    Returns
+    -------
+    data : :class:`~sklearn.utils.Bunch`
+        ``ground_truth`` (box table), ``lidar`` (``{'pointgnn': table}``), ``cameras``
+        (``{'fpointnet': table, 'cascade_rcnn': table}``), ``image_sizes`` (DataFrame
+        ``frame, width, height``), ``frames`` (list of the 3769 val ids) and ``DESCR``.
+
+    Notes
+    -----
+    The data is KITTI's, licensed CC BY-NC-SA 3.0 (see ``DESCR``). Cascade R-CNN boxes with
+    score below :data:`CASCADE_MIN_SCORE` are not embedded.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> data = load_kitti_val()
+    >>> len(data.frames), len(data.lidar["pointgnn"]), len(data.cameras["fpointnet"])
+    (3769, 16057, 29789)
+    >>> data.ground_truth["type"].value_counts()[["Car", "Pedestrian", "Cyclist"]].tolist()
+    [14385, 2280, 893]
+    """
+    d = _data_dir()
+    frames = read_frame_list(d / "val.txt")
+    return Bunch(
+        ground_truth=read_kitti_labels(d / "label_2_val.tar.gz", frames=frames),
+        lidar={"pointgnn": read_kitti_detections(d / "pointgnn_val.tar.gz", frames=frames)},
+        cameras={
+            "fpointnet": read_frame_list_detections(
+                d / "fpointnet_rgb_val.txt.gz", frames=frames
+            ),
+            "cascade_rcnn": read_kitti_detections(d / "cascade_rcnn_val.tar.gz", frames=frames),
+        },
+        image_sizes=read_image_sizes(d / "image_sizes_val.txt.gz"),
+        frames=frames,
+        DESCR=DESCR,
+    )

@@ -1,0 +1,523 @@
+"""Files -> box tables: readers and the writer for KITTI label/result files.
+
+Each reader takes a folder of ``NNNNNN.txt`` files, a ``.zip`` or a ``.tar.gz`` holding one,
+and returns the schema of :mod:`valid_sklearn.tables`. Every file is read in one pass: the
+files of all frames are joined into one buffer, checked with numpy and parsed once by pandas,
+so the cost does not grow with a Python loop per line.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import re
+import tarfile
+import zipfile
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .tables import COLUMNS, NUMERIC_COLUMNS, KittiFormatError, check_rows, format_problem
+
+__all__ = [
+    "KittiFormatError",
+    "read_frame_list",
+    "read_frame_list_detections",
+    "read_image_sizes",
+    "read_kitti_detections",
+    "read_kitti_labels",
+    "write_kitti_detections",
+]
+
+PathLike = str | os.PathLike
+
+_LABEL_COLUMNS = COLUMNS[1:-1]
+#: KITTI's "not given" values per column; the tables carry NaN instead.
+PLACEHOLDERS: dict[str, float] = {
+    "truncated": -1.0,
+    "occluded": -1.0,
+    "alpha": -10.0,
+    "h": -1.0,
+    "w": -1.0,
+    "l": -1.0,
+    "x": -1000.0,
+    "y": -1000.0,
+    "z": -1000.0,
+    "ry": -10.0,
+}
+DEFAULT_CLASS_MAP: dict[int, str] = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
+_FRAME_FILE = re.compile(r"(?:^|/)(\d{6})\.txt$")
+
+
+# --------------------------------------------------------------------------- sources
+def _frame_set(frames: Iterable[str] | PathLike | None) -> list[str] | None:
+    if frames is None:
+        return None
+    if isinstance(frames, (str, os.PathLike)) and Path(frames).is_file():
+        return read_frame_list(frames)
+    return sorted({str(f) for f in frames})
+
+
+def _read_members(path: PathLike, wanted: set[str] | None = None
+                  ) -> dict[str, tuple[str, bytes]]:
+    """frame -> (name used in messages, file bytes) for the ``NNNNNN.txt`` files in ``path``.
+
+    Only frames in ``wanted`` are read (all when None); archives are streamed once.
+    """
+    path = Path(path)
+    found: dict[str, tuple[str, bytes]] = {}
+
+    def add(member: str, read: Callable[[], bytes]) -> None:
+        m = _FRAME_FILE.search(member)
+        if m is None or (wanted is not None and m.group(1) not in wanted):
+            return
+        frame = m.group(1)
+        where = f"{path}:{member}" if not path.is_dir() else str(path / member)
+        if frame in found:
+            raise KittiFormatError(
+                f"{where}: frame {frame} appears twice (also {found[frame][0]}); expected one "
+                "file per frame"
+            )
+        found[frame] = (where, read())
+
+    if path.is_dir():
+        for entry in sorted(os.scandir(path), key=lambda e: e.name):
+            if entry.is_file():
+                add(entry.name, Path(entry.path).read_bytes)
+    elif path.is_file() and zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                if not info.is_dir():
+                    add(info.filename, lambda info=info: zf.read(info))
+    elif path.is_file() and path.name.endswith((".tar.gz", ".tgz", ".tar")):
+        with tarfile.open(path, "r|*") as tf:  # streamed: gzip cannot seek back cheaply
+            for info in tf:
+                if info.isfile():
+                    add(info.name, lambda info=info: tf.extractfile(info).read())
+    elif not path.exists():
+        raise KittiFormatError(f"{path}: no such file or folder; expected a folder of "
+                               "NNNNNN.txt files, a .zip or a .tar.gz")
+    else:
+        raise KittiFormatError(f"{path}: not a folder, .zip or .tar.gz; expected one of "
+                               "those holding NNNNNN.txt files")
+    if not found:
+        raise KittiFormatError(f"{path}: no NNNNNN.txt file found; expected KITTI per-frame "
+                               "files")
+    return found
+
+
+# --------------------------------------------------------------------------- parsing
+class _Buffer:
+    """Many text blobs joined into one, with the source and line number of every line."""
+
+    def __init__(self, blobs: Sequence[bytes], sources: Sequence[str]):
+        blobs = [b if b.endswith(b"\n") or not b else b + b"\n" for b in blobs]
+        self.data = b"".join(blobs)
+        self.sources = list(sources)
+        lines_per_blob = np.array([b.count(b"\n") for b in blobs], dtype=np.int64)
+        buf = np.frombuffer(self.data, dtype=np.uint8)
+        space = buf <= 32  # space, tab, CR, LF (and other control bytes)
+        field_start = np.flatnonzero(~space[1:] & space[:-1]) + 1
+        if buf.size and not space[0]:
+            field_start = np.concatenate(([0], field_start))
+        newlines = np.flatnonzero(buf == 10)
+        n_lines = int(lines_per_blob.sum())
+        self.fields = np.bincount(np.searchsorted(newlines, field_start), minlength=n_lines)
+        self.blob_of_line = np.repeat(np.arange(len(blobs)), lines_per_blob)
+        first_line = np.cumsum(lines_per_blob) - lines_per_blob
+        self.line_no = np.arange(n_lines) - first_line[self.blob_of_line] + 1
+        keep = self.fields > 0  # blank lines are fine, and are no rows
+        self.row_blob = self.blob_of_line[keep]
+        self.row_line = self.line_no[keep]
+
+    def where(self, row: int) -> str:
+        return f"{self.sources[self.row_blob[row]]} line {self.row_line[row]}"
+
+    def check_fields(self, expected: Sequence[int], names: Sequence[str]) -> None:
+        bad = (self.fields > 0) & ~np.isin(self.fields, expected)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            want = " or ".join(map(str, expected))
+            raise KittiFormatError(
+                f"{self.sources[self.blob_of_line[i]]} line {self.line_no[i]}: got "
+                f"{self.fields[i]} fields; expected {want} ({' '.join(names)})"
+            )
+
+    def parse(self, names: Sequence[str], numeric: Sequence[str]) -> pd.DataFrame:
+        n_rows = len(self.row_blob)
+        if n_rows == 0:
+            return pd.DataFrame({c: np.empty(0, dtype=object if c not in numeric else float)
+                                 for c in names})
+        table = pd.read_csv(
+            io.BytesIO(self.data),
+            sep=r"\s+",
+            header=None,
+            names=list(names),
+            dtype={c: str for c in names if c not in numeric},
+            keep_default_na=False,
+            na_filter=False,
+            engine="c",
+        )
+        if len(table) != n_rows:  # pragma: no cover - would be a parser bug
+            raise RuntimeError(f"parsed {len(table)} rows, counted {n_rows} lines")
+        for col in numeric:
+            if table[col].dtype.kind in "fiu":
+                table[col] = table[col].astype(np.float64)
+                continue
+            values = pd.to_numeric(table[col], errors="coerce")
+            bad = values.isna().to_numpy()
+            pos = int(np.flatnonzero(bad)[0])
+            raise KittiFormatError(
+                format_problem(self.where(pos), col, table[col].iloc[pos], "a number")
+            )
+        return table
+
+
+def _finish(
+    table: pd.DataFrame, row_frames: np.ndarray, frames: Sequence[str], buffer: _Buffer,
+    *, require_score: bool, name: str,
+) -> pd.DataFrame:
+    table.insert(0, "frame", pd.Categorical(row_frames, categories=sorted(frames)))
+    for col, value in PLACEHOLDERS.items():
+        if col in table:
+            table.loc[table[col] == value, col] = np.nan
+    if "score" not in table:
+        table["score"] = np.nan
+    return check_rows(table, require_score=require_score, name=name, where=buffer.where)
+
+
+def _read_per_frame(
+    path: PathLike, frames, names: Sequence[str], *, require_score: bool
+) -> pd.DataFrame:
+    wanted = _frame_set(frames)
+    members = _read_members(path, None if wanted is None else set(wanted))
+    if wanted is not None:
+        missing = [f for f in wanted if f not in members]
+        if missing:
+            raise KittiFormatError(
+                f"{path}: no file for frame {missing[0]} ({len(missing)} requested frame(s) "
+                f"missing); expected {missing[0]}.txt"
+            )
+        members = {f: members[f] for f in wanted}
+    order = sorted(members)
+    buffer = _Buffer([members[f][1] for f in order], [members[f][0] for f in order])
+    buffer.check_fields([len(names)], names)
+    table = buffer.parse(names, [c for c in names if c in NUMERIC_COLUMNS])
+    row_frames = np.asarray(order, dtype=object)[buffer.row_blob]
+    return _finish(table, row_frames, order, buffer, require_score=require_score, name=str(path))
+
+
+# --------------------------------------------------------------------------- public readers
+def read_kitti_labels(path: PathLike, frames: Iterable[str] | PathLike | None = None
+                      ) -> pd.DataFrame:
+    """Read KITTI ground truth (15-column ``label_2`` files).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A folder of ``NNNNNN.txt`` label files, or a ``.zip`` / ``.tar.gz`` holding them.
+    frames : iterable of str or path-like, default=None
+        Frame ids to read (or a split file such as ``val.txt``); every one must have a file.
+        ``None`` reads every frame found.
+
+    Returns
+    -------
+    table : DataFrame
+        The box-table schema, one row per label line in file order; ``DontCare``, ``Van``,
+        ``Person_sitting`` and the other classes are kept; placeholders become NaN and
+        ``score`` is NaN.
+
+    Raises
+    ------
+    KittiFormatError
+        For a missing path or requested frame, a line without 15 fields, a non-number, or a
+        box that breaks the schema; the message names file, line and field.
+
+    See Also
+    --------
+    read_kitti_detections : The 16-column result files.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.io import read_kitti_labels
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (d / "000001.txt").write_text(
+    ...     "Car 0.00 0 1.85 387.63 181.54 423.81 203.12 1.67 1.87 3.69 -16.53 2.39 58.49 1.57\\n")
+    >>> read_kitti_labels(d)[["frame", "type", "x1", "h", "w", "l"]]
+      frame type      x1     h     w     l
+    0  000001  Car  387.63  1.67  1.87  3.69
+    """
+    return _read_per_frame(path, frames, _LABEL_COLUMNS, require_score=False)
+
+
+def read_kitti_detections(path: PathLike, frames: Iterable[str] | PathLike | None = None
+                          ) -> pd.DataFrame:
+    """Read KITTI detection results (16-column files, score last).
+
+    Parameters
+    ----------
+    path : str or path-like
+        A folder of ``NNNNNN.txt`` result files, or a ``.zip`` / ``.tar.gz`` holding them.
+    frames : iterable of str or path-like, default=None
+        Frame ids to read (or a split file); each must have a file, which may be empty.
+
+    Returns
+    -------
+    table : DataFrame
+        The box-table schema. The placeholders -1 (truncation, occlusion, sizes), -1000
+        (location) and -10 (alpha, rotation) become NaN, so camera-only 2D detections carry
+        NaN 3D fields. Frames whose file is empty stay known as categories of ``frame``.
+
+    Raises
+    ------
+    KittiFormatError
+        As :func:`read_kitti_labels`, for 16 fields; also a non-finite score.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.io import read_kitti_detections
+    >>> from valid_sklearn.tables import known_frames
+    >>> d = pathlib.Path(tempfile.mkdtemp())
+    >>> _ = (d / "000001.txt").write_text(
+    ...     "Car -1 -1 -10 599 156 629 189 -1 -1 -1 -1000 -1000 -1000 -10 0.949\\n\\n")
+    >>> _ = (d / "000002.txt").write_text("")
+    >>> det = read_kitti_detections(d)
+    >>> det[["frame", "x1", "h", "z", "score"]]
+        frame     x1   h   z  score
+    0  000001  599.0 NaN NaN  0.949
+    >>> known_frames(det)
+    ['000001', '000002']
+    """
+    return _read_per_frame(path, frames, COLUMNS[1:], require_score=True)
+
+
+def _open_text(path: PathLike) -> bytes:
+    path = Path(path)
+    if not path.is_file():
+        raise KittiFormatError(f"{path}: no such file; expected a text file")
+    data = path.read_bytes()
+    return gzip.decompress(data) if data[:2] == b"\x1f\x8b" else data
+
+
+def read_frame_list_detections(
+    path: PathLike,
+    class_map: Mapping[int, str] | None = None,
+    frames: Iterable[str] | PathLike | None = None,
+) -> pd.DataFrame:
+    """Read 2D detections kept as one list, ``image_path cls score x1 y1 x2 y2`` a line.
+
+    This is the format of the Frustum-PointNets 2D detections (plain text or gzip).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The list file, plain or ``.gz``.
+    class_map : mapping of int to str, default=None
+        Class id -> class name; ``None`` means ``{1: 'Pedestrian', 2: 'Car', 3: 'Cyclist'}``.
+    frames : iterable of str or path-like, default=None
+        The frames the list covers, including frames it holds no line for; lines of other
+        frames are left out on purpose. ``None``: the frames that appear in the file.
+
+    Returns
+    -------
+    table : DataFrame
+        The box-table schema with NaN 3D fields, alpha, truncation and occlusion.
+
+    Raises
+    ------
+    KittiFormatError
+        For a line without 7 fields, a non-number, an image name that is not ``NNNNNN.*``,
+        a class id not in ``class_map``, or a box that breaks the schema.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.io import read_frame_list_detections
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "rgb_detection_val.txt"
+    >>> _ = f.write_text("image_2/000001.png 2 0.998 389 181 424 202\\n"
+    ...                  "image_2/000001.png 3 0.742 677 165 689 191\\n")
+    >>> read_frame_list_detections(f)[["frame", "type", "score", "x1", "y2"]]
+        frame     type  score     x1     y2
+    0  000001      Car  0.998  389.0  202.0
+    1  000001  Cyclist  0.742  677.0  191.0
+    """
+    class_map = dict(DEFAULT_CLASS_MAP if class_map is None else class_map)
+    names = ("image", "cls", "score", "x1", "y1", "x2", "y2")
+    buffer = _Buffer([_open_text(path)], [str(path)])
+    buffer.check_fields([len(names)], names)
+    raw = buffer.parse(names, names[1:])
+    image = raw.pop("image").to_numpy(dtype=str)
+    frame = np.char.rpartition(np.char.rpartition(image, "/")[:, 2], ".")[:, 0]
+    bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
+    if bad.any():
+        pos = int(np.flatnonzero(bad)[0])
+        raise KittiFormatError(format_problem(buffer.where(pos), "image_path", image[pos],
+                                              "an image named NNNNNN.png"))
+    cls = raw.pop("cls").to_numpy()
+    ids = np.array(sorted(class_map), dtype=float)
+    known = np.isin(cls, ids)
+    if not known.all():
+        pos = int(np.flatnonzero(~known)[0])
+        raise KittiFormatError(format_problem(buffer.where(pos), "cls", cls[pos],
+                                              f"a class id in {sorted(class_map)}"))
+    names_by_id = np.array([class_map[int(i)] for i in ids], dtype=object)
+    table = pd.DataFrame({"type": names_by_id[np.searchsorted(ids, cls)]})
+    for col in NUMERIC_COLUMNS:
+        table[col] = raw[col].to_numpy() if col in raw else np.nan
+    wanted = _frame_set(frames)
+    if wanted is None:
+        wanted = sorted(set(frame))
+    else:
+        keep = np.isin(frame, wanted)
+        table, frame = table[keep].reset_index(drop=True), frame[keep]
+        buffer.row_line = buffer.row_line[keep]
+        buffer.row_blob = buffer.row_blob[keep]
+    return _finish(table, frame, wanted, buffer, require_score=True, name=str(path))
+
+
+def read_image_sizes(path: PathLike) -> pd.DataFrame:
+    """Read ``frame width height`` lines (image size in pixels per frame).
+
+    Parameters
+    ----------
+    path : str or path-like
+        Text file, plain or ``.gz``.
+
+    Returns
+    -------
+    sizes : DataFrame
+        Columns ``frame`` (str), ``width``, ``height`` (int64), one row per line.
+
+    Raises
+    ------
+    KittiFormatError
+        For a line without 3 fields, a frame id that is not six digits, a size that is not a
+        positive integer, or a frame listed twice.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.io import read_image_sizes
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "image_sizes.txt"
+    >>> _ = f.write_text("000000 1224 370\\n000001 1242 375\\n")
+    >>> read_image_sizes(f)
+        frame  width  height
+    0  000000   1224     370
+    1  000001   1242     375
+    """
+    names = ("frame", "width", "height")
+    buffer = _Buffer([_open_text(path)], [str(path)])
+    buffer.check_fields([3], names)
+    table = buffer.parse(names, names[1:])
+    frame = table["frame"].to_numpy(dtype=str)
+    bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
+    if bad.any():
+        pos = int(np.flatnonzero(bad)[0])
+        raise KittiFormatError(format_problem(buffer.where(pos), "frame", frame[pos],
+                                              "a six-digit frame id"))
+    for col in names[1:]:
+        v = table[col].to_numpy()
+        bad = ~((v > 0) & (v == np.round(v)))
+        if bad.any():
+            pos = int(np.flatnonzero(bad)[0])
+            raise KittiFormatError(format_problem(buffer.where(pos), col, v[pos],
+                                                  "a positive whole number of pixels"))
+        table[col] = v.astype(np.int64)
+    dup = pd.Series(frame).duplicated().to_numpy()
+    if dup.any():
+        pos = int(np.flatnonzero(dup)[0])
+        raise KittiFormatError(format_problem(buffer.where(pos), "frame", frame[pos],
+                                              "each frame listed once"))
+    table["frame"] = frame.astype(object)
+    return table
+
+
+def read_frame_list(path: PathLike) -> list[str]:
+    """Read a split file (one six-digit frame id a line), e.g. KITTI's ``val.txt``.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.io import read_frame_list
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "val.txt"
+    >>> _ = f.write_text("000001\\n000002")
+    >>> read_frame_list(f)
+    ['000001', '000002']
+    """
+    text = _open_text(path).decode()
+    frames = text.split()
+    for i, f in enumerate(frames):
+        if not (len(f) == 6 and f.isdigit()):
+            raise KittiFormatError(format_problem(f"{path} entry {i + 1}", "frame", f,
+                                                  "a six-digit frame id"))
+    return frames
+
+
+# --------------------------------------------------------------------------- writer
+def write_kitti_detections(
+    table: pd.DataFrame, folder: PathLike, frames: Iterable[str] | None = None
+) -> list[Path]:
+    """Write a box table as KITTI result files, one ``NNNNNN.txt`` per frame.
+
+    NaN fields are written as KITTI's placeholders, floats with full precision, so
+    ``read_kitti_detections(folder)`` gives the table back and the official devkit reads it.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Detections in the box-table schema (a finite ``score`` on every row).
+    folder : str or path-like
+        Created if needed.
+    frames : iterable of str, default=None
+        Frames to write; those without boxes get an empty file. ``None``: every frame the
+        table knows (see :func:`~valid_sklearn.tables.known_frames`).
+
+    Returns
+    -------
+    paths : list of Path
+        The files written, in frame order.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> import pandas as pd
+    >>> from valid_sklearn.io import read_kitti_detections, write_kitti_detections
+    >>> det = pd.DataFrame({"frame": ["000003"], "type": ["Car"], "x1": [1.5], "y1": [2.0],
+    ...                     "x2": [30.25], "y2": [40.0], "score": [0.9]})
+    >>> folder = tempfile.mkdtemp()
+    >>> [p.name for p in write_kitti_detections(det, folder, frames=["000003", "000004"])]
+    ['000003.txt', '000004.txt']
+    >>> read_kitti_detections(folder)[["frame", "x1", "x2", "score"]]
+        frame   x1     x2  score
+    0  000003  1.5  30.25    0.9
+    """
+    from .tables import known_frames, validate_table
+
+    table = validate_table(table, require_score=True, name="detections")
+    frames = known_frames(table) if frames is None else sorted({str(f) for f in frames})
+    outside = set(map(str, pd.unique(table["frame"].astype(str)))) - set(frames)
+    if outside:
+        raise KittiFormatError(f"detections: frame {sorted(outside)[0]} has boxes but is not "
+                               "among the frames to write; expected every box to be written")
+    body = table[list(COLUMNS[1:])].copy()
+    for col, value in PLACEHOLDERS.items():
+        body[col] = body[col].fillna(value)
+    text = body.to_csv(sep=" ", header=False, index=False, lineterminator="\n")
+    lines = np.array(text.splitlines(keepends=True), dtype=object)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    row_frames = table["frame"].astype(str).to_numpy()
+    order = np.argsort(row_frames, kind="stable")
+    starts = np.searchsorted(row_frames[order], frames, side="left")
+    ends = np.searchsorted(row_frames[order], frames, side="right")
+    paths = []
+    for frame, a, b in zip(frames, starts, ends):
+        p = folder / f"{frame}.txt"
+        p.write_text("".join(lines[order[a:b]]))
+        paths.append(p)
+    return paths

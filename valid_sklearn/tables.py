@@ -1,0 +1,262 @@
+"""The detection table: one pandas schema for ground truth, LiDAR and camera boxes.
+
+Every reader returns this schema and every estimator accepts it, so the checks live here once.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+
+import numpy as np
+import pandas as pd
+
+__all__ = [
+    "COLUMNS",
+    "NUMERIC_COLUMNS",
+    "BOX_2D",
+    "KittiFormatError",
+    "empty_table",
+    "known_frames",
+    "validate_table",
+]
+
+#: Column order of every box table; KITTI-native names, dimensions in KITTI's h, w, l order.
+COLUMNS: tuple[str, ...] = (
+    "frame",
+    "type",
+    "truncated",
+    "occluded",
+    "alpha",
+    "x1",
+    "y1",
+    "x2",
+    "y2",
+    "h",
+    "w",
+    "l",
+    "x",
+    "y",
+    "z",
+    "ry",
+    "score",
+)
+NUMERIC_COLUMNS: tuple[str, ...] = COLUMNS[2:]
+BOX_2D: tuple[str, ...] = ("x1", "y1", "x2", "y2")
+DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
+
+
+class KittiFormatError(ValueError):
+    """Input that does not follow the KITTI formats or the box-table schema.
+
+    The message names where (file and line, or table column and row), the field, what was
+    found and what was expected.
+    """
+
+
+def format_problem(where: str, field: str, got: object, expected: str) -> str:
+    """The one error wording used by readers and table checks."""
+    return f"{where}, field '{field}': got {got!r}; expected {expected}"
+
+
+def empty_table(frames: Iterable[str] = ()) -> pd.DataFrame:
+    """A box table with no rows that still knows its frames.
+
+    Parameters
+    ----------
+    frames : iterable of str, default=()
+        Frame ids the table covers (kept as the categories of ``frame``).
+
+    Returns
+    -------
+    table : DataFrame
+        Columns :data:`COLUMNS`, zero rows.
+
+    Examples
+    --------
+    >>> from valid_sklearn.tables import empty_table, known_frames
+    >>> t = empty_table(["000001", "000002"])
+    >>> len(t), known_frames(t)
+    (0, ['000001', '000002'])
+    """
+    frames = sorted(set(frames))
+    data = {c: np.empty(0, dtype=np.float64) for c in NUMERIC_COLUMNS}
+    table = pd.DataFrame(
+        {
+            "frame": pd.Categorical([], categories=frames),
+            "type": pd.Series([], dtype=object),
+            **data,
+        }
+    )
+    return table[list(COLUMNS)]
+
+
+def known_frames(table: pd.DataFrame) -> list[str]:
+    """Frame ids a table covers, including frames that hold no box.
+
+    A categorical ``frame`` column (what the readers return) remembers frames whose file was
+    empty; a plain string column only knows the frames it has rows for.
+
+    Parameters
+    ----------
+    table : DataFrame
+        A box table.
+
+    Returns
+    -------
+    frames : list of str
+        Sorted frame ids.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.tables import known_frames
+    >>> known_frames(pd.DataFrame({"frame": ["000007", "000003", "000007"]}))
+    ['000003', '000007']
+    """
+    col = table["frame"]
+    if isinstance(col.dtype, pd.CategoricalDtype):
+        return sorted(map(str, col.cat.categories))
+    return sorted(map(str, pd.unique(col)))
+
+
+def validate_table(
+    table: pd.DataFrame,
+    *,
+    require_score: bool = False,
+    name: str = "table",
+) -> pd.DataFrame:
+    """Check a box table against the schema and return it with canonical dtypes.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Box table with at least the columns in :data:`COLUMNS`; extra columns are kept.
+    require_score : bool, default=False
+        Detections need a finite ``score``; ground truth carries NaN there.
+    name : str, default="table"
+        How error messages call this table.
+
+    Returns
+    -------
+    table : DataFrame
+        A copy: ``frame`` categorical of six-digit strings, ``type`` strings, numeric columns
+        float64, row order and index unchanged.
+
+    Raises
+    ------
+    KittiFormatError
+        Naming the column and row of the first offending value and what was expected: a
+        missing column, a frame id that is not six digits, a non-numeric or non-finite 2D box,
+        ``x2 < x1`` or ``y2 < y1``, a negative size, a missing score where one is required.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.tables import validate_table
+    >>> bad = pd.DataFrame({"frame": ["000001"], "type": ["Car"], "x1": [10.0], "y1": [0.0],
+    ...                     "x2": [5.0], "y2": [8.0]})
+    >>> validate_table(bad, name="detections")
+    Traceback (most recent call last):
+    ...
+    valid_sklearn.tables.KittiFormatError: detections row 0 (index 0), field 'x2': got 5.0; expected x2 >= x1 (10.0)
+    """
+    if not isinstance(table, pd.DataFrame):
+        raise KittiFormatError(
+            f"{name}: got {type(table).__name__}; expected a pandas DataFrame with columns "
+            f"{', '.join(COLUMNS)}"
+        )
+    return check_rows(
+        table,
+        require_score=require_score,
+        name=name,
+        where=lambda pos: f"{name} row {pos} (index {table.index[pos]!r})",
+    )
+
+
+def check_rows(
+    table: pd.DataFrame,
+    *,
+    require_score: bool,
+    name: str,
+    where: Callable[[int], str],
+) -> pd.DataFrame:
+    """:func:`validate_table` with the row description supplied by the caller.
+
+    Readers pass ``where`` so that errors name the file and line instead of the row.
+    """
+    required = ["frame", "type", *BOX_2D] + (["score"] if require_score else [])
+    missing = [c for c in required if c not in table.columns]
+    if missing:
+        raise KittiFormatError(
+            f"{name}: missing column(s) {', '.join(map(repr, missing))}; expected the box-table "
+            f"columns {', '.join(COLUMNS)}"
+        )
+    out = table.copy()
+    for col in NUMERIC_COLUMNS:
+        if col not in out.columns:
+            out[col] = np.nan
+            continue
+        values = pd.to_numeric(out[col], errors="coerce")
+        bad = values.isna().to_numpy() & out[col].notna().to_numpy()
+        if bad.any():
+            pos = int(np.flatnonzero(bad)[0])
+            raise KittiFormatError(
+                format_problem(where(pos), col, out[col].iloc[pos], "a number")
+            )
+        out[col] = values.astype(np.float64)
+
+    col = out["frame"]
+    if isinstance(col.dtype, pd.CategoricalDtype):
+        cats = np.asarray(col.cat.categories.astype(str), dtype=str)
+        frame = pd.Categorical.from_codes(col.cat.codes.to_numpy(), categories=cats)
+    else:
+        values = col.astype(str).to_numpy(dtype=str)
+        cats = np.unique(values)
+        frame = pd.Categorical(values, categories=cats)
+    ok = np.char.isdigit(cats) & (np.char.str_len(cats) == 6)
+    if not ok.all():
+        bad_id = str(cats[~ok][0])
+        rows = np.flatnonzero(np.asarray(frame.astype(str)) == bad_id)
+        where = where(int(rows[0])) if rows.size else f"{name} frame list"
+        raise KittiFormatError(format_problem(where, "frame", bad_id, "a six-digit frame id"))
+    out["frame"] = frame
+    out["type"] = out["type"].astype(object)
+    if out["type"].isna().any():
+        pos = int(np.flatnonzero(out["type"].isna().to_numpy())[0])
+        raise KittiFormatError(format_problem(where(pos), "type", None, "a class name"))
+
+    box = out[list(BOX_2D)].to_numpy()
+    finite = np.isfinite(box)
+    if not finite.all():
+        pos, j = (int(v[0]) for v in np.nonzero(~finite))
+        raise KittiFormatError(
+            format_problem(where(pos), BOX_2D[j], box[pos, j], "a finite pixel coordinate")
+        )
+    for lo, hi in (("x1", "x2"), ("y1", "y2")):
+        inverted = out[hi].to_numpy() < out[lo].to_numpy()
+        if inverted.any():
+            pos = int(np.flatnonzero(inverted)[0])
+            raise KittiFormatError(
+                format_problem(
+                    where(pos),
+                    hi,
+                    out[hi].iloc[pos],
+                    f"{hi} >= {lo} ({out[lo].iloc[pos]})",
+                )
+            )
+    dims = out[list(DIMENSIONS)].to_numpy()
+    negative = dims < 0
+    if negative.any():
+        pos, j = (int(v[0]) for v in np.nonzero(negative))
+        raise KittiFormatError(
+            format_problem(where(pos), DIMENSIONS[j], dims[pos, j], "a size >= 0 m or NaN")
+        )
+    if require_score:
+        score = out["score"].to_numpy()
+        if not np.isfinite(score).all():
+            pos = int(np.flatnonzero(~np.isfinite(score))[0])
+            raise KittiFormatError(
+                format_problem(where(pos), "score", score[pos], "a finite detection score")
+            )
+    ordered = list(COLUMNS) + [c for c in out.columns if c not in COLUMNS]
+    return out[ordered]
