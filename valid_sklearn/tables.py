@@ -14,6 +14,7 @@ __all__ = [
     "COLUMNS",
     "NUMERIC_COLUMNS",
     "BOX_2D",
+    "BOX_3D",
     "KittiFormatError",
     "empty_table",
     "known_frames",
@@ -43,6 +44,8 @@ COLUMNS: tuple[str, ...] = (
 NUMERIC_COLUMNS: tuple[str, ...] = COLUMNS[2:]
 BOX_2D: tuple[str, ...] = ("x1", "y1", "x2", "y2")
 DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
+#: 3D box columns in KITTI's file order, the row layout of :mod:`valid_sklearn.geometry`.
+BOX_3D: tuple[str, ...] = ("h", "w", "l", "x", "y", "z", "ry")
 
 
 class KittiFormatError(ValueError):

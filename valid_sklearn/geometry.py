@@ -1,0 +1,247 @@
+"""Box overlaps in float64 on the CPU: 2D IoU, rotated bird's-eye-view IoU and 3D IoU.
+
+Every function works elementwise and broadcasts, so ``iou_2d(a[:, None], b[None])`` is the
+pairwise matrix and ``iou_2d(a, b)`` scores aligned pairs. 3D boxes are rows
+``(h, w, l, x, y, z, ry)`` in KITTI's camera frame (x right, y down, z forward; ``(x, y, z)`` is
+the bottom centre, so a box spans ``[y - h, y]``), the column order of
+:data:`valid_sklearn.tables.BOX_3D`. NaN anywhere in a box gives a NaN overlap.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+__all__ = ["bev_corners", "bev_intersection", "iou_2d", "iou_3d", "iou_bev"]
+
+Criterion = Literal["union", "a"]
+# Two convex quadrilaterals intersect in at most 8 vertices; the headroom only guards
+# against float noise making a polygon slightly non-convex.
+_MAX_VERTICES = 10
+
+
+def _ratio(inter: np.ndarray, area_a: np.ndarray, area_b: np.ndarray,
+           criterion: Criterion) -> np.ndarray:
+    if criterion == "union":
+        denom = area_a + area_b - inter
+    elif criterion == "a":
+        denom = area_a
+    else:
+        raise ValueError(f"criterion must be 'union' or 'a'; got {criterion!r}")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = inter / denom
+    return np.where(denom > 0, out, np.where(np.isnan(denom), np.nan, 0.0))
+
+
+def iou_2d(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:
+    """Overlap of axis-aligned image boxes ``(x1, y1, x2, y2)``.
+
+    Parameters
+    ----------
+    a, b : array-like of shape (..., 4)
+        Boxes in pixels, broadcast against each other.
+    criterion : {'union', 'a'}, default='union'
+        ``'union'``: intersection over union; ``'a'``: intersection over the area of ``a``
+        (how KITTI tests a detection ``a`` against a DontCare region ``b``).
+
+    Returns
+    -------
+    overlap : ndarray
+        Broadcast shape of ``a[..., 0]`` and ``b[..., 0]``; 0 for disjoint or touching boxes.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import iou_2d
+    >>> a = np.array([[0, 0, 10, 10], [0, 0, 2, 2]], dtype=float)
+    >>> iou_2d(a[:, None], a[None])
+    array([[1.  , 0.04],
+           [0.04, 1.  ]])
+    >>> iou_2d(a[1], a[0], criterion="a")
+    np.float64(1.0)
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    w = np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0])
+    h = np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1])
+    inter = np.where((w > 0) & (h > 0), w * h, 0.0)
+    area_a = (a[..., 2] - a[..., 0]) * (a[..., 3] - a[..., 1])
+    area_b = (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])
+    inter = np.where(np.isnan(w) | np.isnan(h), np.nan, inter)
+    return _ratio(inter, area_a, area_b, criterion)
+
+
+def bev_corners(boxes: np.ndarray) -> np.ndarray:
+    """Bird's-eye-view corners in the camera x-z plane, counter-clockwise.
+
+    Parameters
+    ----------
+    boxes : array-like of shape (..., 7)
+        Rows ``(h, w, l, x, y, z, ry)``; ``l`` runs along the heading, as in the devkit.
+
+    Returns
+    -------
+    corners : ndarray of shape (..., 4, 2)
+        ``(x, z)`` of the four corners.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import bev_corners
+    >>> bev_corners(np.array([1.5, 2.0, 4.0, 0.0, 1.0, 10.0, 0.0]))
+    array([[ 2., 11.],
+           [-2., 11.],
+           [-2.,  9.],
+           [ 2.,  9.]])
+    """
+    boxes = np.asarray(boxes, dtype=np.float64)
+    w, l, x, z, ry = (boxes[..., i] for i in (1, 2, 3, 5, 6))
+    c, s = np.cos(ry), np.sin(ry)
+    u = np.array([0.5, -0.5, -0.5, 0.5])  # along l
+    v = np.array([0.5, 0.5, -0.5, -0.5])  # along w
+    du = l[..., None] * u
+    dv = w[..., None] * v
+    # the devkit's rotation [[cos, sin], [-sin, cos]] applied to (l, w) offsets
+    cx = x[..., None] + c[..., None] * du + s[..., None] * dv
+    cz = z[..., None] - s[..., None] * du + c[..., None] * dv
+    return np.stack([cx, cz], axis=-1)
+
+
+def _cross(o: np.ndarray, a: np.ndarray, p: np.ndarray) -> np.ndarray:
+    return (a[..., 0] - o[..., 0]) * (p[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+        p[..., 0] - o[..., 0]
+    )
+
+
+def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
+    """Area of the intersection of convex quadrilaterals, pair by pair.
+
+    Sutherland-Hodgman clipping of ``ca`` by the four edges of ``cb``, vectorised over pairs
+    with a fixed number of vertex slots. A vertex on an edge counts as inside, so identical
+    boxes give back exactly their own polygon.
+
+    Parameters
+    ----------
+    ca, cb : ndarray of shape (..., 4, 2)
+        Counter-clockwise corners (see :func:`bev_corners`), broadcast against each other.
+
+    Returns
+    -------
+    area : ndarray of shape (...)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import bev_intersection
+    >>> square = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]], dtype=float)
+    >>> diamond = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=float) * 1.5
+    >>> float(bev_intersection(square, diamond))  # octagon: 4 - 4 * 0.5 * 0.5**2
+    3.5
+    """
+    ca, cb = np.broadcast_arrays(np.asarray(ca, np.float64), np.asarray(cb, np.float64))
+    shape = ca.shape[:-2]
+    ca = ca.reshape(-1, 4, 2)
+    cb = cb.reshape(-1, 4, 2)
+    n_pairs = ca.shape[0]
+    origin = ca.mean(axis=1, keepdims=True)  # shoelace on local coordinates keeps precision
+    pts = np.zeros((n_pairs, _MAX_VERTICES, 2))
+    pts[:, :4] = ca - origin
+    cb = cb - origin
+    count = np.full(n_pairs, 4)
+    slots = np.arange(_MAX_VERTICES)
+    rows = np.arange(n_pairs)[:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):  # padding slots may hold NaN
+        return _clip_area(pts, cb, count, slots, rows, ca, shape)
+
+
+def _clip_area(pts, cb, count, slots, rows, ca, shape):
+    n_pairs = pts.shape[0]
+    for k in range(4):
+        e0, e1 = cb[:, k][:, None], cb[:, (k + 1) % 4][:, None]
+        valid = slots[None] < count[:, None]
+        nxt_idx = np.where(slots[None] + 1 < count[:, None], slots[None] + 1, 0)
+        nxt = pts[rows, nxt_idx]
+        d_cur = _cross(e0, e1, pts)
+        d_nxt = _cross(e0, e1, nxt)
+        keep = valid & (d_cur >= 0)
+        crossing = valid & (((d_cur > 0) & (d_nxt < 0)) | ((d_cur < 0) & (d_nxt > 0)))
+        t = d_cur / (d_cur - d_nxt)
+        cut = pts + (nxt - pts) * t[..., None]
+        cand = np.stack([pts, cut], axis=2).reshape(n_pairs, 2 * _MAX_VERTICES, 2)
+        mask = np.stack([keep, crossing], axis=2).reshape(n_pairs, 2 * _MAX_VERTICES)
+        count = mask.sum(axis=1)
+        if count.max(initial=0) > _MAX_VERTICES:  # pragma: no cover - needs non-convex input
+            raise FloatingPointError("polygon clipping exceeded its vertex budget")
+        order = np.argsort(~mask, axis=1, kind="stable")[:, :_MAX_VERTICES]
+        pts = cand[rows, order]
+    valid = slots[None] < count[:, None]
+    nxt = pts[rows, np.where(slots[None] + 1 < count[:, None], slots[None] + 1, 0)]
+    cross = pts[..., 0] * nxt[..., 1] - pts[..., 1] * nxt[..., 0]
+    area = 0.5 * np.where(valid, cross, 0.0).sum(axis=1)
+    area = np.where(np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2)), np.nan,
+                    np.maximum(area, 0.0))
+    return area.reshape(shape)
+
+
+def iou_bev(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:
+    """Rotated bird's-eye-view overlap of 3D boxes (camera x-z plane).
+
+    Parameters
+    ----------
+    a, b : array-like of shape (..., 7)
+        Rows ``(h, w, l, x, y, z, ry)``, broadcast against each other.
+    criterion : {'union', 'a'}, default='union'
+        Intersection over union, or over the footprint of ``a``.
+
+    Returns
+    -------
+    overlap : ndarray
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import iou_bev
+    >>> car = np.array([1.5, 1.6, 4.0, 2.0, 1.7, 20.0, 0.3])
+    >>> turned = car.copy(); turned[6] += np.pi / 2
+    >>> round(float(iou_bev(car, car)), 12), round(float(iou_bev(car, turned)), 4)
+    (1.0, 0.25)
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    inter = bev_intersection(bev_corners(a)[..., :, :], bev_corners(b))
+    return _ratio(inter, a[..., 1] * a[..., 2], b[..., 1] * b[..., 2], criterion)
+
+
+def iou_3d(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:
+    """3D overlap: BEV intersection times vertical overlap, over the union of volumes.
+
+    Parameters
+    ----------
+    a, b : array-like of shape (..., 7)
+        Rows ``(h, w, l, x, y, z, ry)``; a box spans ``[y - h, y]`` vertically (y down).
+    criterion : {'union', 'a'}, default='union'
+        Intersection over union, or over the volume of ``a``.
+
+    Returns
+    -------
+    overlap : ndarray
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import iou_3d
+    >>> car = np.array([1.5, 1.6, 4.0, 2.0, 1.7, 20.0, 0.3])
+    >>> lifted = car.copy(); lifted[4] -= 0.75   # half its height higher
+    >>> round(float(iou_3d(car, lifted)), 6)     # 0.5 / (2 - 0.5)
+    0.333333
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    area = bev_intersection(bev_corners(a), bev_corners(b))
+    top = np.maximum(a[..., 4] - a[..., 0], b[..., 4] - b[..., 0])
+    bottom = np.minimum(a[..., 4], b[..., 4])
+    inter = area * np.maximum(bottom - top, 0.0)
+    vol_a = a[..., 0] * a[..., 1] * a[..., 2]
+    vol_b = b[..., 0] * b[..., 1] * b[..., 2]
+    return _ratio(inter, vol_a, vol_b, criterion)

@@ -1,0 +1,5 @@
+"""Evaluation: KITTI average precision as a function and as a scikit-learn scorer."""
+
+from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
+
+__all__ = ["CLASSES", "DIFFICULTIES", "METRICS", "kitti_evaluate"]

@@ -1,0 +1,385 @@
+"""KITTI object-detection average precision, as the official devkit computes it.
+
+Semantics follow ``evaluate_object.cpp`` (2019, 41 recall positions). The devkit walks every
+frame 42 times per (class, metric, difficulty) and matches detections greedily, ground truth
+by ground truth. Here the same greedy matching runs as a *wavefront*: step ``r`` handles the
+``r``-th matchable ground-truth box of every frame at once, for all 41 score thresholds at
+once, so Python loops over ranks (a few dozen), never over boxes or frames.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from ..geometry import iou_2d, iou_3d, iou_bev
+from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
+
+__all__ = ["kitti_evaluate", "METRICS", "CLASSES", "DIFFICULTIES"]
+
+CLASSES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist")
+METRICS: tuple[str, ...] = ("2d", "bev", "3d", "aos")
+DIFFICULTIES: tuple[str, ...] = ("easy", "moderate", "hard")
+#: Minimum 2D box height in pixels, maximum occlusion level and truncation per difficulty.
+MIN_HEIGHT: tuple[int, ...] = (40, 25, 25)
+MAX_OCCLUSION: tuple[int, ...] = (0, 1, 2)
+MAX_TRUNCATION: tuple[float, ...] = (0.15, 0.3, 0.5)
+#: Overlap a match must exceed (strictly), per class, the same for 2D, BEV and 3D.
+MIN_OVERLAP: dict[str, float] = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
+#: Ground-truth classes that neither count nor penalise a detection of the key class.
+NEIGHBOUR_CLASS: dict[str, str] = {"car": "van", "pedestrian": "person_sitting"}
+N_SAMPLE_PTS = 41
+R40 = slice(1, N_SAMPLE_PTS)
+R11 = slice(0, N_SAMPLE_PTS, 4)
+
+
+@dataclass
+class _Frames:
+    """Ground truth and detections sorted by frame (file order kept), with their pairs."""
+
+    gt_type: np.ndarray
+    gt_alpha: np.ndarray
+    gt_height: np.ndarray
+    gt_occluded: np.ndarray
+    gt_truncated: np.ndarray
+    gt_frame: np.ndarray
+    det_type: np.ndarray
+    det_alpha: np.ndarray
+    det_height: np.ndarray
+    det_score: np.ndarray
+    pair_gt: np.ndarray
+    pair_det: np.ndarray
+    overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
+    dontcare: dict[str, np.ndarray]  # metric -> overlap over detection area with DontCare
+
+
+def _lower(values: pd.Series) -> np.ndarray:
+    return values.astype(str).str.lower().to_numpy(dtype=object)
+
+
+def _prepare(det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str],
+             geometric: Iterable[str]) -> _Frames:
+    code = {f: i for i, f in enumerate(frames)}
+    gt_code = gt["frame"].astype(str).map(code).to_numpy()
+    det_code = det["frame"].astype(str).map(code).to_numpy()
+    gt = gt.iloc[np.argsort(gt_code, kind="stable")]
+    det = det.iloc[np.argsort(det_code, kind="stable")]
+    gt_code, det_code = np.sort(gt_code, kind="stable"), np.sort(det_code, kind="stable")
+
+    n_frames = len(frames)
+    n_gt = np.bincount(gt_code, minlength=n_frames)
+    gt_start = np.cumsum(n_gt) - n_gt
+    per_det = n_gt[det_code]
+    pair_det = np.repeat(np.arange(len(det)), per_det)
+    within = np.arange(per_det.sum()) - np.repeat(np.cumsum(per_det) - per_det, per_det)
+    pair_gt = gt_start[det_code][pair_det] + within
+    # ground truth by ground truth, detections in file order inside each: the devkit's loops
+    order = np.lexsort((pair_det, pair_gt))
+    pair_gt, pair_det = pair_gt[order], pair_det[order]
+
+    gt_type = _lower(gt["type"])
+    is_dc = gt_type[pair_gt] == "dontcare"
+    box_d = det[list(BOX_2D)].to_numpy()[pair_det]
+    box_g = gt[list(BOX_2D)].to_numpy()[pair_gt]
+    overlap = {"2d": iou_2d(box_d, box_g)}
+    dontcare = {"2d": np.where(is_dc, iou_2d(box_d, box_g, criterion="a"), 0.0)}
+    b3_d = det[list(BOX_3D)].to_numpy()
+    b3_g = gt[list(BOX_3D)].to_numpy()
+    for metric in geometric:
+        fn = iou_bev if metric == "bev" else iou_3d
+        # footprints farther apart than their half diagonals cannot touch: skip them
+        a, b = b3_d[pair_det], b3_g[pair_gt]
+        reach = 0.5 * (np.hypot(a[:, 1], a[:, 2]) + np.hypot(b[:, 1], b[:, 2]))
+        near = np.hypot(a[:, 3] - b[:, 3], a[:, 5] - b[:, 5]) <= reach
+        ov = np.zeros(len(pair_gt))
+        ov[near] = np.nan_to_num(fn(a[near], b[near]), nan=0.0)
+        overlap[metric] = ov
+        # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing
+        dontcare[metric] = np.zeros(len(pair_gt))
+    overlap["2d"] = np.nan_to_num(overlap["2d"], nan=0.0)
+    return _Frames(
+        gt_type=gt_type,
+        gt_alpha=gt["alpha"].to_numpy(),
+        gt_height=(gt["y2"] - gt["y1"]).to_numpy(),
+        gt_occluded=gt["occluded"].to_numpy(),
+        gt_truncated=gt["truncated"].to_numpy(),
+        gt_frame=gt_code,
+        det_type=_lower(det["type"]),
+        det_alpha=det["alpha"].to_numpy(),
+        det_height=np.trunc(np.abs(det["y2"] - det["y1"]).to_numpy()),  # devkit: int32 height
+        det_score=det["score"].to_numpy(),
+        pair_gt=pair_gt,
+        pair_det=pair_det,
+        overlap=overlap,
+        dontcare=dontcare,
+    )
+
+
+def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray]:
+    """The devkit's ``cleanData``: -1 other class, 1 neutral, 0 evaluated."""
+    cls = cls.lower()
+    own = data.gt_type == cls
+    neighbour = data.gt_type == NEIGHBOUR_CLASS.get(cls, "\0")
+    hard = (
+        (data.gt_occluded > MAX_OCCLUSION[difficulty])
+        | (data.gt_truncated > MAX_TRUNCATION[difficulty])
+        | (data.gt_height <= MIN_HEIGHT[difficulty])
+    )
+    ignored_gt = np.where(own & ~hard, 0, np.where(neighbour | own, 1, -1))
+    # a too-small box is neutral whatever its class, as in the devkit
+    ignored_det = np.where(
+        data.det_height < MIN_HEIGHT[difficulty], 1, np.where(data.det_type == cls, 0, -1)
+    )
+    return ignored_gt, ignored_det
+
+
+def _wavefront(pair_gt, pair_det, key, avail, gt_frame, n_det):
+    """Greedy assignment, ground truth by ground truth in each frame, for T settings at once.
+
+    Each ground-truth box takes, among its still unassigned candidates available at a
+    setting, the one with the largest ``key`` (the first in file order on ties).
+
+    Returns the chosen pair per (setting, candidate group) or -1, the group's gt index, and
+    the detections assigned per setting.
+    """
+    n_set = avail.shape[0]
+    starts = np.flatnonzero(np.r_[True, pair_gt[1:] != pair_gt[:-1]]) if len(pair_gt) else \
+        np.empty(0, dtype=np.int64)
+    group_gt = pair_gt[starts]
+    group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(pair_gt)]))
+    frame = gt_frame[group_gt]
+    first_of_frame = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]]) if len(frame) else \
+        np.empty(0, dtype=np.int64)
+    rank = np.arange(len(frame)) - np.repeat(first_of_frame, np.diff(np.r_[first_of_frame,
+                                                                          len(frame)]))
+    pair_rank = rank[group]
+    chosen = np.full((n_set, len(starts)), -1)
+    assigned = np.zeros((n_set, n_det), dtype=bool)
+    by_rank = np.argsort(pair_rank, kind="stable")
+    bounds = np.searchsorted(pair_rank[by_rank], np.arange(rank.max(initial=-1) + 2))
+    for r in range(len(bounds) - 1):
+        p = by_rank[bounds[r]:bounds[r + 1]]  # pairs of rank-r gt boxes, grouped by gt
+        g = group[p]
+        seg = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+        free = avail[:, p] & ~assigned[:, pair_det[p]]
+        k = np.where(free, key[p], -np.inf)
+        best = np.maximum.reduceat(k, seg, axis=1)
+        seg_of = np.repeat(np.arange(len(seg)), np.diff(np.r_[seg, len(p)]))
+        hit = free & (k == best[:, seg_of])
+        pos = np.where(hit, np.arange(len(p)), len(p))
+        win = np.minimum.reduceat(pos, seg, axis=1)
+        ok = win < len(p)
+        t_idx, s_idx = np.nonzero(ok)
+        winner = p[win[t_idx, s_idx]]
+        chosen[t_idx, g[seg[s_idx]]] = winner
+        assigned[t_idx, pair_det[winner]] = True
+    return chosen, group_gt, assigned
+
+
+def _thresholds(scores: np.ndarray, n_gt: int) -> np.ndarray:
+    """The devkit's ``getThresholds``: scores closest to recall 0, 1/40, ..., 1."""
+    v = np.sort(scores)[::-1]
+    n = len(v)
+    if n == 0 or n_gt == 0:
+        return v[:0]
+    idx = np.arange(n)
+    left = (idx + 1) / float(n_gt)
+    right = np.where(idx < n - 1, (idx + 2) / float(n_gt), left)
+    out, i, current = [], 0, 0.0
+    while i < n and len(out) < N_SAMPLE_PTS:
+        take = ~((right[i:] - current) < (current - left[i:])) | (idx[i:] == n - 1)
+        i += int(np.argmax(take))
+        out.append(v[i])
+        current += 1.0 / (N_SAMPLE_PTS - 1.0)
+        i += 1
+    return np.array(out)
+
+
+def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute_aos: bool):
+    ignored_gt, ignored_det = _ignored(data, cls, difficulty)
+    n_gt = int((ignored_gt == 0).sum())
+    ov = data.overlap["2d" if metric == "aos" else metric]
+    cand = (ov > MIN_OVERLAP[cls]) & (ignored_gt[data.pair_gt] != -1) & (
+        ignored_det[data.pair_det] != -1)
+    pg, pd_ = data.pair_gt[cand], data.pair_det[cand]
+    score = data.det_score
+    n_det = len(score)
+
+    # pass 1: each ground truth keeps its highest-scoring candidate; TPs give the thresholds
+    chosen, group_gt, _ = _wavefront(pg, pd_, score[pd_], np.ones((1, len(pg)), bool),
+                                     data.gt_frame, n_det)
+    c = chosen[0]
+    ok = c >= 0
+    tp = ok.copy()
+    tp[ok] = (ignored_gt[group_gt[ok]] == 0) & (ignored_det[pd_[c[ok]]] == 0)
+    thresholds = _thresholds(score[pd_[c[tp]]], n_gt)
+
+    # pass 2 at every threshold: largest overlap among evaluated detections, else any
+    # too-small one (it absorbs the ground truth without counting)
+    key = np.where(ignored_det[pd_] == 0, ov[cand], -1.0)
+    avail = score[pd_][None, :] >= thresholds[:, None]
+    chosen, group_gt, assigned = _wavefront(pg, pd_, key, avail, data.gt_frame, n_det)
+    ok = chosen >= 0
+    det_of = pd_[np.where(ok, chosen, 0)]
+    is_tp = ok & (ignored_gt[group_gt][None, :] == 0) & (ignored_det[det_of] == 0)
+    tps = is_tp.sum(axis=1)
+    in_dontcare = np.zeros(n_det, dtype=bool)
+    in_dontcare[data.pair_det[data.dontcare["2d" if metric == "aos" else metric]
+                              > MIN_OVERLAP[cls]]] = True
+    open_det = (ignored_det == 0) & ~in_dontcare
+    fps = ((score[None, :] >= thresholds[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        if metric == "aos":
+            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of]
+            sim = np.where(is_tp, (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
+            values = sim / (tps + fps)
+        else:
+            values = tps / (tps + fps)
+    curve = np.zeros(N_SAMPLE_PTS)
+    curve[: len(thresholds)] = np.nan_to_num(values)
+    # interpolated precision: the running maximum from the right
+    curve[: len(thresholds)] = np.maximum.accumulate(curve[::-1])[::-1][: len(thresholds)]
+    return curve, n_gt
+
+
+def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
+    """Which metrics each class gets: the devkit evaluates only what was detected."""
+    typ = _lower(det["type"])
+    x, y, z = (det[c].to_numpy() for c in ("x", "y", "z"))
+    h, w, l = (det[c].to_numpy() for c in ("h", "w", "l"))
+    ground = np.isfinite(x) & np.isfinite(z) & (w > 0) & (l > 0)
+    box3d = ground & np.isfinite(y) & (h > 0)
+    out = {}
+    for cls in classes:
+        mine = typ == cls.lower()
+        out[cls] = {
+            "2d": bool((mine & (det["x1"].to_numpy() >= 0)).any()),
+            "bev": bool((mine & ground).any()),
+            "3d": bool((mine & box3d).any()),
+        }
+    return out
+
+
+def kitti_evaluate(
+    detections: pd.DataFrame,
+    ground_truth: pd.DataFrame,
+    frames: Iterable[str] | None = None,
+    classes: Iterable[str] | None = None,
+    metrics: Iterable[str] = METRICS,
+    *,
+    progress: bool | None = None,
+) -> pd.DataFrame:
+    """KITTI average precision of detections, as the official devkit computes it.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        Box table with scores (see :mod:`valid_sklearn.tables`). 2D boxes are needed; BEV and
+        3D need ``h, w, l, x, y, z, ry``; AOS needs ``alpha`` on every row.
+    ground_truth : DataFrame
+        KITTI labels as box table (DontCare, Van, Person_sitting rows included).
+    frames : iterable of str, default=None
+        The evaluated frames: their ground truth counts, found or missed, and detections of
+        other frames are out of scope. ``None``: every frame the ground truth knows.
+    classes : iterable of str, default=None
+        Among ``'Car', 'Pedestrian', 'Cyclist'``; ``None`` means all three. A class is
+        evaluated for a metric only when some detection of it is valid for that metric.
+    metrics : iterable of str, default=('2d', 'bev', '3d', 'aos')
+        AOS is reported only when every detection carries an orientation (``alpha``).
+    progress : bool, default=None
+        Show a progress bar; ``None`` shows it on a terminal only.
+
+    Returns
+    -------
+    results : DataFrame
+        One row per evaluated (class, metric, difficulty), columns ``class, metric,
+        difficulty, ap_r11, ap_r40`` (percent, as the devkit prints), ``n_gt`` (the
+        ground-truth count behind the recall) and ``precision`` (the 41 interpolated
+        precisions, or orientation similarities for AOS, at recall 0, 1/40, ..., 1).
+
+    Raises
+    ------
+    KittiFormatError
+        If a table breaks the schema, a requested frame has no ground truth, or an unknown
+        class or metric is asked for.
+
+    See Also
+    --------
+    KittiAPScorer : The same evaluation as a scikit-learn scorer.
+
+    Notes
+    -----
+    Difficulty filters (minimum height 40/25/25 px, occlusion 0/1/2, truncation
+    0.15/0.3/0.5), neighbouring classes (Van for Car, Person_sitting for Pedestrian) that
+    neither count nor penalise, DontCare regions that absorb detections they cover by more
+    than the class overlap (intersection over detection area), strict ``overlap >
+    min_overlap`` (Car 0.7, Pedestrian and Cyclist 0.5), score thresholds taken from the true
+    positives at 41 recall positions and precision interpolated as a running maximum. AP R40
+    averages positions 1..40, AP R11 positions 0, 4, ..., 40.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.metrics import kitti_evaluate
+    >>> data = load_kitti_val()
+    >>> res = kitti_evaluate(data.lidar["pointgnn"], data.ground_truth, metrics=["3d"])
+    >>> res[["class", "metric", "difficulty", "ap_r11", "ap_r40"]].round(2)
+      class metric difficulty  ap_r11  ap_r40
+    0   Car     3d       easy   87.89   90.85
+    1   Car     3d   moderate   78.34   82.29
+    2   Car     3d       hard   77.38   77.72
+    """
+    det = validate_table(detections, require_score=True, name="detections")
+    gt = validate_table(ground_truth, name="ground_truth")
+    gt_frames = known_frames(gt)
+    if frames is None:
+        frames = gt_frames
+    else:
+        frames = sorted({str(f) for f in frames})
+        unknown = sorted(set(frames) - set(gt_frames))
+        if unknown:
+            raise KittiFormatError(
+                f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
+                "expected frames the ground-truth table knows"
+            )
+    classes = list(CLASSES if classes is None else classes)
+    metrics = list(metrics)
+    for cls in classes:
+        if cls not in CLASSES:
+            raise KittiFormatError(f"classes: got {cls!r}; expected one of {', '.join(CLASSES)}")
+    for m in metrics:
+        if m not in METRICS:
+            raise KittiFormatError(f"metrics: got {m!r}; expected one of {', '.join(METRICS)}")
+    in_scope = set(frames)
+    det = det[det["frame"].astype(str).isin(in_scope).to_numpy()]
+    gt = gt[gt["frame"].astype(str).isin(in_scope).to_numpy()]
+
+    wanted = _evaluated_classes(det, classes)
+    compute_aos = bool(np.isfinite(det["alpha"].to_numpy()).all()) and len(det) > 0
+    jobs = []
+    for cls in classes:
+        for m in metrics:
+            runs = wanted[cls]["2d"] and compute_aos if m == "aos" else wanted[cls][m]
+            if runs:
+                jobs.extend((cls, m, d) for d in range(len(DIFFICULTIES)))
+    geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
+    data = _prepare(det, gt, frames, geometric)
+    rows = []
+    for cls, m, d in tqdm(jobs, desc="KITTI evaluation", disable=None if progress is None
+                          else not progress, leave=False):
+        curve, n_gt = _evaluate_one(data, cls, m, d, compute_aos)
+        rows.append({
+            "class": cls,
+            "metric": m,
+            "difficulty": DIFFICULTIES[d],
+            "ap_r11": 100.0 * curve[R11].mean(),
+            "ap_r40": 100.0 * curve[R40].mean(),
+            "n_gt": n_gt,
+            "precision": curve,
+        })
+    columns = ["class", "metric", "difficulty", "ap_r11", "ap_r40", "n_gt", "precision"]
+    return pd.DataFrame(rows, columns=columns)
