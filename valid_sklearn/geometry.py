@@ -13,7 +13,7 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["bev_corners", "bev_intersection", "iou_2d", "iou_3d", "iou_bev"]
+__all__ = ["bev_corners", "bev_intersection", "iou_2d", "iou_3d", "iou_bev", "pair_overlap"]
 
 Criterion = Literal["union", "a"]
 # Two convex quadrilaterals intersect in at most 8 vertices; the headroom only guards
@@ -245,3 +245,41 @@ def iou_3d(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.n
     vol_a = a[..., 0] * a[..., 1] * a[..., 2]
     vol_b = b[..., 0] * b[..., 1] * b[..., 2]
     return _ratio(inter, vol_a, vol_b, criterion)
+
+
+def pair_overlap(a: np.ndarray, b: np.ndarray, metric: str, criterion: Criterion = "union"
+                 ) -> np.ndarray:
+    """Overlap of aligned box pairs by metric name, 0 where undefined (NaN fields).
+
+    Parameters
+    ----------
+    a, b : ndarray of shape (n, 4) for '2d', (n, 7) for 'bev' and '3d'
+    metric : {'2d', 'bev', '3d'}
+    criterion : {'union', 'a'}, default='union'
+
+    Returns
+    -------
+    overlap : ndarray of shape (n,)
+
+    Notes
+    -----
+    BEV and 3D skip pairs whose footprints lie farther apart than their half diagonals, the
+    bulk of the pairs in a frame, before clipping polygons.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import pair_overlap
+    >>> car = np.array([[1.5, 1.6, 4.0, 2.0, 1.7, 20.0, 0.3]])
+    >>> far = car + [0, 0, 0, 30.0, 0, 0, 0]
+    >>> pair_overlap(np.vstack([car, car]), np.vstack([car, far]), "3d").round(12)
+    array([1., 0.])
+    """
+    if metric == "2d":
+        return np.nan_to_num(iou_2d(a, b, criterion), nan=0.0)
+    fn = {"bev": iou_bev, "3d": iou_3d}[metric]
+    reach = 0.5 * (np.hypot(a[:, 1], a[:, 2]) + np.hypot(b[:, 1], b[:, 2]))
+    near = np.hypot(a[:, 3] - b[:, 3], a[:, 5] - b[:, 5]) <= reach
+    out = np.zeros(len(a))
+    out[near] = np.nan_to_num(fn(a[near], b[near], criterion), nan=0.0)
+    return out

@@ -1,5 +1,6 @@
 """Evaluation: KITTI average precision as a function and as a scikit-learn scorer."""
 
 from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
+from ._scorer import KittiAPScorer
 
-__all__ = ["CLASSES", "DIFFICULTIES", "METRICS", "kitti_evaluate"]
+__all__ = ["CLASSES", "DIFFICULTIES", "METRICS", "KittiAPScorer", "kitti_evaluate"]

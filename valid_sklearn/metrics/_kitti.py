@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 from tqdm.auto import tqdm
 
-from ..geometry import iou_2d, iou_3d, iou_bev
+from .._pairs import codes, same_key_pairs
+from ..geometry import pair_overlap
 from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
 
 __all__ = ["kitti_evaluate", "METRICS", "CLASSES", "DIFFICULTIES"]
@@ -31,7 +32,7 @@ MAX_TRUNCATION: tuple[float, ...] = (0.15, 0.3, 0.5)
 #: Overlap a match must exceed (strictly), per class, the same for 2D, BEV and 3D.
 MIN_OVERLAP: dict[str, float] = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
 #: Ground-truth classes that neither count nor penalise a detection of the key class.
-NEIGHBOUR_CLASS: dict[str, str] = {"car": "van", "pedestrian": "person_sitting"}
+NEIGHBOUR_CLASS: dict[str, str] = {"Car": "Van", "Pedestrian": "Person_sitting"}
 N_SAMPLE_PTS = 41
 R40 = slice(1, N_SAMPLE_PTS)
 R11 = slice(0, N_SAMPLE_PTS, 4)
@@ -63,44 +64,26 @@ def _lower(values: pd.Series) -> np.ndarray:
 
 def _prepare(det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str],
              geometric: Iterable[str]) -> _Frames:
-    code = {f: i for i, f in enumerate(frames)}
-    gt_code = gt["frame"].astype(str).map(code).to_numpy()
-    det_code = det["frame"].astype(str).map(code).to_numpy()
+    index = pd.Index(frames)
+    gt_code, det_code = codes(gt["frame"], index), codes(det["frame"], index)
     gt = gt.iloc[np.argsort(gt_code, kind="stable")]
     det = det.iloc[np.argsort(det_code, kind="stable")]
     gt_code, det_code = np.sort(gt_code, kind="stable"), np.sort(det_code, kind="stable")
-
-    n_frames = len(frames)
-    n_gt = np.bincount(gt_code, minlength=n_frames)
-    gt_start = np.cumsum(n_gt) - n_gt
-    per_det = n_gt[det_code]
-    pair_det = np.repeat(np.arange(len(det)), per_det)
-    within = np.arange(per_det.sum()) - np.repeat(np.cumsum(per_det) - per_det, per_det)
-    pair_gt = gt_start[det_code][pair_det] + within
     # ground truth by ground truth, detections in file order inside each: the devkit's loops
-    order = np.lexsort((pair_det, pair_gt))
-    pair_gt, pair_det = pair_gt[order], pair_det[order]
+    pair_gt, pair_det = same_key_pairs(gt_code, det_code)
 
     gt_type = _lower(gt["type"])
     is_dc = gt_type[pair_gt] == "dontcare"
     box_d = det[list(BOX_2D)].to_numpy()[pair_det]
     box_g = gt[list(BOX_2D)].to_numpy()[pair_gt]
-    overlap = {"2d": iou_2d(box_d, box_g)}
-    dontcare = {"2d": np.where(is_dc, iou_2d(box_d, box_g, criterion="a"), 0.0)}
-    b3_d = det[list(BOX_3D)].to_numpy()
-    b3_g = gt[list(BOX_3D)].to_numpy()
+    overlap = {"2d": pair_overlap(box_d, box_g, "2d")}
+    dontcare = {"2d": np.where(is_dc, pair_overlap(box_d, box_g, "2d", criterion="a"), 0.0)}
+    b3_d = det[list(BOX_3D)].to_numpy()[pair_det]
+    b3_g = gt[list(BOX_3D)].to_numpy()[pair_gt]
     for metric in geometric:
-        fn = iou_bev if metric == "bev" else iou_3d
-        # footprints farther apart than their half diagonals cannot touch: skip them
-        a, b = b3_d[pair_det], b3_g[pair_gt]
-        reach = 0.5 * (np.hypot(a[:, 1], a[:, 2]) + np.hypot(b[:, 1], b[:, 2]))
-        near = np.hypot(a[:, 3] - b[:, 3], a[:, 5] - b[:, 5]) <= reach
-        ov = np.zeros(len(pair_gt))
-        ov[near] = np.nan_to_num(fn(a[near], b[near]), nan=0.0)
-        overlap[metric] = ov
+        overlap[metric] = pair_overlap(b3_d, b3_g, metric)
         # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing
         dontcare[metric] = np.zeros(len(pair_gt))
-    overlap["2d"] = np.nan_to_num(overlap["2d"], nan=0.0)
     return _Frames(
         gt_type=gt_type,
         gt_alpha=gt["alpha"].to_numpy(),
@@ -121,9 +104,8 @@ def _prepare(det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str],
 
 def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray]:
     """The devkit's ``cleanData``: -1 other class, 1 neutral, 0 evaluated."""
-    cls = cls.lower()
-    own = data.gt_type == cls
-    neighbour = data.gt_type == NEIGHBOUR_CLASS.get(cls, "\0")
+    own = data.gt_type == cls.lower()
+    neighbour = data.gt_type == NEIGHBOUR_CLASS.get(cls, "\0").lower()
     hard = (
         (data.gt_occluded > MAX_OCCLUSION[difficulty])
         | (data.gt_truncated > MAX_TRUNCATION[difficulty])
@@ -132,7 +114,7 @@ def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.n
     ignored_gt = np.where(own & ~hard, 0, np.where(neighbour | own, 1, -1))
     # a too-small box is neutral whatever its class, as in the devkit
     ignored_det = np.where(
-        data.det_height < MIN_HEIGHT[difficulty], 1, np.where(data.det_type == cls, 0, -1)
+        data.det_height < MIN_HEIGHT[difficulty], 1, np.where(data.det_type == cls.lower(), 0, -1)
     )
     return ignored_gt, ignored_det
 

@@ -1,0 +1,32 @@
+"""Pairs of boxes that share a frame (or a frame and a class), without a loop over frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+
+def codes(values: pd.Series, categories: pd.Index) -> np.ndarray:
+    """Integer code of every value in ``categories`` (-1 when absent), fast for categoricals."""
+    if isinstance(values.dtype, pd.CategoricalDtype):
+        own = categories.get_indexer(values.cat.categories.astype(str))
+        c = values.cat.codes.to_numpy()
+        return np.where(c >= 0, own[c], -1)
+    return categories.get_indexer(values.astype(str))
+
+
+def same_key_pairs(key_a: np.ndarray, key_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every ``(i, j)`` with ``key_a[i] == key_b[j]``.
+
+    Pairs come ``a``-major in ``a``'s order, and in ``b``'s order within each ``i``: the
+    order of the devkit's nested loops.
+    """
+    key_a = np.asarray(key_a)
+    key_b = np.asarray(key_b)
+    order_b = np.argsort(key_b, kind="stable")
+    sorted_b = key_b[order_b]
+    lo = np.searchsorted(sorted_b, key_a, side="left")
+    count = np.searchsorted(sorted_b, key_a, side="right") - lo
+    ia = np.repeat(np.arange(len(key_a)), count)
+    within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    return ia, order_b[np.repeat(lo, count) + within]

@@ -1,0 +1,241 @@
+"""LiDAR detections -> fixed-width VaLID feature vectors (Eq. 1 of the paper)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from numbers import Real
+
+import numpy as np
+import pandas as pd
+from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
+from sklearn.utils._param_validation import Interval
+from sklearn.utils.validation import check_is_fitted
+
+from ._pairs import codes, same_key_pairs
+from .geometry import iou_2d
+from .tables import BOX_2D, KittiFormatError, validate_table
+
+__all__ = ["FeatureBuilder"]
+
+_BOX_FEATURES = ("cx", "cy", "w", "h")
+
+
+def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
+    """(x1, y1, x2, y2) px -> (cx, cy, w, h) as fractions of image width / height."""
+    wh = size[:, [0, 1]]
+    centre = 0.5 * (box[:, :2] + box[:, 2:])
+    extent = box[:, 2:] - box[:, :2]
+    return np.hstack([centre / wh, extent / wh])
+
+
+class FeatureBuilder(TransformerMixin, BaseEstimator):
+    """Build VaLID's feature vector for every LiDAR box from the camera detections.
+
+    For each LiDAR box the vector holds its 2D box ``cx, cy, w, h`` (normalised by that
+    frame's image width and height) and score, then, per camera, the same-class camera box
+    of the same frame with the largest 2D IoU, if that IoU reaches the camera's threshold:
+    its ``cx, cy, w, h``, score and the IoU; zeros when no camera box matches.
+
+    Parameters
+    ----------
+    cameras : dict of str to DataFrame
+        Camera name -> 2D detection table (box-table schema). One camera is the paper's LC
+        setting, two the LCC setting. The order of the dict is the order of the blocks.
+    image_sizes : DataFrame or dict, default=None
+        ``frame, width, height`` rows (as :func:`~valid_sklearn.io.read_image_sizes` returns)
+        or ``{frame: (width, height)}``. ``None``: boxes stay in pixels (the verifier's
+        standardisation then takes care of the scale).
+    iou_threshold : float or dict of str to float, default=0.5
+        Minimum IoU (``>=``) for a camera box to count as a match, one for all cameras or one
+        per camera name (open-vocabulary detectors may need lower ones).
+    matched_flag : bool, default=False
+        Add a 0/1 ``<camera>_matched`` column per camera. Zero-fill alone cannot tell "no
+        match" from a box at the origin; the flag says it explicitly, as CLOCs' sentinel does.
+
+    Attributes
+    ----------
+    camera_names_ : list of str
+        The cameras, in block order.
+    n_features_out_ : int
+        Width of the feature vector.
+
+    See Also
+    --------
+    VaLIDVerifier : The classifier that reads these features.
+
+    Notes
+    -----
+    Camera tables are matched with a frame-and-class join and one vectorised IoU over all
+    candidate pairs; no loop over frames or boxes. ``transform`` works on any frame the camera
+    tables and image sizes cover, seen in ``fit`` or not; a frame without a camera box simply
+    has no match. Input rows and output rows correspond one to one, in order.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import FeatureBuilder
+    >>> data = load_kitti_val()
+    >>> fb = FeatureBuilder({"fpointnet": data.cameras["fpointnet"]},
+    ...                     image_sizes=data.image_sizes).set_output(transform="pandas")
+    >>> X = fb.fit_transform(data.lidar["pointgnn"])
+    >>> X.shape
+    (16057, 11)
+    >>> list(X.columns[4:])
+    ['lidar_score', 'fpointnet_cx', 'fpointnet_cy', 'fpointnet_w', 'fpointnet_h', 'fpointnet_score', 'fpointnet_iou']
+    >>> X.iloc[0].round(3).tolist()
+    [0.326, 0.514, 0.025, 0.052, 4.108, 0.327, 0.512, 0.028, 0.056, 0.998, 0.718]
+    """
+
+    _parameter_constraints: dict = {
+        "cameras": [dict],
+        "image_sizes": [pd.DataFrame, dict, None],
+        "iou_threshold": [Interval(Real, 0, 1, closed="right"), dict],
+        "matched_flag": ["boolean"],
+    }
+
+    def __init__(self, cameras, image_sizes=None, iou_threshold=0.5, matched_flag=False):
+        self.cameras = cameras
+        self.image_sizes = image_sizes
+        self.iou_threshold = iou_threshold
+        self.matched_flag = matched_flag
+
+    def _thresholds(self) -> dict[str, float]:
+        if not isinstance(self.iou_threshold, Mapping):
+            return {name: float(self.iou_threshold) for name in self.cameras}
+        missing = [n for n in self.cameras if n not in self.iou_threshold]
+        if missing:
+            raise ValueError(f"The 'iou_threshold' parameter of FeatureBuilder has no entry for "
+                             f"camera {missing[0]!r}. Got {self.iou_threshold!r} instead.")
+        out = {n: float(self.iou_threshold[n]) for n in self.cameras}
+        bad = [n for n, t in out.items() if not 0 < t <= 1]
+        if bad:
+            raise ValueError(f"The 'iou_threshold' parameter of FeatureBuilder must be in (0, 1] "
+                             f"for every camera. Got {out[bad[0]]!r} for {bad[0]!r} instead.")
+        return out
+
+    def _sizes(self) -> pd.DataFrame | None:
+        if self.image_sizes is None:
+            return None
+        if isinstance(self.image_sizes, Mapping):
+            items = list(self.image_sizes.items())
+            sizes = pd.DataFrame({"frame": [str(k) for k, _ in items],
+                                  "width": [v[0] for v in items],
+                                  "height": [v[1] for v in items]})
+        else:
+            sizes = self.image_sizes
+        missing = [c for c in ("frame", "width", "height") if c not in sizes.columns]
+        if missing:
+            raise ValueError(f"image_sizes: missing column {missing[0]!r}; expected columns "
+                             "frame, width, height")
+        return sizes.set_index(sizes["frame"].astype(str))[["width", "height"]].astype(float)
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(self, X: pd.DataFrame, y=None):
+        """Check the parameters and index the camera tables.
+
+        Parameters
+        ----------
+        X : DataFrame
+            LiDAR box table (checked, otherwise unused: nothing here is learned from it).
+        y : None
+            Ignored.
+
+        Returns
+        -------
+        self : FeatureBuilder
+        """
+        validate_table(X, require_score=True, name="X")
+        if not self.cameras:
+            raise ValueError("The 'cameras' parameter of FeatureBuilder must name at least one "
+                             "camera table. Got {} instead.")
+        self._thresholds()
+        self._sizes_ = self._sizes()
+        self._cameras_ = {
+            name: validate_table(table, require_score=True, name=f"cameras[{name!r}]")
+            for name, table in self.cameras.items()
+        }
+        self.camera_names_ = list(self.cameras)
+        self.n_features_out_ = len(self.get_feature_names_out())
+        return self
+
+    def _frame_sizes(self, X: pd.DataFrame) -> np.ndarray:
+        if self._sizes_ is None:
+            return np.ones((len(X), 2))
+        idx = self._sizes_.index.get_indexer(X["frame"].astype(str))
+        if (idx < 0).any():
+            pos = int(np.flatnonzero(idx < 0)[0])
+            lacking = X["frame"].astype(str).iloc[idx < 0].unique()
+            raise KittiFormatError(
+                f"X row {pos} (index {X.index[pos]!r}), field 'frame': got {X['frame'].iloc[pos]!r}"
+                f" ({len(lacking)} frame(s) in all); expected a frame listed in image_sizes"
+            )
+        return self._sizes_.to_numpy()[idx]
+
+    def _match(self, X: pd.DataFrame, cam: pd.DataFrame, threshold: float):
+        """Best same-frame, same-class camera box per LiDAR row: (index or -1, IoU)."""
+        frames = pd.Index(sorted(set(X["frame"].astype(str)) | set(cam["frame"].astype(str))))
+        types = pd.Index(sorted(set(X["type"]) | set(cam["type"])))
+        kx = codes(X["frame"], frames) * len(types) + types.get_indexer(X["type"])
+        kc = codes(cam["frame"], frames) * len(types) + types.get_indexer(cam["type"])
+        i, j = same_key_pairs(kx, kc)
+        iou = iou_2d(X[list(BOX_2D)].to_numpy()[i], cam[list(BOX_2D)].to_numpy()[j])
+        ok = iou >= threshold
+        i, j, iou = i[ok], j[ok], iou[ok]
+        # best IoU per LiDAR box; the first camera box wins a tie
+        order = np.lexsort((np.arange(len(i)), -iou, i))
+        i, j, iou = i[order], j[order], iou[order]
+        first = np.r_[True, i[1:] != i[:-1]] if len(i) else np.zeros(0, bool)
+        match = np.full(len(X), -1)
+        best = np.zeros(len(X))
+        match[i[first]], best[i[first]] = j[first], iou[first]
+        return match, best
+
+    def transform(self, X: pd.DataFrame) -> np.ndarray:
+        """Feature vectors of the LiDAR boxes.
+
+        Parameters
+        ----------
+        X : DataFrame
+            LiDAR box table.
+
+        Returns
+        -------
+        features : ndarray of shape (n_boxes, n_features_out_)
+            One row per input row, in order; a DataFrame after ``set_output(transform='pandas')``.
+        """
+        check_is_fitted(self)
+        X = validate_table(X, require_score=True, name="X")
+        sizes = self._frame_sizes(X)
+        blocks = [_normalised_boxes(X[list(BOX_2D)].to_numpy(), sizes),
+                  X[["score"]].to_numpy()]
+        thresholds = self._thresholds()
+        for name in self.camera_names_:
+            cam = self._cameras_[name]
+            match, iou = self._match(X, cam, thresholds[name])
+            hit = match >= 0
+            block = np.zeros((len(X), 7 if self.matched_flag else 6))
+            rows = cam.iloc[match[hit]]
+            block[hit, :4] = _normalised_boxes(rows[list(BOX_2D)].to_numpy(), sizes[hit])
+            block[hit, 4] = rows["score"].to_numpy()
+            block[hit, 5] = iou[hit]
+            if self.matched_flag:
+                block[hit, 6] = 1.0
+            blocks.append(block)
+        return np.hstack(blocks)
+
+    def get_feature_names_out(self, input_features=None) -> np.ndarray:
+        """Names of the output columns: ``lidar_cx, ..., <camera>_iou[, <camera>_matched]``."""
+        names = [f"lidar_{f}" for f in _BOX_FEATURES] + ["lidar_score"]
+        for cam in self.cameras:
+            names += [f"{cam}_{f}" for f in (*_BOX_FEATURES, "score", "iou")]
+            if self.matched_flag:
+                names.append(f"{cam}_matched")
+        return np.asarray(names, dtype=object)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.input_tags.two_d_array = False  # a box table, not a numeric matrix
+        tags.input_tags.string = True
+        tags.input_tags.categorical = True
+        tags.requires_fit = True
+        return tags

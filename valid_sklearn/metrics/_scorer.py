@@ -1,0 +1,96 @@
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from ..rescoring import rescore_detections
+from ..tables import validate_table
+from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
+
+
+class KittiAPScorer:
+    """KITTI average precision of a verifier's rescored detections, as a scikit-learn scorer.
+
+    ``scorer(estimator, X)`` computes ``p = estimator.predict_proba(X)[:, 1]`` on the raw
+    LiDAR detection table ``X``, drops boxes with ``p < threshold``, rescores the rest
+    ``score * p`` and returns the AP (in percent) of one class, metric and difficulty over
+    the frames present in ``X``. It shares :func:`kitti_evaluate` and
+    :func:`~valid_sklearn.rescore_detections`; nothing is computed twice.
+
+    Parameters
+    ----------
+    ground_truth : DataFrame
+        KITTI labels covering every frame the scored tables can hold.
+    class_name : {'Car', 'Pedestrian', 'Cyclist'}, default='Car'
+    metric : {'2d', 'bev', '3d', 'aos'}, default='3d'
+    difficulty : {'easy', 'moderate', 'hard'}, default='moderate'
+    recall_points : {40, 11}, default=40
+        AP R40 (the devkit's current number) or the older R11.
+    threshold : float, default=0.5
+        Boxes with a lower verifier probability are dropped.
+
+    Notes
+    -----
+    A fold's AP covers the frames that have at least one row in that fold's ``X``: split
+    with :class:`~sklearn.model_selection.GroupKFold` on ``X['frame']`` so that a frame's
+    boxes stay together. Frames without any LiDAR box are in no fold; their ground truth is
+    not counted by any fold. When the verifier rejects every box the class is not detected
+    and the AP is 0.
+
+    Examples
+    --------
+    >>> from sklearn.dummy import DummyClassifier
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import KittiAPScorer
+    >>> data = load_kitti_val()
+    >>> lidar = data.lidar["pointgnn"]
+    >>> keep_all = DummyClassifier(strategy="constant", constant=1).fit(lidar, [1] * len(lidar))
+    >>> round(KittiAPScorer(data.ground_truth)(keep_all, lidar), 2)  # LiDAR alone, 3D moderate
+    82.29
+    """
+
+    def __init__(
+        self,
+        ground_truth: pd.DataFrame,
+        class_name: str = "Car",
+        metric: str = "3d",
+        difficulty: str = "moderate",
+        recall_points: int = 40,
+        threshold: float = 0.5,
+    ):
+        self.ground_truth = ground_truth
+        self.class_name = class_name
+        self.metric = metric
+        self.difficulty = difficulty
+        self.recall_points = recall_points
+        self.threshold = threshold
+
+    def _check(self) -> None:
+        for name, value, allowed in (
+            ("class_name", self.class_name, CLASSES),
+            ("metric", self.metric, METRICS),
+            ("difficulty", self.difficulty, DIFFICULTIES),
+            ("recall_points", self.recall_points, (40, 11)),
+        ):
+            if value not in allowed:
+                raise ValueError(
+                    f"The '{name}' parameter of KittiAPScorer must be one of "
+                    f"{', '.join(map(repr, allowed))}. Got {value!r} instead."
+                )
+
+    def __call__(self, estimator, X: pd.DataFrame, y=None) -> float:
+        self._check()
+        table = validate_table(X, require_score=True, name="X")
+        frames = pd.unique(table["frame"].astype(str))
+        rescored = rescore_detections(estimator, X, threshold=self.threshold)
+        res = kitti_evaluate(rescored, self.ground_truth, frames=frames,
+                             classes=[self.class_name], metrics=[self.metric], progress=False)
+        row = res[res["difficulty"] == self.difficulty]
+        if row.empty:
+            return 0.0
+        return float(row[f"ap_r{self.recall_points}"].iloc[0])
+
+    def __repr__(self) -> str:
+        return (f"KittiAPScorer(class_name={self.class_name!r}, metric={self.metric!r}, "
+                f"difficulty={self.difficulty!r}, recall_points={self.recall_points}, "
+                f"threshold={self.threshold})")

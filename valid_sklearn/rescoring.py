@@ -1,0 +1,70 @@
+"""Verifier probabilities -> rescored detection tables (drop rejected, ``score * p``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .tables import validate_table
+
+__all__ = ["rescore_detections", "DEFAULT_THRESHOLD"]
+
+DEFAULT_THRESHOLD = 0.5
+
+
+def _estimator_threshold(estimator) -> float:
+    """The acceptance threshold of a verifier, or of the last step of a pipeline."""
+    final = estimator.steps[-1][1] if hasattr(estimator, "steps") else estimator
+    return float(getattr(final, "threshold", DEFAULT_THRESHOLD))
+
+
+def rescore_detections(
+    estimator,
+    detections: pd.DataFrame,
+    drop_rejected: bool = True,
+    threshold: float | None = None,
+) -> pd.DataFrame:
+    """Apply a fitted verifier to LiDAR detections: drop rejected boxes, rescore the rest.
+
+    Parameters
+    ----------
+    estimator : fitted classifier
+        Anything with ``predict_proba`` on the detection table, typically
+        ``make_pipeline(FeatureBuilder(...), VaLIDVerifier())``.
+    detections : DataFrame
+        The LiDAR box table the estimator reads.
+    drop_rejected : bool, default=True
+        Leave out boxes with ``p_valid < threshold``. With False every box is returned and the
+        ``accepted`` column says which the verifier keeps.
+    threshold : float, default=None
+        ``None`` takes the estimator's ``threshold`` (its last step's in a pipeline), else 0.5.
+
+    Returns
+    -------
+    rescored : DataFrame
+        The input rows (original index, so dropped rows can be traced) with ``score_lidar``
+        (the input score), ``p_valid``, ``accepted`` and ``score = score_lidar * p_valid``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import pandas as pd
+    >>> from valid_sklearn import rescore_detections
+    >>> class Half:  # any fitted classifier with predict_proba
+    ...     def predict_proba(self, X):
+    ...         p = np.array([0.9, 0.2])
+    ...         return np.column_stack([1 - p, p])
+    >>> det = pd.DataFrame({"frame": ["000001"] * 2, "type": "Car", "x1": [0.0, 5], "y1": 0.0,
+    ...                     "x2": [50.0, 60], "y2": 40.0, "score": [10.0, 20.0]})
+    >>> rescore_detections(Half(), det)[["score_lidar", "p_valid", "score"]]
+       score_lidar  p_valid  score
+    0         10.0      0.9    9.0
+    """
+    table = validate_table(detections, require_score=True, name="detections")
+    threshold = _estimator_threshold(estimator) if threshold is None else float(threshold)
+    p = np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+    table["score_lidar"] = table["score"]
+    table["p_valid"] = p
+    table["accepted"] = p >= threshold
+    table["score"] = table["score_lidar"] * p
+    return table[table["accepted"].to_numpy()] if drop_rejected else table
