@@ -58,6 +58,8 @@ class KittiFormatError(ValueError):
 
 def format_problem(where: str, field: str, got: object, expected: str) -> str:
     """The one error wording used by readers and table checks."""
+    if isinstance(got, np.generic):
+        got = got.item()
     return f"{where}, field '{field}': got {got!r}; expected {expected}"
 
 

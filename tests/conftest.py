@@ -1,0 +1,62 @@
+"""Real data for the tests: ``../shared`` beside the checkout (CI always has it)."""
+
+from pathlib import Path
+
+import pytest
+
+from valid_sklearn.datasets import load_kitti_val
+from valid_sklearn.io import (
+    read_frame_list,
+    read_frame_list_detections,
+    read_image_sizes,
+    read_kitti_detections,
+    read_kitti_labels,
+)
+
+SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+KITTI = SHARED / "kitti"
+REFERENCE = SHARED / "reference" / "official_devkit"
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    if not KITTI.is_dir() or not REFERENCE.is_dir():
+        pytest.fail(f"the real KITTI data is missing: expected {KITTI} and {REFERENCE} "
+                    "(../shared beside the checkout)")
+    return SHARED
+
+
+@pytest.fixture(scope="session")
+def val_frames(shared):
+    return read_frame_list(KITTI / "splits" / "val.txt")
+
+
+@pytest.fixture(scope="session")
+def gt_val(shared, val_frames):
+    return read_kitti_labels(KITTI / "label_2.tar.gz", frames=val_frames)
+
+
+@pytest.fixture(scope="session")
+def pointgnn(shared):
+    return read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz")
+
+
+@pytest.fixture(scope="session")
+def fpointnet(shared, val_frames):
+    return read_frame_list_detections(KITTI / "camera" / "fpointnet_rgb_val.txt.gz",
+                                      frames=val_frames)
+
+
+@pytest.fixture(scope="session")
+def cascade(shared, val_frames):
+    return read_kitti_detections(KITTI / "camera" / "cascade_rcnn_2d.tar.gz", frames=val_frames)
+
+
+@pytest.fixture(scope="session")
+def image_sizes(shared):
+    return read_image_sizes(KITTI / "image_sizes.txt")
+
+
+@pytest.fixture(scope="session")
+def kitti_val():
+    return load_kitti_val()

@@ -1,0 +1,27 @@
+import pandas as pd
+
+from valid_sklearn.datasets import CASCADE_MIN_SCORE
+from valid_sklearn.tables import known_frames
+
+
+def test_embedded_counts(kitti_val):
+    assert len(kitti_val.frames) == 3769
+    assert len(kitti_val.lidar["pointgnn"]) == 16057
+    fp = kitti_val.cameras["fpointnet"]
+    assert len(fp) == 29789 and fp["frame"].nunique() == 3764
+    counts = kitti_val.ground_truth["type"].value_counts()
+    assert (counts["Car"], counts["Pedestrian"], counts["Cyclist"]) == (14385, 2280, 893)
+    assert "CC BY-NC-SA 3.0" in kitti_val.DESCR and "Geiger" in kitti_val.DESCR
+
+
+def test_embedded_equals_shared(kitti_val, gt_val, pointgnn, fpointnet, cascade, image_sizes):
+    pd.testing.assert_frame_equal(kitti_val.ground_truth, gt_val)
+    pd.testing.assert_frame_equal(kitti_val.lidar["pointgnn"], pointgnn)
+    pd.testing.assert_frame_equal(kitti_val.cameras["fpointnet"], fpointnet)
+    kept = cascade[cascade["score"] >= CASCADE_MIN_SCORE].reset_index(drop=True)
+    pd.testing.assert_frame_equal(kitti_val.cameras["cascade_rcnn"], kept)
+    assert len(kept) == 26621
+    sizes = image_sizes.set_index("frame").loc[kitti_val.frames].reset_index()
+    pd.testing.assert_frame_equal(kitti_val.image_sizes, sizes)
+    for table in (kitti_val.ground_truth, kitti_val.cameras["cascade_rcnn"]):
+        assert known_frames(table) == kitti_val.frames

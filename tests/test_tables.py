@@ -1,0 +1,56 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from valid_sklearn.tables import COLUMNS, KittiFormatError, empty_table, known_frames, validate_table
+
+
+def _table(**overrides):
+    base = {"frame": ["000001", "000002"], "type": ["Car", "Car"], "x1": [10.0, 0.0],
+            "y1": [5.0, 0.0], "x2": [50.0, 20.0], "y2": [40.0, 30.0], "score": [0.9, 0.1],
+            "h": [1.5, 1.4], "w": [1.6, 1.7], "l": [3.9, 4.2]}
+    base.update(overrides)
+    return pd.DataFrame(base)
+
+
+def test_canonical_columns_and_dtypes():
+    out = validate_table(_table(extra=[1, 2]))
+    assert list(out.columns) == [*COLUMNS, "extra"]
+    assert isinstance(out["frame"].dtype, pd.CategoricalDtype)
+    assert out["x1"].dtype == np.float64
+    assert np.isnan(out["alpha"]).all()  # absent numeric columns become NaN
+    assert known_frames(out) == ["000001", "000002"]
+
+
+def test_empty_table_keeps_frames():
+    t = empty_table(["000009", "000003"])
+    assert len(t) == 0 and known_frames(t) == ["000003", "000009"]
+    assert validate_table(t, require_score=True).shape == (0, len(COLUMNS))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "kwargs", "match"),
+    [
+        ({"x2": [5.0, 20.0]}, {}, r"dets row 0 \(index 0\), field 'x2': got 5.0; expected x2 >= x1"),
+        ({"y2": [40.0, -1.0]}, {}, r"row 1 .*field 'y2'.*expected y2 >= y1"),
+        ({"x1": [np.nan, 0.0]}, {}, r"row 0 .*field 'x1': got nan; expected a finite pixel"),
+        ({"x1": ["a", 0.0]}, {}, r"row 0 .*field 'x1': got 'a'; expected a number"),
+        ({"frame": ["1", "000002"]}, {}, r"row 0 .*field 'frame': got '1'; expected a six-digit"),
+        ({"w": [-1.0, 1.0]}, {}, r"row 0 .*field 'w'.*expected a size >= 0"),
+        ({"score": [np.nan, 1.0]}, {"require_score": True}, r"field 'score'.*finite detection"),
+    ],
+)
+def test_bad_rows_name_row_column_and_expectation(overrides, kwargs, match):
+    with pytest.raises(KittiFormatError, match=match):
+        validate_table(_table(**overrides), name="dets", **kwargs)
+
+
+def test_missing_column_and_not_a_dataframe():
+    with pytest.raises(KittiFormatError, match=r"dets: missing column\(s\) 'score'"):
+        validate_table(_table().drop(columns="score"), require_score=True, name="dets")
+    with pytest.raises(KittiFormatError, match="got ndarray; expected a pandas DataFrame"):
+        validate_table(np.zeros((2, 3)), name="dets")
+
+
+def test_kitti_format_error_is_value_error():
+    assert issubclass(KittiFormatError, ValueError)
