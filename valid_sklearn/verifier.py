@@ -11,13 +11,16 @@ from skorch.callbacks import Callback
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.multiclass import check_classification_targets
+from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 from tqdm.auto import tqdm
 
 __all__ = ["VaLIDVerifier"]
 
 _PREDICT_BATCH = 65536
+# float64: cheap for a network this small, and weighted fits then equal repeated rows to
+# the last digit, whatever the order rows are summed in
+_DTYPE = torch.float64
 
 
 class MLP(torch.nn.Module):
@@ -30,7 +33,7 @@ class MLP(torch.nn.Module):
         for a, b in zip(sizes[:-1], sizes[1:]):
             layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
         layers.append(torch.nn.Linear(sizes[-1], 1))
-        self.layers = torch.nn.Sequential(*layers)
+        self.layers = torch.nn.Sequential(*layers).to(_DTYPE)
 
     def forward(self, X: torch.Tensor, sample_weight: torch.Tensor | None = None) -> torch.Tensor:
         return self.layers(X).squeeze(-1)
@@ -214,7 +217,7 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             module__n_features=n_features,
             module__hidden_sizes=tuple(int(h) for h in self.hidden_sizes),
             criterion=torch.nn.BCEWithLogitsLoss,
-            criterion__pos_weight=torch.tensor(float(self.pos_weight)),
+            criterion__pos_weight=torch.tensor(float(self.pos_weight), dtype=_DTYPE),
             criterion__reduction="none",
             optimizer=torch.optim.Adam,
             lr=self.lr,
@@ -228,7 +231,7 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         )
 
     def _scaled(self, X: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor(((X - self.mean_) / self.scale_).astype(np.float32))
+        return torch.as_tensor((X - self.mean_) / self.scale_, dtype=_DTYPE)
 
     @_fit_context(prefer_skip_nested_validation=True)
     def fit(self, X, y, sample_weight=None):
@@ -249,12 +252,16 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         """
         X, y = validate_data(self, X, y, dtype=np.float64)
         check_classification_targets(y)
+        y_type = type_of_target(y, input_name="y", raise_unknown=True)
+        if y_type != "binary":
+            raise ValueError(
+                "Only binary classification is supported. The type of the target is "
+                f"{y_type}. VaLIDVerifier tells real boxes (the larger label) from false ones."
+            )
         self.classes_, y_index = np.unique(y, return_inverse=True)
         if len(self.classes_) != 2:
-            raise ValueError(
-                f"VaLIDVerifier is a binary classifier and needs exactly 2 classes in y; got "
-                f"{len(self.classes_)} class(es): {self.classes_.tolist()[:5]}"
-            )
+            raise ValueError(f"VaLIDVerifier needs both classes in y to train; got only one class: "
+                             f"{self.classes_.tolist()}")
         sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
         if self.standardize:
             self.mean_ = np.average(X, axis=0, weights=sw)
@@ -269,8 +276,8 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             net.initialize()
             inputs = {"X": self._scaled(X)}
             if sample_weight is not None:
-                inputs["sample_weight"] = torch.as_tensor(sw.astype(np.float32))
-            net.partial_fit(inputs, torch.as_tensor(y_index.astype(np.float32)))
+                inputs["sample_weight"] = torch.as_tensor(sw, dtype=_DTYPE)
+            net.partial_fit(inputs, torch.as_tensor(y_index, dtype=_DTYPE))
         self.net_ = net
         return self
 
@@ -301,6 +308,7 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         -------
         y : ndarray of shape (n_samples,)
         """
+        check_is_fitted(self)
         return self.classes_[(self.predict_proba(X)[:, 1] >= self.threshold).astype(int)]
 
     def __sklearn_tags__(self):
