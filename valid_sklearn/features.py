@@ -40,7 +40,8 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     ----------
     cameras : dict of str to DataFrame
         Camera name -> 2D detection table (box-table schema). One camera is the paper's LC
-        setting, two the LCC setting. The order of the dict is the order of the blocks.
+        setting, two the LCC setting; ``{}`` leaves the LiDAR block alone (a no-camera
+        control). The order of the dict is the order of the blocks.
     image_sizes : DataFrame or dict, default=None
         ``frame, width, height`` rows (as :func:`~valid_sklearn.io.read_image_sizes` returns)
         or ``{frame: (width, height)}``. ``None``: boxes stay in pixels (the verifier's
@@ -145,9 +146,6 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         self : FeatureBuilder
         """
         validate_table(X, require_score=True, name="X")
-        if not self.cameras:
-            raise ValueError("The 'cameras' parameter of FeatureBuilder must name at least one "
-                             "camera table. Got {} instead.")
         self._thresholds()
         self._sizes_ = self._sizes()
         self._cameras_ = {

@@ -1,0 +1,13 @@
+"""Reports (DataFrames) and figures (Display objects) of a verification experiment."""
+
+from ._plots import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
+from ._tables import ap_table, confidence_bands, tp_fp_counts
+
+__all__ = [
+    "ConfidenceBandDisplay",
+    "FPReductionDisplay",
+    "KittiPRCurveDisplay",
+    "ap_table",
+    "confidence_bands",
+    "tp_fp_counts",
+]

@@ -1,0 +1,142 @@
+"""Report tables: what a verifier kept and what it did to AP, as DataFrames."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["ap_table", "confidence_bands", "tp_fp_counts"]
+
+
+def tp_fp_counts(labels: np.ndarray, kept: Mapping[str, np.ndarray]) -> pd.DataFrame:
+    """True and false positives kept by each setting (the paper's Table III).
+
+    Parameters
+    ----------
+    labels : array-like of shape (n_boxes,)
+        1 for a real box (see :func:`~valid_sklearn.label_detections`), 0 for a false one.
+    kept : mapping of str to array-like of bool
+        Setting name -> which boxes it keeps, aligned with ``labels``.
+
+    Returns
+    -------
+    counts : DataFrame
+        Index ``setting``; columns ``tp, fp`` (kept), ``tp_loss`` and ``fp_reduction`` (the
+        fractions of all true / false positives dropped).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.report import tp_fp_counts
+    >>> y = np.array([1, 1, 0, 0, 0, 0])
+    >>> tp_fp_counts(y, {"LiDAR only": np.ones(6, bool),
+    ...                  "rule": np.array([1, 1, 1, 0, 0, 0], bool)})
+                tp  fp  tp_loss  fp_reduction
+    setting
+    LiDAR only   2   4      0.0          0.00
+    rule         2   1      0.0          0.75
+    """
+    y = np.asarray(labels).astype(bool)
+    rows = []
+    for name, mask in kept.items():
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != y.shape:
+            raise ValueError(f"kept[{name!r}]: got {mask.shape[0]} flags; expected one per "
+                             f"labelled box ({y.shape[0]})")
+        tp, fp = int((mask & y).sum()), int((mask & ~y).sum())
+        rows.append({"setting": name, "tp": tp, "fp": fp,
+                     "tp_loss": 1 - tp / max(int(y.sum()), 1),
+                     "fp_reduction": 1 - fp / max(int((~y).sum()), 1)})
+    return pd.DataFrame(rows).set_index("setting")
+
+
+def ap_table(results: Mapping[str, pd.DataFrame], class_name: str = "Car") -> pd.DataFrame:
+    """Average precision per setting, metric, difficulty and recall points (Table I).
+
+    Parameters
+    ----------
+    results : mapping of str to DataFrame
+        Setting name -> :func:`~valid_sklearn.kitti_evaluate` output.
+    class_name : str, default='Car'
+
+    Returns
+    -------
+    table : DataFrame
+        Index ``setting``; columns a MultiIndex ``(metric, difficulty, 'R40' | 'R11')``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import kitti_evaluate
+    >>> from valid_sklearn.report import ap_table
+    >>> data = load_kitti_val()
+    >>> res = kitti_evaluate(data.lidar["pointgnn"], data.ground_truth, metrics=["3d"])
+    >>> ap_table({"Point-GNN": res})["3d"].round(2)
+    difficulty  easy        moderate        hard
+    recall       R40    R11      R40    R11    R40    R11
+    setting
+    Point-GNN  90.85  87.89    82.29  78.34  77.72  77.38
+    """
+    frames = []
+    for name, res in results.items():
+        part = res[res["class"] == class_name].melt(
+            id_vars=["metric", "difficulty"], value_vars=["ap_r40", "ap_r11"],
+            var_name="recall", value_name="ap")
+        part["setting"] = name
+        frames.append(part)
+    long = pd.concat(frames, ignore_index=True)
+    long["recall"] = long["recall"].map({"ap_r40": "R40", "ap_r11": "R11"})
+    table = long.pivot_table(index="setting", columns=["metric", "difficulty", "recall"],
+                             values="ap", sort=False)
+    metrics = [m for m in ("2d", "bev", "3d", "aos") if m in table.columns.get_level_values(0)]
+    order = [(m, d, r) for m in metrics for d in ("easy", "moderate", "hard")
+             for r in ("R40", "R11") if (m, d, r) in table.columns]
+    return table.reindex(columns=pd.MultiIndex.from_tuples(
+        order, names=["metric", "difficulty", "recall"]), index=list(results))
+
+
+def confidence_bands(scores: np.ndarray, labels: np.ndarray, edges=None, n_bands: int = 10
+                     ) -> pd.DataFrame:
+    """True and false positives per confidence band (the paper's Fig. 3).
+
+    Parameters
+    ----------
+    scores : array-like of shape (n_boxes,)
+    labels : array-like of shape (n_boxes,)
+        1 for real boxes.
+    edges : array-like, default=None
+        Band edges; ``None`` takes ``n_bands`` quantile bands, so unnormalised LiDAR scores
+        (Point-GNN's run 0.25 to 187) and probabilities are read alike.
+    n_bands : int, default=10
+
+    Returns
+    -------
+    bands : DataFrame
+        Columns ``band`` (interval), ``low``, ``high``, ``tp``, ``fp``, ``fp_share``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.report import confidence_bands
+    >>> confidence_bands(np.array([0.1, 0.2, 0.8, 0.9]), np.array([0, 0, 1, 0]),
+    ...                  edges=[0, 0.5, 1])[["low", "high", "tp", "fp"]]
+       low  high  tp  fp
+    0  0.0   0.5   0   2
+    1  0.5   1.0   1   1
+    """
+    s = np.asarray(scores, dtype=float)
+    y = np.asarray(labels).astype(bool)
+    if edges is None:
+        edges = np.unique(np.quantile(s, np.linspace(0, 1, n_bands + 1)))
+    edges = np.asarray(edges, dtype=float)
+    band = np.clip(np.searchsorted(edges, s, side="right") - 1, 0, len(edges) - 2)
+    tp = np.bincount(band[y], minlength=len(edges) - 1)
+    fp = np.bincount(band[~y], minlength=len(edges) - 1)
+    with np.errstate(invalid="ignore"):
+        share = fp / (tp + fp)
+    return pd.DataFrame({
+        "band": pd.IntervalIndex.from_breaks(edges, closed="left"),
+        "low": edges[:-1], "high": edges[1:], "tp": tp, "fp": fp, "fp_share": share,
+    })
