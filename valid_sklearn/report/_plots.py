@@ -186,7 +186,8 @@ class FPReductionDisplay:
                         ha="center", va="bottom", fontsize="small")
         ax.set_xticks(x, after.index, rotation=30, ha="right", fontsize="small")
         ax.set(ylabel="False positives (3D IoU < 0.7)",
-               title="False positives before and after verification")
-        ax.legend(fontsize="small")
+               title="False positives before and after verification",
+               ylim=(0, 1.2 * max(before, 1)))
+        ax.legend(fontsize="small", ncols=2, loc="upper right")
         self.ax_, self.figure_ = ax, ax.figure
         return self
