@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import numpy as np
 import pandas as pd
 
 from ..rescoring import rescore_detections
@@ -45,8 +44,9 @@ class KittiAPScorer:
     >>> data = load_kitti_val()
     >>> lidar = data.lidar["pointgnn"]
     >>> keep_all = DummyClassifier(strategy="constant", constant=1).fit(lidar, [1] * len(lidar))
-    >>> round(KittiAPScorer(data.ground_truth)(keep_all, lidar), 2)  # LiDAR alone, 3D moderate
-    82.29
+    >>> # LiDAR alone, Car 3D moderate, over the 3503 frames holding a Point-GNN box
+    >>> round(KittiAPScorer(data.ground_truth)(keep_all, lidar), 2)
+    82.31
     """
 
     def __init__(

@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+from sklearn.dummy import DummyClassifier
+from sklearn.model_selection import GridSearchCV, GroupKFold, cross_validate
+
+from valid_sklearn import KittiAPScorer, kitti_evaluate, label_detections, rescore_detections
+from valid_sklearn.experiment import make_valid_pipeline, split_frames
+
+
+class _Fixed:
+    """A fitted 'classifier' whose probabilities are given."""
+
+    def __init__(self, p):
+        self.p = np.asarray(p, dtype=float)
+
+    def predict_proba(self, X):
+        return np.column_stack([1 - self.p, self.p])
+
+
+def test_scorer_is_kitti_evaluate_of_the_rescored_table(kitti_val):
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    y = label_detections(lidar, gt)
+    p = np.where(y == 1, 0.9, 0.3)  # an oracle that keeps exactly the true positives
+    est = _Fixed(p)
+    scorer = KittiAPScorer(gt, metric="bev", difficulty="hard", recall_points=11)
+    expected = kitti_evaluate(rescore_detections(est, lidar, threshold=0.5), gt,
+                              classes=["Car"], metrics=["bev"])
+    assert scorer(est, lidar) == pytest.approx(expected["ap_r11"].iloc[2])
+    lidar_only = KittiAPScorer(gt)(_Fixed(np.ones(len(lidar))), lidar)
+    # over the 3503 frames that hold a box; over all 3769 the devkit gives 82.2949
+    with_boxes = sorted(set(lidar["frame"].astype(str)))
+    assert len(with_boxes) == 3769 - 266
+    on_them = kitti_evaluate(lidar, gt, frames=with_boxes, metrics=["3d"])["ap_r40"].iloc[1]
+    assert lidar_only == pytest.approx(on_them) and on_them == pytest.approx(82.3115, abs=1e-4)
+    assert KittiAPScorer(gt)(est, lidar) > lidar_only
+    assert KittiAPScorer(gt)(_Fixed(np.zeros(len(lidar))), lidar) == 0.0
+
+
+def test_fold_covers_the_frames_present(kitti_val):
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    first, _ = split_frames(kitti_val.frames, seed=1)
+    part = lidar[lidar["frame"].isin(first)]
+    keep = _Fixed(np.ones(len(part)))
+    got = KittiAPScorer(gt, metric="2d")(keep, part)
+    frames = sorted(set(part["frame"].astype(str)))
+    want = kitti_evaluate(part, gt, frames=frames, metrics=["2d"])["ap_r40"].iloc[1]
+    assert got == pytest.approx(want)
+
+
+def test_bad_scorer_parameter(kitti_val):
+    with pytest.raises(ValueError, match="The 'metric' parameter of KittiAPScorer must be one"):
+        KittiAPScorer(kitti_val.ground_truth, metric="map")(None, kitti_val.lidar["pointgnn"])
+
+
+def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    frames, _ = split_frames(kitti_val.frames, seed=0)
+    part = lidar[lidar["frame"].isin(frames[:600])]
+    y = label_detections(part, gt)
+    groups = part["frame"].astype(str)
+    pipe = make_valid_pipeline({"cascade_rcnn": kitti_val.cameras["cascade_rcnn"]},
+                               kitti_val.image_sizes, max_epochs=3, random_state=0)
+    scoring = {"ap3d": KittiAPScorer(gt), "ap2d": KittiAPScorer(gt, metric="2d")}
+    search = GridSearchCV(pipe, {"verifier__lr": [1e-4, 1e-2]}, scoring=scoring, refit="ap3d",
+                          cv=GroupKFold(n_splits=2))
+    search.fit(part, y, groups=groups)
+    scores = search.cv_results_["mean_test_ap3d"]
+    assert np.all((scores > 50) & (scores <= 100))
+    assert search.best_params_["verifier__lr"] in (1e-4, 1e-2)
+    # a stronger learning rate learns more in 3 epochs: the scorer sees the difference
+    assert scores[1] != scores[0]
+    cv = cross_validate(DummyClassifier(strategy="constant", constant=1), part, y,
+                        groups=groups, cv=GroupKFold(n_splits=2), scoring=scoring)
+    # keep-everything: each fold scores the LiDAR detector alone on that fold's frames
+    assert np.all(cv["test_ap3d"] > 60)
