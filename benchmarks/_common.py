@@ -17,9 +17,11 @@ def machine() -> str:
             cpu = next(ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {numpy.__version__}, torch {torch.__version__} (threads "
-            f"{torch.get_num_threads()})")
+    return (
+        f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+        f"numpy {numpy.__version__}, torch {torch.__version__} (threads "
+        f"{torch.get_num_threads()})"
+    )
 
 
 def best_of(fn, repeat: int = 3) -> float:

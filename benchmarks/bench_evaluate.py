@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from _common import best_of, machine
+
 from valid_sklearn.io import read_frame_list, read_kitti_detections, read_kitti_labels
 from valid_sklearn.metrics import kitti_evaluate
 
@@ -25,8 +26,10 @@ def main() -> None:
     res = kitti_evaluate(det, gt, frames=val, progress=False)
     print(f"machine: {machine()}")
     print(f"{len(val)} frames, {len(det)} detections, {len(res)} (metric, difficulty) rows")
-    print(f"kitti_evaluate {t:.3f} s = {len(val) / t:,.0f} frames/s; "
-          f"{DEVKIT_SECONDS / t:.0f}x faster than the devkit's ~{DEVKIT_SECONDS:.0f} s (target 15x)")
+    print(
+        f"kitti_evaluate {t:.3f} s = {len(val) / t:,.0f} frames/s; "
+        f"{DEVKIT_SECONDS / t:.0f}x faster than the devkit's ~{DEVKIT_SECONDS:.0f} s (target 15x)"
+    )
     print(res.drop(columns="precision").round(4).to_string(index=False))
 
 

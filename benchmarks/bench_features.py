@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from _common import best_of, machine
+
 from valid_sklearn import FeatureBuilder
 from valid_sklearn.io import (
     read_frame_list,
@@ -23,10 +24,12 @@ def main() -> None:
     val = read_frame_list(KITTI / "splits" / "val.txt")
     lidar = read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=val)
     cameras = {
-        "fpointnet": read_frame_list_detections(KITTI / "camera" / "fpointnet_rgb_val.txt.gz",
-                                                frames=val),
-        "cascade_rcnn": read_kitti_detections(KITTI / "camera" / "cascade_rcnn_2d.tar.gz",
-                                              frames=val),
+        "fpointnet": read_frame_list_detections(
+            KITTI / "camera" / "fpointnet_rgb_val.txt.gz", frames=val
+        ),
+        "cascade_rcnn": read_kitti_detections(
+            KITTI / "camera" / "cascade_rcnn_2d.tar.gz", frames=val
+        ),
     }
     fb = FeatureBuilder(cameras, image_sizes=read_image_sizes(KITTI / "image_sizes.txt"))
     fb.fit(lidar)

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
 from _common import best_of, machine
+
 from valid_sklearn.verifier import _DTYPE, MLP, VaLIDVerifier
 
 N_ROWS, N_FEATURES, EPOCHS, BATCH = 8000, 17, 50, 64
@@ -24,7 +24,7 @@ def bare_loop(X: torch.Tensor, y: torch.Tensor) -> None:
     for _ in range(EPOCHS):
         order = torch.randperm(len(X), generator=gen)
         for start in range(0, len(X), BATCH):
-            idx = order[start:start + BATCH]
+            idx = order[start : start + BATCH]
             opt.zero_grad()
             loss = loss_fn(module(X[idx]), y[idx])
             loss.backward()
@@ -36,9 +36,16 @@ def skorch_default(X: np.ndarray, y: np.ndarray, epochs: int) -> None:
     from skorch import NeuralNetBinaryClassifier
 
     net = NeuralNetBinaryClassifier(
-        MLP, module__n_features=N_FEATURES, criterion__pos_weight=torch.tensor(10.0, dtype=_DTYPE),
-        optimizer=torch.optim.Adam, lr=1e-4, max_epochs=epochs, batch_size=BATCH,
-        train_split=None, verbose=0)
+        MLP,
+        module__n_features=N_FEATURES,
+        criterion__pos_weight=torch.tensor(10.0, dtype=_DTYPE),
+        optimizer=torch.optim.Adam,
+        lr=1e-4,
+        max_epochs=epochs,
+        batch_size=BATCH,
+        train_split=None,
+        verbose=0,
+    )
     net.fit(X, y.astype(np.float64))
 
 
@@ -55,10 +62,14 @@ def main() -> None:
     print(f"{N_ROWS} rows x {EPOCHS} epochs, batch {BATCH} ({steps} steps), float64 MLP(64, 32)")
     print(f"bare PyTorch loop      {bare:6.2f} s  ({1e3 * bare / steps:.3f} ms/step)")
     print(f"VaLIDVerifier (skorch) {ours:6.2f} s  ({1e3 * ours / steps:.3f} ms/step)")
-    print(f"plain skorch DataLoader {default:5.2f} s  ({1e3 * default / steps:.3f} ms/step, "
-          "from 2 epochs)")
-    print(f"ratio VaLIDVerifier / bare {ours / bare:.2f}x (target <= 2x); "
-          f"plain skorch / bare {default / bare:.1f}x")
+    print(
+        f"plain skorch DataLoader {default:5.2f} s  ({1e3 * default / steps:.3f} ms/step, "
+        "from 2 epochs)"
+    )
+    print(
+        f"ratio VaLIDVerifier / bare {ours / bare:.2f}x (target <= 2x); "
+        f"plain skorch / bare {default / bare:.1f}x"
+    )
 
 
 if __name__ == "__main__":

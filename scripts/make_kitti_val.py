@@ -48,7 +48,9 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
 
     labels = _members(src / "label_2.tar.gz")
-    _write_tar(OUT / "label_2_val.tar.gz", "label_2", {f"{f}.txt": labels[f"{f}.txt"] for f in val})
+    _write_tar(
+        OUT / "label_2_val.tar.gz", "label_2", {f"{f}.txt": labels[f"{f}.txt"] for f in val}
+    )
     shutil.copyfile(src / "lidar" / "pointgnn_val.tar.gz", OUT / "pointgnn_val.tar.gz")
     shutil.copyfile(src / "camera" / "fpointnet_rgb_val.txt.gz", OUT / "fpointnet_rgb_val.txt.gz")
     cascade = _members(src / "camera" / "cascade_rcnn_2d.tar.gz")

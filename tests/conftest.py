@@ -21,8 +21,10 @@ REFERENCE = SHARED / "reference" / "official_devkit"
 @pytest.fixture(scope="session")
 def shared() -> Path:
     if not KITTI.is_dir() or not REFERENCE.is_dir():
-        pytest.fail(f"the real KITTI data is missing: expected {KITTI} and {REFERENCE} "
-                    "(../shared beside the checkout)")
+        pytest.fail(
+            f"the real KITTI data is missing: expected {KITTI} and {REFERENCE} "
+            "(../shared beside the checkout)"
+        )
     return SHARED
 
 
@@ -43,8 +45,9 @@ def pointgnn(shared):
 
 @pytest.fixture(scope="session")
 def fpointnet(shared, val_frames):
-    return read_frame_list_detections(KITTI / "camera" / "fpointnet_rgb_val.txt.gz",
-                                      frames=val_frames)
+    return read_frame_list_detections(
+        KITTI / "camera" / "fpointnet_rgb_val.txt.gz", frames=val_frames
+    )
 
 
 @pytest.fixture(scope="session")

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import KITTI, REFERENCE
+
 from valid_sklearn.cli import main
 from valid_sklearn.io import read_kitti_detections
 from valid_sklearn.tables import known_frames
@@ -21,9 +21,19 @@ def test_help_from_module_and_script():
 
 def test_evaluate_reproduces_the_devkit(tmp_path, capsys, shared):
     csv = tmp_path / "ap.csv"
-    rc = main(["evaluate", "--gt", str(KITTI / "label_2.tar.gz"),
-               "--det", str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
-               "--frames", str(KITTI / "splits" / "val.txt"), "--output", str(csv)])
+    rc = main(
+        [
+            "evaluate",
+            "--gt",
+            str(KITTI / "label_2.tar.gz"),
+            "--det",
+            str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
+            "--frames",
+            str(KITTI / "splits" / "val.txt"),
+            "--output",
+            str(csv),
+        ]
+    )
     assert rc == 0
     printed = capsys.readouterr().out
     assert "AP_R40" in printed and "82.29" in printed
@@ -38,10 +48,26 @@ def test_evaluate_reproduces_the_devkit(tmp_path, capsys, shared):
 
 def test_evaluate_list_format_with_classes(tmp_path, shared):
     csv = tmp_path / "ap.csv"
-    assert main(["evaluate", "--gt", str(KITTI / "label_2.tar.gz"),
-                 "--det", str(KITTI / "camera" / "fpointnet_rgb_val.txt.gz"),
-                 "--det-format", "list", "--frames", str(KITTI / "splits" / "val.txt"),
-                 "--classes", "Pedestrian", "--output", str(csv)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--gt",
+                str(KITTI / "label_2.tar.gz"),
+                "--det",
+                str(KITTI / "camera" / "fpointnet_rgb_val.txt.gz"),
+                "--det-format",
+                "list",
+                "--frames",
+                str(KITTI / "splits" / "val.txt"),
+                "--classes",
+                "Pedestrian",
+                "--output",
+                str(csv),
+            ]
+        )
+        == 0
+    )
     got = pd.read_csv(csv)
     assert got["class"].unique().tolist() == ["Pedestrian"]
     assert got["ap_r40"].round(2).tolist() == [86.80, 79.09, 73.24]
@@ -51,10 +77,21 @@ def test_evaluate_list_format_with_classes(tmp_path, shared):
     ("args", "message"),
     [
         (["--gt", "/nope", "--det", "/nope"], "no such file or folder"),
-        (["--gt", str(KITTI / "label_2.tar.gz"), "--det", str(KITTI / "image_sizes.txt")],
-         "not a folder, .zip or .tar.gz"),
-        (["--gt", str(KITTI / "label_2.tar.gz"), "--det", str(KITTI / "splits" / "val.txt"),
-          "--det-format", "list"], "got 1 fields; expected 7"),
+        (
+            ["--gt", str(KITTI / "label_2.tar.gz"), "--det", str(KITTI / "image_sizes.txt")],
+            "not a folder, .zip or .tar.gz",
+        ),
+        (
+            [
+                "--gt",
+                str(KITTI / "label_2.tar.gz"),
+                "--det",
+                str(KITTI / "splits" / "val.txt"),
+                "--det-format",
+                "list",
+            ],
+            "got 1 fields; expected 7",
+        ),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, message, capsys, shared):
@@ -67,12 +104,34 @@ def test_bad_input_is_one_line_and_exit_2(args, message, capsys, shared):
 def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
     frames = tmp_path / "part.txt"
     frames.write_text("\n".join(val_frames[:300]))
-    common = ["--lidar", str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
-              "--camera", f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}",
-              "--image-sizes", str(KITTI / "image_sizes.txt"), "--frames", str(frames)]
+    common = [
+        "--lidar",
+        str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
+        "--camera",
+        f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}",
+        "--image-sizes",
+        str(KITTI / "image_sizes.txt"),
+        "--frames",
+        str(frames),
+    ]
     model = tmp_path / "model.pkl"
-    assert main(["fit", *common, "--gt", str(KITTI / "label_2.tar.gz"), "--model", str(model),
-                 "--epochs", "5", "--lr", "1e-3"]) == 0
+    assert (
+        main(
+            [
+                "fit",
+                *common,
+                "--gt",
+                str(KITTI / "label_2.tar.gz"),
+                "--model",
+                str(model),
+                "--epochs",
+                "5",
+                "--lr",
+                "1e-3",
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "rescored"
     assert main(["verify", "--model", str(model), *common, "--out", str(out)]) == 0
     written = read_kitti_detections(out)

@@ -34,8 +34,10 @@ def test_fusion_lifts_3d_ap_and_controls_are_reported(demo):
         assert mod[setting] > mod["LiDAR only"], setting
         assert counts.loc[setting, "ap3d_gain"] == pytest.approx(mod[setting] - mod["LiDAR only"])
     # honest controls: a camera-free verifier and a score cut at equal TPs do less
-    assert counts.loc["VaLID no camera", "fp_reduction"] < counts.loc[
-        "VaLID both cameras", "fp_reduction"]
+    assert (
+        counts.loc["VaLID no camera", "fp_reduction"]
+        < counts.loc["VaLID both cameras", "fp_reduction"]
+    )
     cut = counts.loc["LiDAR score cut, same TPs"]
     assert cut["tp"] == counts.loc["VaLID both cameras", "tp"]
     assert cut["fp"] > counts.loc["VaLID both cameras", "fp"]
@@ -44,8 +46,12 @@ def test_fusion_lifts_3d_ap_and_controls_are_reported(demo):
 
 def test_figures_written(demo):
     out, _, _ = demo
-    for name in ("pr_curves.png", "confidence_bands.png", "fp_reduction.png",
-                 "confidence_bands.csv"):
+    for name in (
+        "pr_curves.png",
+        "confidence_bands.png",
+        "fp_reduction.png",
+        "confidence_bands.csv",
+    ):
         assert (out / name).stat().st_size > 10_000 or name.endswith(".csv")
     bands = pd.read_csv(out / "confidence_bands.csv")
     assert bands.groupby("detector")[["tp", "fp"]].sum().loc["Point-GNN (LiDAR)"].sum() == 8148

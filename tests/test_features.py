@@ -25,8 +25,12 @@ def _reference_row(lidar_row, cameras, sizes, threshold=0.5):
     w, h = sizes.loc[lidar_row["frame"], ["width", "height"]]
 
     def norm(r):
-        return [(r["x1"] + r["x2"]) / 2 / w, (r["y1"] + r["y2"]) / 2 / h,
-                (r["x2"] - r["x1"]) / w, (r["y2"] - r["y1"]) / h]
+        return [
+            (r["x1"] + r["x2"]) / 2 / w,
+            (r["y1"] + r["y2"]) / 2 / h,
+            (r["x2"] - r["x1"]) / w,
+            (r["y2"] - r["y1"]) / h,
+        ]
 
     out = norm(lidar_row) + [lidar_row["score"]]
     for cam in cameras.values():
@@ -36,9 +40,11 @@ def _reference_row(lidar_row, cameras, sizes, threshold=0.5):
             iw = min(c["x2"], lidar_row["x2"]) - max(c["x1"], lidar_row["x1"])
             ih = min(c["y2"], lidar_row["y2"]) - max(c["y1"], lidar_row["y1"])
             inter = max(iw, 0) * max(ih, 0)
-            union = ((c["x2"] - c["x1"]) * (c["y2"] - c["y1"])
-                     + (lidar_row["x2"] - lidar_row["x1"]) * (lidar_row["y2"] - lidar_row["y1"])
-                     - inter)
+            union = (
+                (c["x2"] - c["x1"]) * (c["y2"] - c["y1"])
+                + (lidar_row["x2"] - lidar_row["x1"]) * (lidar_row["y2"] - lidar_row["y1"])
+                - inter
+            )
             iou = inter / union
             if iou >= threshold and iou > best_iou:
                 best, best_iou = c, iou
@@ -71,9 +77,12 @@ def test_names_and_pandas_output(builder, kitti_val):
 
 def test_matched_flag_and_per_camera_threshold(kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
-    fb = FeatureBuilder(kitti_val.cameras, image_sizes=kitti_val.image_sizes,
-                        iou_threshold={"fpointnet": 0.5, "cascade_rcnn": 0.9},
-                        matched_flag=True).fit(lidar)
+    fb = FeatureBuilder(
+        kitti_val.cameras,
+        image_sizes=kitti_val.image_sizes,
+        iou_threshold={"fpointnet": 0.5, "cascade_rcnn": 0.9},
+        matched_flag=True,
+    ).fit(lidar)
     X = fb.transform(lidar)
     names = list(fb.get_feature_names_out())
     assert names[11] == "fpointnet_matched" and X.shape[1] == 19
@@ -86,18 +95,24 @@ def test_unseen_frames_clone_and_pickle(builder, kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
     first = lidar["frame"].isin(kitti_val.frames[:100])
     fitted = clone(builder).fit(lidar[first])
-    np.testing.assert_array_equal(fitted.transform(lidar[~first]),
-                                  clone(builder).fit(lidar).transform(lidar[~first]))
+    np.testing.assert_array_equal(
+        fitted.transform(lidar[~first]), clone(builder).fit(lidar).transform(lidar[~first])
+    )
     again = pickle.loads(pickle.dumps(fitted))
-    np.testing.assert_array_equal(again.transform(lidar.head(20)), fitted.transform(lidar.head(20)))
+    np.testing.assert_array_equal(
+        again.transform(lidar.head(20)), fitted.transform(lidar.head(20))
+    )
 
 
 def test_missing_image_size_is_an_error(kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
     sizes = kitti_val.image_sizes[kitti_val.image_sizes["frame"] != "000001"]
     fb = FeatureBuilder(kitti_val.cameras, image_sizes=sizes).fit(lidar)
-    with pytest.raises(KittiFormatError, match=r"X row 0 \(index 0\), field 'frame': got "
-                                               r"'000001'.*expected a frame listed in image_sizes"):
+    with pytest.raises(
+        KittiFormatError,
+        match=r"X row 0 \(index 0\), field 'frame': got "
+        r"'000001'.*expected a frame listed in image_sizes",
+    ):
         fb.transform(lidar)
 
 
@@ -114,7 +129,14 @@ def test_bad_parameters(kitti_val):
 
 # scikit-learn's checks that apply to a table-in transformer; the others feed numeric
 # matrices, which a detection table is not (see docs/user_guide.rst, "Estimator checks").
-@pytest.mark.parametrize("check", [check_no_attributes_set_in_init, check_get_params_invariance,
-                                   check_set_params, check_parameters_default_constructible])
+@pytest.mark.parametrize(
+    "check",
+    [
+        check_no_attributes_set_in_init,
+        check_get_params_invariance,
+        check_set_params,
+        check_parameters_default_constructible,
+    ],
+)
 def test_applicable_sklearn_checks(check, kitti_val):
     check("FeatureBuilder", FeatureBuilder(kitti_val.cameras))

@@ -10,11 +10,17 @@ RNG = np.random.default_rng(0)
 
 
 def _boxes(n, spread=3.0):
-    return np.column_stack([
-        RNG.uniform(1, 2, n), RNG.uniform(0.5, 3, n), RNG.uniform(0.5, 5, n),
-        RNG.uniform(-spread, spread, n), RNG.uniform(0, 2, n), RNG.uniform(-spread, spread, n),
-        RNG.uniform(-np.pi, np.pi, n),
-    ])
+    return np.column_stack(
+        [
+            RNG.uniform(1, 2, n),
+            RNG.uniform(0.5, 3, n),
+            RNG.uniform(0.5, 5, n),
+            RNG.uniform(-spread, spread, n),
+            RNG.uniform(0, 2, n),
+            RNG.uniform(-spread, spread, n),
+            RNG.uniform(-np.pi, np.pi, n),
+        ]
+    )
 
 
 def test_bev_and_3d_match_shapely():
@@ -24,8 +30,9 @@ def test_bev_and_3d_match_shapely():
     np.testing.assert_allclose(bev_intersection(ca, cb), inter, atol=1e-12)
     union = a[:, 1] * a[:, 2] + b[:, 1] * b[:, 2] - inter
     np.testing.assert_allclose(iou_bev(a, b), inter / union, atol=1e-12)
-    dy = np.clip(np.minimum(a[:, 4], b[:, 4]) - np.maximum(a[:, 4] - a[:, 0], b[:, 4] - b[:, 0]),
-                 0, None)
+    dy = np.clip(
+        np.minimum(a[:, 4], b[:, 4]) - np.maximum(a[:, 4] - a[:, 0], b[:, 4] - b[:, 0]), 0, None
+    )
     vol = a[:, :3].prod(1) + b[:, :3].prod(1) - inter * dy
     np.testing.assert_allclose(iou_3d(a, b), inter * dy / vol, atol=1e-12)
     assert (iou_bev(a, b) > 0).mean() > 0.3  # the sample exercises real overlaps

@@ -6,8 +6,8 @@ import zipfile
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import KITTI
+
 from valid_sklearn.io import (
     KittiFormatError,
     read_frame_list_detections,
@@ -34,7 +34,11 @@ def test_real_counts(gt_val, pointgnn, fpointnet, cascade, image_sizes):
     assert missing == ["000499", "001019", "005474", "005699", "007115"]
     assert len(cascade) == 111896 and len(image_sizes) == 7481
     assert set(map(tuple, image_sizes[["width", "height"]].drop_duplicates().to_numpy())) == {
-        (1242, 375), (1224, 370), (1238, 374), (1241, 376)}
+        (1242, 375),
+        (1224, 370),
+        (1238, 374),
+        (1241, 376),
+    }
 
 
 def test_placeholders_become_nan(pointgnn, cascade, gt_val):
@@ -58,8 +62,9 @@ def test_first_rows_match_the_files(pointgnn, fpointnet):
 def test_folder_zip_and_tar_agree(tmp_path, gt_val):
     frames = ["000001", "000002", "000004"]
     with tarfile.open(KITTI / "label_2.tar.gz") as tf:
-        tf.extractall(tmp_path, members=[tf.getmember(f"label_2/{f}.txt") for f in frames],
-                      filter="data")
+        tf.extractall(
+            tmp_path, members=[tf.getmember(f"label_2/{f}.txt") for f in frames], filter="data"
+        )
     folder = tmp_path / "label_2"
     with zipfile.ZipFile(tmp_path / "labels.zip", "w") as zf:
         for f in frames:
@@ -87,8 +92,9 @@ def test_round_trip_camera_placeholders(tmp_path, cascade):
     line = (tmp_path / "000001.txt").read_text().splitlines()[0]
     assert line.split()[8:15] == ["-1.0", "-1.0", "-1.0", "-1000.0", "-1000.0", "-1000.0", "-10.0"]
     back = read_kitti_detections(tmp_path)
-    np.testing.assert_array_equal(back[list(COLUMNS[2:])].to_numpy(),
-                                  part[list(COLUMNS[2:])].to_numpy())
+    np.testing.assert_array_equal(
+        back[list(COLUMNS[2:])].to_numpy(), part[list(COLUMNS[2:])].to_numpy()
+    )
 
 
 def test_write_refuses_boxes_outside_frames(tmp_path, pointgnn):
@@ -111,8 +117,14 @@ def test_blank_lines_are_fine(tmp_path):
     ("text", "match"),
     [
         (RESULT.replace(" 4.1\n", "\n"), r"000001.txt line 2: got 15 fields; expected 16"),
-        (RESULT.replace("389.5", "abc"), r"000001.txt line 2, field 'x1': got 'abc'; expected a number"),
-        (RESULT.replace("389.5", "nan"), r"000001.txt line 2, field 'x1': got 'nan'; expected a number"),
+        (
+            RESULT.replace("389.5", "abc"),
+            r"000001.txt line 2, field 'x1': got 'abc'; expected a number",
+        ),
+        (
+            RESULT.replace("389.5", "nan"),
+            r"000001.txt line 2, field 'x1': got 'nan'; expected a number",
+        ),
         (RESULT.replace("420.3", "300.0"), r"000001.txt line 2, field 'x2'.*expected x2 >= x1"),
         (RESULT.replace(" 4.1\n", " inf\n"), r"line 2, field 'score'.*finite detection score"),
     ],
@@ -136,19 +148,25 @@ def test_missing_frame_and_path(tmp_path):
     with pytest.raises(KittiFormatError, match="no such file or folder"):
         read_kitti_labels(tmp_path / "nope")
     with pytest.raises(KittiFormatError, match="no NNNNNN.txt file found"):
-        read_kitti_labels(_folder(tmp_path / "empty" if (tmp_path / "empty").mkdir() is None
-                                  else tmp_path, {}))
+        read_kitti_labels(
+            _folder(tmp_path / "empty" if (tmp_path / "empty").mkdir() is None else tmp_path, {})
+        )
 
 
 def test_frame_list_format(tmp_path):
     f = tmp_path / "rgb.txt.gz"
-    f.write_bytes(gzip.compress(b"img/000004.png 1 0.5 1 2 30 40\nimg/000004.png 3 0.25 5 6 7 8\n"))
+    f.write_bytes(
+        gzip.compress(b"img/000004.png 1 0.5 1 2 30 40\nimg/000004.png 3 0.25 5 6 7 8\n")
+    )
     t = read_frame_list_detections(f, frames=["000004", "000005"])
     assert t["type"].tolist() == ["Pedestrian", "Cyclist"]
     assert known_frames(t) == ["000004", "000005"] and t["h"].isna().all()
     f.write_bytes(b"img/000004.png 7 0.5 1 2 30 40\n")
-    with pytest.raises(KittiFormatError, match=r"rgb.txt.gz line 1, field 'cls': got 7\.0; "
-                                               r"expected a class id in \[1, 2, 3\]"):
+    with pytest.raises(
+        KittiFormatError,
+        match=r"rgb.txt.gz line 1, field 'cls': got 7\.0; "
+        r"expected a class id in \[1, 2, 3\]",
+    ):
         read_frame_list_detections(f)
     f.write_bytes(b"img/cat.png 2 0.5 1 2 30 40\n")
     with pytest.raises(KittiFormatError, match="field 'image_path': got 'img/cat.png'"):
@@ -158,8 +176,11 @@ def test_frame_list_format(tmp_path):
 def test_image_sizes_errors(tmp_path):
     f = tmp_path / "sizes.txt"
     f.write_text("000001 1242 375\n000002 1242.5 375\n")
-    with pytest.raises(KittiFormatError, match=r"line 2, field 'width': got 1242.5; expected a "
-                                               "positive whole number"):
+    with pytest.raises(
+        KittiFormatError,
+        match=r"line 2, field 'width': got 1242.5; expected a "
+        "positive whole number",
+    ):
         read_image_sizes(f)
     f.write_text("000001 1242 375\n000001 1242 375\n")
     with pytest.raises(KittiFormatError, match=r"line 2, field 'frame'.*each frame listed once"):

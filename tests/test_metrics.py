@@ -1,8 +1,8 @@
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import REFERENCE
+
 from valid_sklearn.metrics import kitti_evaluate
 from valid_sklearn.tables import KittiFormatError
 
@@ -25,16 +25,20 @@ def test_reproduces_official_devkit(name, sets, gt_val, val_frames, summary):
     ref = summary[summary["set"] == name]
     # the same (class, metric) rows as the devkit wrote: nothing more, nothing less
     assert sorted(map(tuple, res[["class", "metric", "difficulty"]].to_numpy())) == sorted(
-        map(tuple, ref[["class", "metric", "difficulty"]].to_numpy()))
+        map(tuple, ref[["class", "metric", "difficulty"]].to_numpy())
+    )
     for (cls, metric), rows in res.groupby(["class", "metric"], sort=False):
         expected = np.loadtxt(REFERENCE / name / f"stats_{cls.lower()}_{FILES[metric]}.txt")
         got = np.stack(rows["precision"].to_numpy())
         np.testing.assert_allclose(got, expected, atol=1e-4, rtol=0, err_msg=f"{cls} {metric}")
         want = ref[(ref["class"] == cls) & (ref["metric"] == metric)].set_index("difficulty")
         for col in ("ap_r11", "ap_r40"):
-            np.testing.assert_allclose(rows[col].to_numpy(),
-                                       want.loc[rows["difficulty"], col].to_numpy(),
-                                       atol=0.01, err_msg=f"{cls} {metric} {col}")
+            np.testing.assert_allclose(
+                rows[col].to_numpy(),
+                want.loc[rows["difficulty"], col].to_numpy(),
+                atol=0.01,
+                err_msg=f"{cls} {metric} {col}",
+            )
 
 
 def test_ground_truth_against_itself_is_100(gt_val):
@@ -57,8 +61,12 @@ def test_n_gt_counts_the_devkit_denominator(pointgnn, gt_val):
 def test_frames_restrict_the_evaluation(pointgnn, gt_val, val_frames):
     half = val_frames[: len(val_frames) // 2]
     res = kitti_evaluate(pointgnn, gt_val, frames=half, metrics=["3d"])
-    sub = kitti_evaluate(pointgnn[pointgnn["frame"].isin(half)],
-                         gt_val[gt_val["frame"].isin(half)], frames=half, metrics=["3d"])
+    sub = kitti_evaluate(
+        pointgnn[pointgnn["frame"].isin(half)],
+        gt_val[gt_val["frame"].isin(half)],
+        frames=half,
+        metrics=["3d"],
+    )
     pd.testing.assert_frame_equal(res.drop(columns="precision"), sub.drop(columns="precision"))
     # frames with no detections count their ground truth as missed
     none = kitti_evaluate(pointgnn[pointgnn["frame"].isin(half)], gt_val, metrics=["3d"])

@@ -23,8 +23,9 @@ def test_scorer_is_kitti_evaluate_of_the_rescored_table(kitti_val):
     p = np.where(y == 1, 0.9, 0.3)  # an oracle that keeps exactly the true positives
     est = _Fixed(p)
     scorer = KittiAPScorer(gt, metric="bev", difficulty="hard", recall_points=11)
-    expected = kitti_evaluate(rescore_detections(est, lidar, threshold=0.5), gt,
-                              classes=["Car"], metrics=["bev"])
+    expected = kitti_evaluate(
+        rescore_detections(est, lidar, threshold=0.5), gt, classes=["Car"], metrics=["bev"]
+    )
     assert scorer(est, lidar) == pytest.approx(expected["ap_r11"].iloc[2])
     lidar_only = KittiAPScorer(gt)(_Fixed(np.ones(len(lidar))), lidar)
     # over the 3503 frames that hold a box; over all 3769 the devkit gives 82.2949
@@ -58,18 +59,33 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
     part = lidar[lidar["frame"].isin(frames[:600])]
     y = label_detections(part, gt)
     groups = part["frame"].astype(str)
-    pipe = make_valid_pipeline({"cascade_rcnn": kitti_val.cameras["cascade_rcnn"]},
-                               kitti_val.image_sizes, max_epochs=3, random_state=0)
+    pipe = make_valid_pipeline(
+        {"cascade_rcnn": kitti_val.cameras["cascade_rcnn"]},
+        kitti_val.image_sizes,
+        max_epochs=3,
+        random_state=0,
+    )
     scoring = {"ap3d": KittiAPScorer(gt), "ap2d": KittiAPScorer(gt, metric="2d")}
-    search = GridSearchCV(pipe, {"verifier__lr": [1e-4, 1e-2]}, scoring=scoring, refit="ap3d",
-                          cv=GroupKFold(n_splits=2))
+    search = GridSearchCV(
+        pipe,
+        {"verifier__lr": [1e-4, 1e-2]},
+        scoring=scoring,
+        refit="ap3d",
+        cv=GroupKFold(n_splits=2),
+    )
     search.fit(part, y, groups=groups)
     scores = search.cv_results_["mean_test_ap3d"]
     assert np.all((scores > 50) & (scores <= 100))
     assert search.best_params_["verifier__lr"] in (1e-4, 1e-2)
     # a stronger learning rate learns more in 3 epochs: the scorer sees the difference
     assert scores[1] != scores[0]
-    cv = cross_validate(DummyClassifier(strategy="constant", constant=1), part, y,
-                        groups=groups, cv=GroupKFold(n_splits=2), scoring=scoring)
+    cv = cross_validate(
+        DummyClassifier(strategy="constant", constant=1),
+        part,
+        y,
+        groups=groups,
+        cv=GroupKFold(n_splits=2),
+        scoring=scoring,
+    )
     # keep-everything: each fold scores the LiDAR detector alone on that fold's frames
     assert np.all(cv["test_ap3d"] > 60)

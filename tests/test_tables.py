@@ -2,13 +2,28 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from valid_sklearn.tables import COLUMNS, KittiFormatError, empty_table, known_frames, validate_table
+from valid_sklearn.tables import (
+    COLUMNS,
+    KittiFormatError,
+    empty_table,
+    known_frames,
+    validate_table,
+)
 
 
 def _table(**overrides):
-    base = {"frame": ["000001", "000002"], "type": ["Car", "Car"], "x1": [10.0, 0.0],
-            "y1": [5.0, 0.0], "x2": [50.0, 20.0], "y2": [40.0, 30.0], "score": [0.9, 0.1],
-            "h": [1.5, 1.4], "w": [1.6, 1.7], "l": [3.9, 4.2]}
+    base = {
+        "frame": ["000001", "000002"],
+        "type": ["Car", "Car"],
+        "x1": [10.0, 0.0],
+        "y1": [5.0, 0.0],
+        "x2": [50.0, 20.0],
+        "y2": [40.0, 30.0],
+        "score": [0.9, 0.1],
+        "h": [1.5, 1.4],
+        "w": [1.6, 1.7],
+        "l": [3.9, 4.2],
+    }
     base.update(overrides)
     return pd.DataFrame(base)
 
@@ -31,7 +46,11 @@ def test_empty_table_keeps_frames():
 @pytest.mark.parametrize(
     ("overrides", "kwargs", "match"),
     [
-        ({"x2": [5.0, 20.0]}, {}, r"dets row 0 \(index 0\), field 'x2': got 5.0; expected x2 >= x1"),
+        (
+            {"x2": [5.0, 20.0]},
+            {},
+            r"dets row 0 \(index 0\), field 'x2': got 5.0; expected x2 >= x1",
+        ),
         ({"y2": [40.0, -1.0]}, {}, r"row 1 .*field 'y2'.*expected y2 >= y1"),
         ({"x1": [np.nan, 0.0]}, {}, r"row 0 .*field 'x1': got nan; expected a finite pixel"),
         ({"x1": ["a", 0.0]}, {}, r"row 0 .*field 'x1': got 'a'; expected a number"),

@@ -49,7 +49,8 @@ class MatchVerifier(ClassifierMixin, BaseEstimator):
     >>> rule = make_pipeline(FeatureBuilder(data.cameras, data.image_sizes),
     ...                      MatchVerifier(min_score=0.3)).set_output(transform="pandas")
     >>> kept = rule.fit(lidar, y).predict(lidar) == 1
-    >>> f"kept {y[kept].sum() / y.sum():.1%} of TPs, {(y[kept] == 0).sum() / (y == 0).sum():.1%} of FPs"
+    >>> tp_kept, fp_kept = y[kept].sum() / y.sum(), (y[kept] == 0).sum() / (y == 0).sum()
+    >>> f"kept {tp_kept:.1%} of TPs, {fp_kept:.1%} of FPs"
     'kept 100.0% of TPs, 61.7% of FPs'
     """
 
@@ -83,14 +84,17 @@ class MatchVerifier(ClassifierMixin, BaseEstimator):
         check_classification_targets(y)
         self.classes_ = np.unique(y)
         if len(self.classes_) != 2:
-            raise ValueError(f"MatchVerifier needs both classes in y; got only one class: "
-                             f"{self.classes_.tolist()}")
+            raise ValueError(
+                f"MatchVerifier needs both classes in y; got only one class: "
+                f"{self.classes_.tolist()}"
+            )
         cams = [n[: -len("_iou")] for n in names if n.endswith("_iou")]
         if not cams:
             raise ValueError(
                 "MatchVerifier reads FeatureBuilder's '<camera>_iou' and '<camera>_score' "
                 "columns; got none. Expected a DataFrame, e.g. from "
-                "make_pipeline(FeatureBuilder(...), MatchVerifier()).set_output(transform='pandas')"
+                "make_pipeline(FeatureBuilder(...), MatchVerifier())"
+                ".set_output(transform='pandas')"
             )
         self.camera_columns_ = [(names.index(f"{c}_iou"), names.index(f"{c}_score")) for c in cams]
         return self

@@ -63,8 +63,10 @@ def cmd_evaluate(args) -> None:
     if frames is None:
         frames = known_frames(det)
         if args.det_format == "list":
-            print("note: without --frames, frames with no detection in the list are not "
-                  "evaluated", file=sys.stderr)
+            print(
+                "note: without --frames, frames with no detection in the list are not evaluated",
+                file=sys.stderr,
+            )
     gt = read_kitti_labels(args.gt, frames=frames)
     classes = args.classes.split(",") if args.classes else None
     res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
@@ -90,19 +92,31 @@ def cmd_fit(args) -> None:
     cameras = _parse_cameras(args.camera, frames)
     gt = read_kitti_labels(args.gt, frames=frames if frames is not None else None)
     sizes = read_image_sizes(args.image_sizes)
-    params = {"hidden_sizes": tuple(args.hidden_sizes), "lr": args.lr,
-              "max_epochs": args.epochs, "batch_size": args.batch_size,
-              "pos_weight": args.pos_weight, "threshold": args.threshold,
-              "random_state": args.seed}
+    params = {
+        "hidden_sizes": tuple(args.hidden_sizes),
+        "lr": args.lr,
+        "max_epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "pos_weight": args.pos_weight,
+        "threshold": args.threshold,
+        "random_state": args.seed,
+    }
     model = fit_model(lidar, cameras, gt, sizes, iou_threshold=args.iou_threshold, **params)
     model.save(args.model)
-    print(f"saved {args.model}: cameras {', '.join(cameras)}, "
-          f"{len(lidar)} LiDAR boxes on {lidar['frame'].nunique()} frames")
+    print(
+        f"saved {args.model}: cameras {', '.join(cameras)}, "
+        f"{len(lidar)} LiDAR boxes on {lidar['frame'].nunique()} frames"
+    )
 
 
 def cmd_verify(args) -> None:
     from .experiment import SavedModel
-    from .io import read_frame_list, read_image_sizes, read_kitti_detections, write_kitti_detections
+    from .io import (
+        read_frame_list,
+        read_image_sizes,
+        read_kitti_detections,
+        write_kitti_detections,
+    )
     from .tables import known_frames
 
     frames = read_frame_list(args.frames) if args.frames else None
@@ -111,10 +125,15 @@ def cmd_verify(args) -> None:
     cameras = _parse_cameras(args.camera, frames)
     sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
     rescored = model.rescore(lidar, cameras, sizes, drop_rejected=not args.keep_rejected)
-    paths = write_kitti_detections(rescored.drop(columns=["score_lidar", "p_valid", "accepted"]),
-                                   args.out, frames=known_frames(lidar))
-    print(f"wrote {len(paths)} files to {args.out}: kept {int(rescored['accepted'].sum())} of "
-          f"{len(lidar)} boxes")
+    paths = write_kitti_detections(
+        rescored.drop(columns=["score_lidar", "p_valid", "accepted"]),
+        args.out,
+        frames=known_frames(lidar),
+    )
+    print(
+        f"wrote {len(paths)} files to {args.out}: kept {int(rescored['accepted'].sum())} of "
+        f"{len(lidar)} boxes"
+    )
 
 
 # --------------------------------------------------------------------------- parser
@@ -122,16 +141,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="valid-sklearn",
         description="VaLID late fusion: verify LiDAR 3D detections with camera 2D detections, "
-                    "and evaluate them exactly as the KITTI devkit does.",
+        "and evaluate them exactly as the KITTI devkit does.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     bar = argparse.ArgumentParser(add_help=False)
-    bar.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                     help="progress bars (default: on a terminal only)")
+    bar.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bars (default: on a terminal only)",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("demo", parents=[bar], help="the VaLID experiment on the embedded KITTI "
-                       "val data: tables and figures")
+    p = sub.add_parser(
+        "demo",
+        parents=[bar],
+        help="the VaLID experiment on the embedded KITTI val data: tables and figures",
+    )
     p.add_argument("--out", default="demo_out", help="folder for CSV tables and figures")
     p.add_argument("--seed", type=int, default=0, help="seed of the frame split and training")
     p.set_defaults(func=cmd_demo)
@@ -140,14 +166,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gt", required=True, help="label_2 folder, .zip or .tar.gz")
     p.add_argument("--det", required=True, help="results folder/archive, or a one-list file")
     p.add_argument("--det-format", choices=["kitti", "list"], default="kitti")
-    p.add_argument("--frames", help="split file: the evaluated frames (default: the frames "
-                   "the detections cover)")
+    p.add_argument(
+        "--frames",
+        help="split file: the evaluated frames (default: the frames the detections cover)",
+    )
     p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian")
     p.add_argument("--output", help="CSV with class, metric, difficulty, ap_r11, ap_r40, n_gt")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser("fit", parents=[bar], help="train a FeatureBuilder + VaLIDVerifier "
-                       "pipeline and save it")
+    p = sub.add_parser(
+        "fit", parents=[bar], help="train a FeatureBuilder + VaLIDVerifier pipeline and save it"
+    )
     p.add_argument("--lidar", required=True)
     p.add_argument("--camera", action="append", default=[], metavar="NAME=PATH")
     p.add_argument("--gt", required=True)
@@ -164,16 +193,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=cmd_fit)
 
-    p = sub.add_parser("verify", parents=[bar], help="rescore LiDAR detections with a saved "
-                       "model and write KITTI result files")
+    p = sub.add_parser(
+        "verify",
+        parents=[bar],
+        help="rescore LiDAR detections with a saved model and write KITTI result files",
+    )
     p.add_argument("--model", required=True)
     p.add_argument("--lidar", required=True)
     p.add_argument("--camera", action="append", default=[], metavar="NAME=PATH")
     p.add_argument("--image-sizes")
     p.add_argument("--frames")
     p.add_argument("--out", required=True)
-    p.add_argument("--keep-rejected", action="store_true",
-                   help="write rejected boxes too (rescored), instead of dropping them")
+    p.add_argument(
+        "--keep-rejected",
+        action="store_true",
+        help="write rejected boxes too (rescored), instead of dropping them",
+    )
     p.set_defaults(func=cmd_verify)
     return parser
 

@@ -25,8 +25,15 @@ from .rescoring import rescore_detections
 from .tables import known_frames
 from .verifier import VaLIDVerifier
 
-__all__ = ["SETTINGS", "SavedModel", "fit_model", "make_valid_pipeline", "run_demo",
-           "run_experiment", "split_frames"]
+__all__ = [
+    "SETTINGS",
+    "SavedModel",
+    "fit_model",
+    "make_valid_pipeline",
+    "run_demo",
+    "run_experiment",
+    "split_frames",
+]
 
 #: Camera settings of the demo: the paper's LC (one camera) and LCC (two cameras).
 SETTINGS: dict[str, tuple[str, ...]] = {
@@ -36,8 +43,10 @@ SETTINGS: dict[str, tuple[str, ...]] = {
 }
 LIDAR_ONLY = "LiDAR only"
 EVAL_METRICS = ("2d", "bev", "3d")
-MATCH_GRID = {"verifier__min_iou": [0.5, 0.6, 0.7],
-              "verifier__min_score": [0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7]}
+MATCH_GRID = {
+    "verifier__min_iou": [0.5, 0.6, 0.7],
+    "verifier__min_score": [0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7],
+}
 
 
 def split_frames(frames: Sequence[str], seed: int = 0) -> tuple[list[str], list[str]]:
@@ -55,9 +64,14 @@ def split_frames(frames: Sequence[str], seed: int = 0) -> tuple[list[str], list[
     return sorted(frames[perm[:half]].tolist()), sorted(frames[perm[half:]].tolist())
 
 
-def make_valid_pipeline(cameras: Mapping[str, pd.DataFrame], image_sizes=None,
-                        iou_threshold=0.5, matched_flag: bool = False, verifier=None,
-                        **verifier_params) -> Pipeline:
+def make_valid_pipeline(
+    cameras: Mapping[str, pd.DataFrame],
+    image_sizes=None,
+    iou_threshold=0.5,
+    matched_flag: bool = False,
+    verifier=None,
+    **verifier_params,
+) -> Pipeline:
     """``Pipeline([('features', FeatureBuilder(...)), ('verifier', VaLIDVerifier(...))])``.
 
     The step names make grids read ``verifier__lr``, ``features__iou_threshold``.
@@ -70,11 +84,20 @@ def make_valid_pipeline(cameras: Mapping[str, pd.DataFrame], image_sizes=None,
     0.001
     """
     verifier = VaLIDVerifier(**verifier_params) if verifier is None else verifier
-    return Pipeline([
-        ("features", FeatureBuilder(dict(cameras), image_sizes=image_sizes,
-                                    iou_threshold=iou_threshold, matched_flag=matched_flag)),
-        ("verifier", verifier),
-    ])
+    return Pipeline(
+        [
+            (
+                "features",
+                FeatureBuilder(
+                    dict(cameras),
+                    image_sizes=image_sizes,
+                    iou_threshold=iou_threshold,
+                    matched_flag=matched_flag,
+                ),
+            ),
+            ("verifier", verifier),
+        ]
+    )
 
 
 def _versions() -> dict[str, str]:
@@ -83,10 +106,15 @@ def _versions() -> dict[str, str]:
     import skorch
     import torch
 
-    return {"valid_sklearn": __version__, "python": platform.python_version(),
-            "numpy": numpy.__version__, "pandas": pd.__version__,
-            "scikit-learn": sklearn.__version__, "torch": torch.__version__,
-            "skorch": skorch.__version__}
+    return {
+        "valid_sklearn": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "pandas": pd.__version__,
+        "scikit-learn": sklearn.__version__,
+        "torch": torch.__version__,
+        "skorch": skorch.__version__,
+    }
 
 
 @dataclass
@@ -118,32 +146,44 @@ class SavedModel:
     @classmethod
     def from_pipeline(cls, pipe: Pipeline) -> SavedModel:
         fb = pipe.named_steps["features"]
-        return cls(pipe.named_steps["verifier"], list(fb.camera_names_),
-                   list(fb.get_feature_names_out()), fb.iou_threshold, fb.matched_flag,
-                   fb.image_sizes is not None)
+        return cls(
+            pipe.named_steps["verifier"],
+            list(fb.camera_names_),
+            list(fb.get_feature_names_out()),
+            fb.iou_threshold,
+            fb.matched_flag,
+            fb.image_sizes is not None,
+        )
 
-    def pipeline(self, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame],
-                 image_sizes=None) -> Pipeline:
+    def pipeline(
+        self, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame], image_sizes=None
+    ) -> Pipeline:
         """The fitted pipeline for new camera tables, after checking they fit the model."""
         if list(cameras) != self.camera_names:
-            raise ValueError(f"the model was trained with cameras {self.camera_names} (in that "
-                             f"order); got {list(cameras)}")
+            raise ValueError(
+                f"the model was trained with cameras {self.camera_names} (in that "
+                f"order); got {list(cameras)}"
+            )
         if self.normalised and image_sizes is None:
-            raise ValueError("the model was trained on features normalised by image size; "
-                             "expected image sizes")
-        pipe = make_valid_pipeline(cameras, image_sizes, self.iou_threshold, self.matched_flag,
-                                   verifier=self.verifier)
+            raise ValueError(
+                "the model was trained on features normalised by image size; expected image sizes"
+            )
+        pipe = make_valid_pipeline(
+            cameras, image_sizes, self.iou_threshold, self.matched_flag, verifier=self.verifier
+        )
         pipe.named_steps["features"].fit(lidar)
         names = list(pipe.named_steps["features"].get_feature_names_out())
         if names != self.feature_names:  # pragma: no cover - guarded by the camera check
-            raise ValueError(f"feature layout {names} differs from the model's "
-                             f"{self.feature_names}")
+            raise ValueError(
+                f"feature layout {names} differs from the model's {self.feature_names}"
+            )
         return pipe
 
     def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=True) -> pd.DataFrame:
         """:func:`~valid_sklearn.rescore_detections` with this model."""
-        return rescore_detections(self.pipeline(lidar, cameras, image_sizes), lidar,
-                                  drop_rejected=drop_rejected)
+        return rescore_detections(
+            self.pipeline(lidar, cameras, image_sizes), lidar, drop_rejected=drop_rejected
+        )
 
     def save(self, path) -> None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
@@ -159,13 +199,16 @@ class SavedModel:
             except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
                 raise ValueError(f"{path}: not a valid_sklearn model ({exc})") from exc
         if not isinstance(model, cls):
-            raise ValueError(f"{path}: got a {type(model).__name__}; expected a valid_sklearn "
-                             "SavedModel written by 'valid-sklearn fit'")
+            raise ValueError(
+                f"{path}: got a {type(model).__name__}; expected a valid_sklearn "
+                "SavedModel written by 'valid-sklearn fit'"
+            )
         return model
 
 
-def fit_model(lidar, cameras, ground_truth, image_sizes, iou_threshold=0.5,
-              **verifier_params) -> SavedModel:
+def fit_model(
+    lidar, cameras, ground_truth, image_sizes, iou_threshold=0.5, **verifier_params
+) -> SavedModel:
     """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs."""
     y = label_detections(lidar, ground_truth)
     pipe = make_valid_pipeline(cameras, image_sizes, iou_threshold, **verifier_params)
@@ -180,8 +223,9 @@ def _score_cut_same_tp(scores: np.ndarray, y: np.ndarray, n_tp: int) -> np.ndarr
     return scores >= tp_scores[min(n_tp, len(tp_scores)) - 1]
 
 
-def run_experiment(data: Bunch | None = None, seed: int = 0, progress: bool | None = None
-                   ) -> Bunch:
+def run_experiment(
+    data: Bunch | None = None, seed: int = 0, progress: bool | None = None
+) -> Bunch:
     """Train on one half of the val frames, test on the other, for every camera setting.
 
     Parameters
@@ -212,8 +256,9 @@ def run_experiment(data: Bunch | None = None, seed: int = 0, progress: bool | No
     X_tr, y_tr, X_te, y_te = lidar[train], y[train], lidar[~train], y[~train]
 
     def evaluate(det):
-        return kitti_evaluate(det, gt, frames=test_frames, classes=["Car"],
-                              metrics=EVAL_METRICS, progress=False)
+        return kitti_evaluate(
+            det, gt, frames=test_frames, classes=["Car"], metrics=EVAL_METRICS, progress=False
+        )
 
     kept = {LIDAR_ONLY: np.ones(len(X_te), bool)}
     results = {LIDAR_ONLY: evaluate(X_te)}
@@ -222,8 +267,9 @@ def run_experiment(data: Bunch | None = None, seed: int = 0, progress: bool | No
     bar = tqdm(jobs, desc="settings", disable=None if progress is None else not progress)
     for name, cams in bar:
         bar.set_postfix_str(name)
-        pipe = make_valid_pipeline({c: data.cameras[c] for c in cams}, sizes,
-                                   random_state=seed).fit(X_tr, y_tr)
+        pipe = make_valid_pipeline(
+            {c: data.cameras[c] for c in cams}, sizes, random_state=seed
+        ).fit(X_tr, y_tr)
         r = rescore_detections(pipe, X_te, drop_rejected=False)
         kept[name] = r["accepted"].to_numpy()
         results[name] = evaluate(r[r["accepted"].to_numpy()])
@@ -232,8 +278,12 @@ def run_experiment(data: Bunch | None = None, seed: int = 0, progress: bool | No
             results["VaLID both cameras, rescore only"] = evaluate(r)
 
     rule = make_valid_pipeline(data.cameras, sizes, verifier=MatchVerifier())
-    search = GridSearchCV(rule.set_output(transform="pandas"), MATCH_GRID,
-                          scoring=KittiAPScorer(gt), cv=GroupKFold(n_splits=3))
+    search = GridSearchCV(
+        rule.set_output(transform="pandas"),
+        MATCH_GRID,
+        scoring=KittiAPScorer(gt),
+        cv=GroupKFold(n_splits=3),
+    )
     search.fit(X_tr, y_tr, groups=X_tr["frame"].astype(str))
     kept["MatchVerifier both cameras"] = search.predict(X_te) == 1
     results["MatchVerifier both cameras"] = evaluate(X_te[kept["MatchVerifier both cameras"]])
@@ -248,7 +298,8 @@ def run_experiment(data: Bunch | None = None, seed: int = 0, progress: bool | No
         cars = table[(table["type"] == "Car").to_numpy() & table["frame"].isin(test_frames)]
         labels = label_detections(cars, gt, metric="2d")
         bands[f"{cam_name} (camera, Car)"] = confidence_bands(
-            cars["score"], labels, edges=np.linspace(0, 1, 11))
+            cars["score"], labels, edges=np.linspace(0, 1, 11)
+        )
     return Bunch(
         counts=tp_fp_counts(y_te, kept),
         ap=ap_table(results),
@@ -269,8 +320,7 @@ def _headline(exp: Bunch) -> pd.DataFrame:
     return table.loc[list(exp.ap.index)]
 
 
-def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None = None
-             ) -> Bunch:
+def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None = None) -> Bunch:
     """Run :func:`run_experiment` on the embedded data, print the tables, write CSV and PNG."""
     import matplotlib
 
@@ -284,15 +334,26 @@ def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None 
     exp = run_experiment(seed=seed, progress=progress)
     head = _headline(exp)
     pd.set_option("display.width", 200)
-    print(f"VaLID on KITTI val (Point-GNN LiDAR, Car): trained on {len(exp.train_frames)} "
-          f"frames, tested on {len(exp.test_frames)} (seed {seed})\n")
+    print(
+        f"VaLID on KITTI val (Point-GNN LiDAR, Car): trained on {len(exp.train_frames)} "
+        f"frames, tested on {len(exp.test_frames)} (seed {seed})\n"
+    )
     print("True/false positives kept on the test half (labels: 3D IoU >= 0.7):")
-    print(head.to_string(formatters={"tp_loss": "{:.2%}".format,
-                                      "fp_reduction": "{:.1%}".format,
-                                      "ap3d_mod_r40": "{:.2f}".format,
-                                      "ap3d_gain": "{:+.2f}".format}), "\n")
-    print(f"MatchVerifier grid choice (GroupKFold by frame, Car 3D AP R40 moderate): "
-          f"{exp.match_params}\n")
+    print(
+        head.to_string(
+            formatters={
+                "tp_loss": "{:.2%}".format,
+                "fp_reduction": "{:.1%}".format,
+                "ap3d_mod_r40": "{:.2f}".format,
+                "ap3d_gain": "{:+.2f}".format,
+            }
+        ),
+        "\n",
+    )
+    print(
+        f"MatchVerifier grid choice (GroupKFold by frame, Car 3D AP R40 moderate): "
+        f"{exp.match_params}\n"
+    )
     print("Car AP (R40 / R11) on the test half:")
     print(exp.ap.round(2).to_string(), "\n")
     head.to_csv(out / "tp_fp_counts.csv")
@@ -301,10 +362,12 @@ def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None 
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
     pick = {k: exp.results[k] for k in (LIDAR_ONLY, "VaLID both cameras")}
-    KittiPRCurveDisplay.from_results(pick, metric="3d", difficulties=("moderate", "hard"),
-                                     ax=axes[0])
-    KittiPRCurveDisplay.from_results(pick, metric="2d", difficulties=("moderate", "hard"),
-                                     ax=axes[1])
+    KittiPRCurveDisplay.from_results(
+        pick, metric="3d", difficulties=("moderate", "hard"), ax=axes[0]
+    )
+    KittiPRCurveDisplay.from_results(
+        pick, metric="2d", difficulties=("moderate", "hard"), ax=axes[1]
+    )
     fig.tight_layout()
     fig.savefig(out / "pr_curves.png", dpi=110)
     fig, axes = plt.subplots(1, len(exp.bands), figsize=(5 * len(exp.bands), 4.2))

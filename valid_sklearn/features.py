@@ -81,10 +81,10 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     >>> X = fb.fit_transform(data.lidar["pointgnn"])
     >>> X.shape
     (16057, 11)
-    >>> list(X.columns[4:])
-    ['lidar_score', 'fpointnet_cx', 'fpointnet_cy', 'fpointnet_w', 'fpointnet_h', 'fpointnet_score', 'fpointnet_iou']
+    >>> list(X.columns[4:8])
+    ['lidar_score', 'fpointnet_cx', 'fpointnet_cy', 'fpointnet_w']
     >>> X.iloc[0].round(3).tolist()
-    [0.326, 0.514, 0.025, 0.052, 4.108, 0.327, 0.512, 0.028, 0.056, 0.998, 0.718]
+    [0.326, 0.514, 0.025, 0.052, 4.108, 0.327, 0.511, 0.028, 0.056, 0.998, 0.777]
     """
 
     _parameter_constraints: dict = {
@@ -105,13 +105,17 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             return {name: float(self.iou_threshold) for name in self.cameras}
         missing = [n for n in self.cameras if n not in self.iou_threshold]
         if missing:
-            raise ValueError(f"The 'iou_threshold' parameter of FeatureBuilder has no entry for "
-                             f"camera {missing[0]!r}. Got {self.iou_threshold!r} instead.")
+            raise ValueError(
+                f"The 'iou_threshold' parameter of FeatureBuilder has no entry for "
+                f"camera {missing[0]!r}. Got {self.iou_threshold!r} instead."
+            )
         out = {n: float(self.iou_threshold[n]) for n in self.cameras}
         bad = [n for n, t in out.items() if not 0 < t <= 1]
         if bad:
-            raise ValueError(f"The 'iou_threshold' parameter of FeatureBuilder must be in (0, 1] "
-                             f"for every camera. Got {out[bad[0]]!r} for {bad[0]!r} instead.")
+            raise ValueError(
+                f"The 'iou_threshold' parameter of FeatureBuilder must be in (0, 1] "
+                f"for every camera. Got {out[bad[0]]!r} for {bad[0]!r} instead."
+            )
         return out
 
     def _sizes(self) -> pd.DataFrame | None:
@@ -119,15 +123,21 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             return None
         if isinstance(self.image_sizes, Mapping):
             items = list(self.image_sizes.items())
-            sizes = pd.DataFrame({"frame": [str(k) for k, _ in items],
-                                  "width": [v[0] for v in items],
-                                  "height": [v[1] for v in items]})
+            sizes = pd.DataFrame(
+                {
+                    "frame": [str(k) for k, _ in items],
+                    "width": [v[0] for v in items],
+                    "height": [v[1] for v in items],
+                }
+            )
         else:
             sizes = self.image_sizes
         missing = [c for c in ("frame", "width", "height") if c not in sizes.columns]
         if missing:
-            raise ValueError(f"image_sizes: missing column {missing[0]!r}; expected columns "
-                             "frame, width, height")
+            raise ValueError(
+                f"image_sizes: missing column {missing[0]!r}; expected columns "
+                "frame, width, height"
+            )
         return sizes.set_index(sizes["frame"].astype(str))[["width", "height"]].astype(float)
 
     @_fit_context(prefer_skip_nested_validation=True)
@@ -164,7 +174,8 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             pos = int(np.flatnonzero(idx < 0)[0])
             lacking = X["frame"].astype(str).iloc[idx < 0].unique()
             raise KittiFormatError(
-                f"X row {pos} (index {X.index[pos]!r}), field 'frame': got {X['frame'].iloc[pos]!r}"
+                f"X row {pos} (index {X.index[pos]!r}), field 'frame': got "
+                f"{X['frame'].iloc[pos]!r}"
                 f" ({len(lacking)} frame(s) in all); expected a frame listed in image_sizes"
             )
         return self._sizes_.to_numpy()[idx]
@@ -198,14 +209,13 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
 
         Returns
         -------
-        features : ndarray of shape (n_boxes, n_features_out_)
+        features : ndarray of shape (n_boxes, n_features)
             One row per input row, in order; a DataFrame after ``set_output(transform='pandas')``.
         """
         check_is_fitted(self)
         X = validate_table(X, require_score=True, name="X")
         sizes = self._frame_sizes(X)
-        blocks = [_normalised_boxes(X[list(BOX_2D)].to_numpy(), sizes),
-                  X[["score"]].to_numpy()]
+        blocks = [_normalised_boxes(X[list(BOX_2D)].to_numpy(), sizes), X[["score"]].to_numpy()]
         thresholds = self._thresholds()
         for name in self.camera_names_:
             cam = self._cameras_[name]

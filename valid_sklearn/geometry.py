@@ -21,8 +21,9 @@ Criterion = Literal["union", "a"]
 _MAX_VERTICES = 10
 
 
-def _ratio(inter: np.ndarray, area_a: np.ndarray, area_b: np.ndarray,
-           criterion: Criterion) -> np.ndarray:
+def _ratio(
+    inter: np.ndarray, area_a: np.ndarray, area_b: np.ndarray, criterion: Criterion
+) -> np.ndarray:
     if criterion == "union":
         denom = area_a + area_b - inter
     elif criterion == "a":
@@ -58,8 +59,8 @@ def iou_2d(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.n
     >>> iou_2d(a[:, None], a[None])
     array([[1.  , 0.04],
            [0.04, 1.  ]])
-    >>> iou_2d(a[1], a[0], criterion="a")
-    np.float64(1.0)
+    >>> float(iou_2d(a[1], a[0], criterion="a"))
+    1.0
     """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -179,8 +180,11 @@ def _clip_area(pts, cb, count, slots, rows, ca, shape):
     nxt = pts[rows, np.where(slots[None] + 1 < count[:, None], slots[None] + 1, 0)]
     cross = pts[..., 0] * nxt[..., 1] - pts[..., 1] * nxt[..., 0]
     area = 0.5 * np.where(valid, cross, 0.0).sum(axis=1)
-    area = np.where(np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2)), np.nan,
-                    np.maximum(area, 0.0))
+    area = np.where(
+        np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2)),
+        np.nan,
+        np.maximum(area, 0.0),
+    )
     return area.reshape(shape)
 
 
@@ -247,8 +251,9 @@ def iou_3d(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.n
     return _ratio(inter, vol_a, vol_b, criterion)
 
 
-def pair_overlap(a: np.ndarray, b: np.ndarray, metric: str, criterion: Criterion = "union"
-                 ) -> np.ndarray:
+def pair_overlap(
+    a: np.ndarray, b: np.ndarray, metric: str, criterion: Criterion = "union"
+) -> np.ndarray:
     """Overlap of aligned box pairs by metric name, 0 where undefined (NaN fields).
 
     Parameters

@@ -61,8 +61,7 @@ def _frame_set(frames: Iterable[str] | PathLike | None) -> list[str] | None:
     return sorted({str(f) for f in frames})
 
 
-def _read_members(path: PathLike, wanted: set[str] | None = None
-                  ) -> dict[str, tuple[str, bytes]]:
+def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, tuple[str, bytes]]:
     """frame -> (name used in messages, file bytes) for the ``NNNNNN.txt`` files in ``path``.
 
     Only frames in ``wanted`` are read (all when None); archives are streamed once.
@@ -98,14 +97,17 @@ def _read_members(path: PathLike, wanted: set[str] | None = None
                 if info.isfile():
                     add(info.name, lambda info=info: tf.extractfile(info).read())
     elif not path.exists():
-        raise KittiFormatError(f"{path}: no such file or folder; expected a folder of "
-                               "NNNNNN.txt files, a .zip or a .tar.gz")
+        raise KittiFormatError(
+            f"{path}: no such file or folder; expected a folder of "
+            "NNNNNN.txt files, a .zip or a .tar.gz"
+        )
     else:
-        raise KittiFormatError(f"{path}: not a folder, .zip or .tar.gz; expected one of "
-                               "those holding NNNNNN.txt files")
+        raise KittiFormatError(
+            f"{path}: not a folder, .zip or .tar.gz; expected one of "
+            "those holding NNNNNN.txt files"
+        )
     if not found:
-        raise KittiFormatError(f"{path}: no NNNNNN.txt file found; expected KITTI per-frame "
-                               "files")
+        raise KittiFormatError(f"{path}: no NNNNNN.txt file found; expected KITTI per-frame files")
     return found
 
 
@@ -149,8 +151,9 @@ class _Buffer:
     def parse(self, names: Sequence[str], numeric: Sequence[str]) -> pd.DataFrame:
         n_rows = len(self.row_blob)
         if n_rows == 0:
-            return pd.DataFrame({c: np.empty(0, dtype=object if c not in numeric else float)
-                                 for c in names})
+            return pd.DataFrame(
+                {c: np.empty(0, dtype=object if c not in numeric else float) for c in names}
+            )
         table = pd.read_csv(
             io.BytesIO(self.data),
             sep=r"\s+",
@@ -177,8 +180,13 @@ class _Buffer:
 
 
 def _finish(
-    table: pd.DataFrame, row_frames: np.ndarray, frames: Sequence[str], buffer: _Buffer,
-    *, require_score: bool, name: str,
+    table: pd.DataFrame,
+    row_frames: np.ndarray,
+    frames: Sequence[str],
+    buffer: _Buffer,
+    *,
+    require_score: bool,
+    name: str,
 ) -> pd.DataFrame:
     table.insert(0, "frame", pd.Categorical(row_frames, categories=sorted(frames)))
     for col, value in PLACEHOLDERS.items():
@@ -211,8 +219,9 @@ def _read_per_frame(
 
 
 # --------------------------------------------------------------------------- public readers
-def read_kitti_labels(path: PathLike, frames: Iterable[str] | PathLike | None = None
-                      ) -> pd.DataFrame:
+def read_kitti_labels(
+    path: PathLike, frames: Iterable[str] | PathLike | None = None
+) -> pd.DataFrame:
     """Read KITTI ground truth (15-column ``label_2`` files).
 
     Parameters
@@ -254,8 +263,9 @@ def read_kitti_labels(path: PathLike, frames: Iterable[str] | PathLike | None = 
     return _read_per_frame(path, frames, _LABEL_COLUMNS, require_score=False)
 
 
-def read_kitti_detections(path: PathLike, frames: Iterable[str] | PathLike | None = None
-                          ) -> pd.DataFrame:
+def read_kitti_detections(
+    path: PathLike, frames: Iterable[str] | PathLike | None = None
+) -> pd.DataFrame:
     """Read KITTI detection results (16-column files, score last).
 
     Parameters
@@ -356,15 +366,21 @@ def read_frame_list_detections(
     bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
     if bad.any():
         pos = int(np.flatnonzero(bad)[0])
-        raise KittiFormatError(format_problem(buffer.where(pos), "image_path", image[pos],
-                                              "an image named NNNNNN.png"))
+        raise KittiFormatError(
+            format_problem(
+                buffer.where(pos), "image_path", image[pos], "an image named NNNNNN.png"
+            )
+        )
     cls = raw.pop("cls").to_numpy()
     ids = np.array(sorted(class_map), dtype=float)
     known = np.isin(cls, ids)
     if not known.all():
         pos = int(np.flatnonzero(~known)[0])
-        raise KittiFormatError(format_problem(buffer.where(pos), "cls", cls[pos],
-                                              f"a class id in {sorted(class_map)}"))
+        raise KittiFormatError(
+            format_problem(
+                buffer.where(pos), "cls", cls[pos], f"a class id in {sorted(class_map)}"
+            )
+        )
     names_by_id = np.array([class_map[int(i)] for i in ids], dtype=object)
     table = pd.DataFrame({"type": names_by_id[np.searchsorted(ids, cls)]})
     for col in NUMERIC_COLUMNS:
@@ -418,21 +434,24 @@ def read_image_sizes(path: PathLike) -> pd.DataFrame:
     bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
     if bad.any():
         pos = int(np.flatnonzero(bad)[0])
-        raise KittiFormatError(format_problem(buffer.where(pos), "frame", frame[pos],
-                                              "a six-digit frame id"))
+        raise KittiFormatError(
+            format_problem(buffer.where(pos), "frame", frame[pos], "a six-digit frame id")
+        )
     for col in names[1:]:
         v = table[col].to_numpy()
         bad = ~((v > 0) & (v == np.round(v)))
         if bad.any():
             pos = int(np.flatnonzero(bad)[0])
-            raise KittiFormatError(format_problem(buffer.where(pos), col, v[pos],
-                                                  "a positive whole number of pixels"))
+            raise KittiFormatError(
+                format_problem(buffer.where(pos), col, v[pos], "a positive whole number of pixels")
+            )
         table[col] = v.astype(np.int64)
     dup = pd.Series(frame).duplicated().to_numpy()
     if dup.any():
         pos = int(np.flatnonzero(dup)[0])
-        raise KittiFormatError(format_problem(buffer.where(pos), "frame", frame[pos],
-                                              "each frame listed once"))
+        raise KittiFormatError(
+            format_problem(buffer.where(pos), "frame", frame[pos], "each frame listed once")
+        )
     table["frame"] = frame.astype(object)
     return table
 
@@ -453,8 +472,9 @@ def read_frame_list(path: PathLike) -> list[str]:
     frames = text.split()
     for i, f in enumerate(frames):
         if not (len(f) == 6 and f.isdigit()):
-            raise KittiFormatError(format_problem(f"{path} entry {i + 1}", "frame", f,
-                                                  "a six-digit frame id"))
+            raise KittiFormatError(
+                format_problem(f"{path} entry {i + 1}", "frame", f, "a six-digit frame id")
+            )
     return frames
 
 
@@ -502,8 +522,10 @@ def write_kitti_detections(
     frames = known_frames(table) if frames is None else sorted({str(f) for f in frames})
     outside = set(map(str, pd.unique(table["frame"].astype(str)))) - set(frames)
     if outside:
-        raise KittiFormatError(f"detections: frame {sorted(outside)[0]} has boxes but is not "
-                               "among the frames to write; expected every box to be written")
+        raise KittiFormatError(
+            f"detections: frame {sorted(outside)[0]} has boxes but is not "
+            "among the frames to write; expected every box to be written"
+        )
     body = table[list(COLUMNS[1:])].copy()
     for col, value in PLACEHOLDERS.items():
         body[col] = body[col].fillna(value)

@@ -19,8 +19,9 @@ DEFAULT_IOU_THRESHOLDS: dict[str, float] = {"Car": 0.7, "Pedestrian": 0.5, "Cycl
 _METRICS = ("3d", "bev", "2d")
 
 
-def _best_overlap(det: pd.DataFrame, gt: pd.DataFrame, metric: str, same_class: bool
-                  ) -> np.ndarray:
+def _best_overlap(
+    det: pd.DataFrame, gt: pd.DataFrame, metric: str, same_class: bool
+) -> np.ndarray:
     """Per detection, the largest overlap with a ground-truth row of the same frame."""
     frames = pd.Index(sorted(set(known_frames(det)) | set(known_frames(gt))))
     kd, kg = codes(det["frame"], frames), codes(gt["frame"], frames)
@@ -80,8 +81,10 @@ def label_detections(
     (9979, 16057)
     """
     if metric not in _METRICS:
-        raise ValueError(f"The 'metric' parameter of label_detections must be one of '3d', "
-                         f"'bev', '2d'. Got {metric!r} instead.")
+        raise ValueError(
+            f"The 'metric' parameter of label_detections must be one of '3d', "
+            f"'bev', '2d'. Got {metric!r} instead."
+        )
     det = validate_table(detections, require_score=False, name="detections")
     gt = validate_table(ground_truth, name="ground_truth")
     thresholds = dict(DEFAULT_IOU_THRESHOLDS if iou_thresholds is None else iou_thresholds)
@@ -98,8 +101,12 @@ def label_detections(
     if len(dontcare):
         frames = pd.Index(sorted(set(known_frames(det)) | set(known_frames(dontcare))))
         i, j = same_key_pairs(codes(det["frame"], frames), codes(dontcare["frame"], frames))
-        ov = pair_overlap(det[list(BOX_2D)].to_numpy()[i],
-                          dontcare[list(BOX_2D)].to_numpy()[j], "2d", criterion="a")
+        ov = pair_overlap(
+            det[list(BOX_2D)].to_numpy()[i],
+            dontcare[list(BOX_2D)].to_numpy()[j],
+            "2d",
+            criterion="a",
+        )
         np.maximum.at(cover, i, ov)
     in_dontcare = cover > np.nan_to_num(need, nan=np.inf)
     # a neighbour (Van, Person_sitting) relabelled as the class it shadows

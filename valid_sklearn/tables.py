@@ -157,13 +157,14 @@ def validate_table(
     Examples
     --------
     >>> import pandas as pd
-    >>> from valid_sklearn.tables import validate_table
+    >>> from valid_sklearn.tables import KittiFormatError, validate_table
     >>> bad = pd.DataFrame({"frame": ["000001"], "type": ["Car"], "x1": [10.0], "y1": [0.0],
     ...                     "x2": [5.0], "y2": [8.0]})
-    >>> validate_table(bad, name="detections")
-    Traceback (most recent call last):
-    ...
-    valid_sklearn.tables.KittiFormatError: detections row 0 (index 0), field 'x2': got 5.0; expected x2 >= x1 (10.0)
+    >>> try:
+    ...     validate_table(bad, name="dets")
+    ... except KittiFormatError as err:
+    ...     print(err)
+    dets row 0 (index 0), field 'x2': got 5.0; expected x2 >= x1 (10.0)
     """
     if not isinstance(table, pd.DataFrame):
         raise KittiFormatError(
@@ -205,9 +206,7 @@ def check_rows(
         bad = values.isna().to_numpy() & out[col].notna().to_numpy()
         if bad.any():
             pos = int(np.flatnonzero(bad)[0])
-            raise KittiFormatError(
-                format_problem(where(pos), col, out[col].iloc[pos], "a number")
-            )
+            raise KittiFormatError(format_problem(where(pos), col, out[col].iloc[pos], "a number"))
         out[col] = values.astype(np.float64)
 
     col = out["frame"]

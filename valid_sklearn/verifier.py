@@ -6,13 +6,13 @@ from numbers import Integral, Real
 
 import numpy as np
 import torch
-from skorch import NeuralNetBinaryClassifier
-from skorch.callbacks import Callback
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
+from skorch import NeuralNetBinaryClassifier
+from skorch.callbacks import Callback
 from tqdm.auto import tqdm
 
 __all__ = ["VaLIDVerifier"]
@@ -46,19 +46,27 @@ class _TensorBatches:
     step itself for a network this small.
     """
 
-    def __init__(self, X: torch.Tensor, y: torch.Tensor | None, w: torch.Tensor | None,
-                 batch_size: int, generator: torch.Generator | None):
+    def __init__(
+        self,
+        X: torch.Tensor,
+        y: torch.Tensor | None,
+        w: torch.Tensor | None,
+        batch_size: int,
+        generator: torch.Generator | None,
+    ):
         self.X, self.y, self.w = X, y, w
         self.batch_size = batch_size
         self.generator = generator
 
     def __iter__(self):
         n = len(self.X)
-        order = (torch.randperm(n, generator=self.generator) if self.generator is not None
-                 else None)
+        order = torch.randperm(n, generator=self.generator) if self.generator is not None else None
         for start in range(0, n, self.batch_size):
-            idx = slice(start, start + self.batch_size) if order is None else \
-                order[start:start + self.batch_size]
+            idx = (
+                slice(start, start + self.batch_size)
+                if order is None
+                else order[start : start + self.batch_size]
+            )
             batch = {"X": self.X[idx]}
             if self.w is not None:
                 batch["sample_weight"] = self.w[idx]
@@ -80,7 +88,8 @@ class _Net(NeuralNetBinaryClassifier):
         w = X.get("sample_weight") if isinstance(X, dict) else None
         X = X["X"] if isinstance(X, dict) else X
         return _TensorBatches(
-            torch.as_tensor(X), None if y is None else torch.as_tensor(y),
+            torch.as_tensor(X),
+            None if y is None else torch.as_tensor(y),
             None if w is None else torch.as_tensor(w),
             self.batch_size if training else _PREDICT_BATCH,
             self.generator if training else None,
@@ -143,8 +152,10 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
     classes_ : ndarray of shape (2,)
     net_ : skorch.NeuralNetBinaryClassifier
         The trained network; ``net_.history`` holds the training loss per epoch.
-    mean_, scale_ : ndarray of shape (n_features_in_,)
-        Standardisation applied before the network.
+    mean_ : ndarray of shape (n_features,)
+        Feature means removed before the network.
+    scale_ : ndarray of shape (n_features,)
+        Feature deviations divided out before the network.
     n_features_in_ : int
     feature_names_in_ : ndarray of str
         Only when ``X`` had string column names.
@@ -166,7 +177,7 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
     >>> rng = np.random.RandomState(0)
     >>> X = rng.normal(size=(400, 3))
     >>> y = (X[:, 0] + 0.3 * rng.normal(size=400) > 0).astype(int)
-    >>> clf = VaLIDVerifier(lr=1e-2, max_epochs=20, random_state=0).fit(X, y)
+    >>> clf = VaLIDVerifier(lr=1e-2, max_epochs=20, pos_weight=1.0, random_state=0).fit(X, y)
     >>> clf.score(X, y) > 0.9
     True
     >>> clf.predict_proba(X[:2]).shape
@@ -260,8 +271,10 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             )
         self.classes_, y_index = np.unique(y, return_inverse=True)
         if len(self.classes_) != 2:
-            raise ValueError(f"VaLIDVerifier needs both classes in y to train; got only one class: "
-                             f"{self.classes_.tolist()}")
+            raise ValueError(
+                f"VaLIDVerifier needs both classes in y to train; got only one class: "
+                f"{self.classes_.tolist()}"
+            )
         sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
         if self.standardize:
             self.mean_ = np.average(X, axis=0, weights=sw)

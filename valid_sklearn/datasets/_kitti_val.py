@@ -79,9 +79,7 @@ def load_kitti_val() -> Bunch:
         ground_truth=read_kitti_labels(d / "label_2_val.tar.gz", frames=frames),
         lidar={"pointgnn": read_kitti_detections(d / "pointgnn_val.tar.gz", frames=frames)},
         cameras={
-            "fpointnet": read_frame_list_detections(
-                d / "fpointnet_rgb_val.txt.gz", frames=frames
-            ),
+            "fpointnet": read_frame_list_detections(d / "fpointnet_rgb_val.txt.gz", frames=frames),
             "cascade_rcnn": read_kitti_detections(d / "cascade_rcnn_val.tar.gz", frames=frames),
         },
         image_sizes=read_image_sizes(d / "image_sizes_val.txt.gz"),

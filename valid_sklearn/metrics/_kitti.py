@@ -62,8 +62,9 @@ def _lower(values: pd.Series) -> np.ndarray:
     return values.astype(str).str.lower().to_numpy(dtype=object)
 
 
-def _prepare(det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str],
-             geometric: Iterable[str]) -> _Frames:
+def _prepare(
+    det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str], geometric: Iterable[str]
+) -> _Frames:
     index = pd.Index(frames)
     gt_code, det_code = codes(gt["frame"], index), codes(det["frame"], index)
     gt = gt.iloc[np.argsort(gt_code, kind="stable")]
@@ -129,22 +130,29 @@ def _wavefront(pair_gt, pair_det, key, avail, gt_frame, n_det):
     the detections assigned per setting.
     """
     n_set = avail.shape[0]
-    starts = np.flatnonzero(np.r_[True, pair_gt[1:] != pair_gt[:-1]]) if len(pair_gt) else \
-        np.empty(0, dtype=np.int64)
+    starts = (
+        np.flatnonzero(np.r_[True, pair_gt[1:] != pair_gt[:-1]])
+        if len(pair_gt)
+        else np.empty(0, dtype=np.int64)
+    )
     group_gt = pair_gt[starts]
     group = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(pair_gt)]))
     frame = gt_frame[group_gt]
-    first_of_frame = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]]) if len(frame) else \
-        np.empty(0, dtype=np.int64)
-    rank = np.arange(len(frame)) - np.repeat(first_of_frame, np.diff(np.r_[first_of_frame,
-                                                                          len(frame)]))
+    first_of_frame = (
+        np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
+        if len(frame)
+        else np.empty(0, dtype=np.int64)
+    )
+    rank = np.arange(len(frame)) - np.repeat(
+        first_of_frame, np.diff(np.r_[first_of_frame, len(frame)])
+    )
     pair_rank = rank[group]
     chosen = np.full((n_set, len(starts)), -1)
     assigned = np.zeros((n_set, n_det), dtype=bool)
     by_rank = np.argsort(pair_rank, kind="stable")
     bounds = np.searchsorted(pair_rank[by_rank], np.arange(rank.max(initial=-1) + 2))
     for r in range(len(bounds) - 1):
-        p = by_rank[bounds[r]:bounds[r + 1]]  # pairs of rank-r gt boxes, grouped by gt
+        p = by_rank[bounds[r] : bounds[r + 1]]  # pairs of rank-r gt boxes, grouped by gt
         g = group[p]
         seg = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
         free = avail[:, p] & ~assigned[:, pair_det[p]]
@@ -185,15 +193,19 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute
     ignored_gt, ignored_det = _ignored(data, cls, difficulty)
     n_gt = int((ignored_gt == 0).sum())
     ov = data.overlap["2d" if metric == "aos" else metric]
-    cand = (ov > MIN_OVERLAP[cls]) & (ignored_gt[data.pair_gt] != -1) & (
-        ignored_det[data.pair_det] != -1)
+    cand = (
+        (ov > MIN_OVERLAP[cls])
+        & (ignored_gt[data.pair_gt] != -1)
+        & (ignored_det[data.pair_det] != -1)
+    )
     pg, pd_ = data.pair_gt[cand], data.pair_det[cand]
     score = data.det_score
     n_det = len(score)
 
     # pass 1: each ground truth keeps its highest-scoring candidate; TPs give the thresholds
-    chosen, group_gt, _ = _wavefront(pg, pd_, score[pd_], np.ones((1, len(pg)), bool),
-                                     data.gt_frame, n_det)
+    chosen, group_gt, _ = _wavefront(
+        pg, pd_, score[pd_], np.ones((1, len(pg)), bool), data.gt_frame, n_det
+    )
     c = chosen[0]
     ok = c >= 0
     tp = ok.copy()
@@ -210,8 +222,9 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute
     is_tp = ok & (ignored_gt[group_gt][None, :] == 0) & (ignored_det[det_of] == 0)
     tps = is_tp.sum(axis=1)
     in_dontcare = np.zeros(n_det, dtype=bool)
-    in_dontcare[data.pair_det[data.dontcare["2d" if metric == "aos" else metric]
-                              > MIN_OVERLAP[cls]]] = True
+    in_dontcare[
+        data.pair_det[data.dontcare["2d" if metric == "aos" else metric] > MIN_OVERLAP[cls]]
+    ] = True
     open_det = (ignored_det == 0) & ~in_dontcare
     fps = ((score[None, :] >= thresholds[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -351,17 +364,23 @@ def kitti_evaluate(
     geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
     data = _prepare(det, gt, frames, geometric)
     rows = []
-    for cls, m, d in tqdm(jobs, desc="KITTI evaluation", disable=None if progress is None
-                          else not progress, leave=False):
+    for cls, m, d in tqdm(
+        jobs,
+        desc="KITTI evaluation",
+        disable=None if progress is None else not progress,
+        leave=False,
+    ):
         curve, n_gt = _evaluate_one(data, cls, m, d, compute_aos)
-        rows.append({
-            "class": cls,
-            "metric": m,
-            "difficulty": DIFFICULTIES[d],
-            "ap_r11": 100.0 * curve[R11].mean(),
-            "ap_r40": 100.0 * curve[R40].mean(),
-            "n_gt": n_gt,
-            "precision": curve,
-        })
+        rows.append(
+            {
+                "class": cls,
+                "metric": m,
+                "difficulty": DIFFICULTIES[d],
+                "ap_r11": 100.0 * curve[R11].mean(),
+                "ap_r40": 100.0 * curve[R40].mean(),
+                "n_gt": n_gt,
+                "precision": curve,
+            }
+        )
     columns = ["class", "metric", "difficulty", "ap_r11", "ap_r40", "n_gt", "precision"]
     return pd.DataFrame(rows, columns=columns)

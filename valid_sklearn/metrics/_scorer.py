@@ -40,10 +40,11 @@ class KittiAPScorer:
     --------
     >>> from sklearn.dummy import DummyClassifier
     >>> from valid_sklearn.datasets import load_kitti_val
-    >>> from valid_sklearn import KittiAPScorer
+    >>> from valid_sklearn import KittiAPScorer, label_detections
     >>> data = load_kitti_val()
     >>> lidar = data.lidar["pointgnn"]
-    >>> keep_all = DummyClassifier(strategy="constant", constant=1).fit(lidar, [1] * len(lidar))
+    >>> y = label_detections(lidar, data.ground_truth)
+    >>> keep_all = DummyClassifier(strategy="constant", constant=1).fit(lidar, y)
     >>> # LiDAR alone, Car 3D moderate, over the 3503 frames holding a Point-GNN box
     >>> round(KittiAPScorer(data.ground_truth)(keep_all, lidar), 2)
     82.31
@@ -83,14 +84,22 @@ class KittiAPScorer:
         table = validate_table(X, require_score=True, name="X")
         frames = pd.unique(table["frame"].astype(str))
         rescored = rescore_detections(estimator, X, threshold=self.threshold)
-        res = kitti_evaluate(rescored, self.ground_truth, frames=frames,
-                             classes=[self.class_name], metrics=[self.metric], progress=False)
+        res = kitti_evaluate(
+            rescored,
+            self.ground_truth,
+            frames=frames,
+            classes=[self.class_name],
+            metrics=[self.metric],
+            progress=False,
+        )
         row = res[res["difficulty"] == self.difficulty]
         if row.empty:
             return 0.0
         return float(row[f"ap_r{self.recall_points}"].iloc[0])
 
     def __repr__(self) -> str:
-        return (f"KittiAPScorer(class_name={self.class_name!r}, metric={self.metric!r}, "
-                f"difficulty={self.difficulty!r}, recall_points={self.recall_points}, "
-                f"threshold={self.threshold})")
+        return (
+            f"KittiAPScorer(class_name={self.class_name!r}, metric={self.metric!r}, "
+            f"difficulty={self.difficulty!r}, recall_points={self.recall_points}, "
+            f"threshold={self.threshold})"
+        )

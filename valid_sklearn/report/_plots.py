@@ -1,4 +1,7 @@
-"""Figures as Display objects (``from_*`` constructors, ``plot(ax=)``); matplotlib imported lazily."""
+"""Figures as Display objects (``from_*`` constructors, ``plot(ax=)``).
+
+matplotlib is imported only when a figure is drawn.
+"""
 
 from __future__ import annotations
 
@@ -56,8 +59,14 @@ class KittiPRCurveDisplay:
         self.title = title
 
     @classmethod
-    def from_results(cls, results: Mapping[str, pd.DataFrame], class_name: str = "Car",
-                     metric: str = "3d", difficulties=("easy", "moderate", "hard"), ax=None):
+    def from_results(
+        cls,
+        results: Mapping[str, pd.DataFrame],
+        class_name: str = "Car",
+        metric: str = "3d",
+        difficulties=("easy", "moderate", "hard"),
+        ax=None,
+    ):
         """Curves of several :func:`~valid_sklearn.kitti_evaluate` results, then plot."""
         curves = {}
         for name, res in results.items():
@@ -77,8 +86,13 @@ class KittiPRCurveDisplay:
         for label, precision in self.curves.items():
             (line,) = ax.plot(recall, precision, drawstyle="steps-post", label=label)
             self.lines_.append(line)
-        ax.set(xlabel="Recall", ylabel="Interpolated precision", xlim=(0, 1), ylim=(0, 1.02),
-               title=self.title)
+        ax.set(
+            xlabel="Recall",
+            ylabel="Interpolated precision",
+            xlim=(0, 1),
+            ylim=(0, 1.02),
+            title=self.title,
+        )
         ax.grid(alpha=0.3)
         ax.legend(loc="lower left", fontsize="small")
         self.ax_, self.figure_ = ax, ax.figure
@@ -115,8 +129,9 @@ class ConfidenceBandDisplay:
         self.title = title
 
     @classmethod
-    def from_predictions(cls, scores, labels, edges=None, n_bands: int = 10, title: str = "",
-                         ax=None):
+    def from_predictions(
+        cls, scores, labels, edges=None, n_bands: int = 10, title: str = "", ax=None
+    ):
         """Bands of scores labelled real/false, then plot."""
         from ._tables import confidence_bands
 
@@ -127,8 +142,9 @@ class ConfidenceBandDisplay:
         ax = _axes(ax)
         x = np.arange(len(self.bands))
         ax.bar(x, self.bands["tp"], color="tab:green", label="true positives")
-        ax.bar(x, self.bands["fp"], bottom=self.bands["tp"], color="tab:red",
-               label="false positives")
+        ax.bar(
+            x, self.bands["fp"], bottom=self.bands["tp"], color="tab:red", label="false positives"
+        )
         labels = [f"{lo:.3g}-{hi:.3g}" for lo, hi in zip(self.bands["low"], self.bands["high"])]
         ax.set_xticks(x, labels, rotation=45, ha="right", fontsize="small")
         ax.set(xlabel="Confidence band", ylabel="Boxes", title=self.title)
@@ -182,12 +198,19 @@ class FPReductionDisplay:
         ax.bar(x - 0.2, [before] * len(after), width=0.4, color="tab:gray", label="before")
         bars = ax.bar(x + 0.2, after["fp"], width=0.4, color="tab:blue", label="after")
         for bar, red in zip(bars, after["fp_reduction"]):
-            ax.annotate(f"-{red:.0%}", (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                        ha="center", va="bottom", fontsize="small")
+            ax.annotate(
+                f"-{red:.0%}",
+                (bar.get_x() + bar.get_width() / 2, bar.get_height()),
+                ha="center",
+                va="bottom",
+                fontsize="small",
+            )
         ax.set_xticks(x, after.index, rotation=30, ha="right", fontsize="small")
-        ax.set(ylabel="False positives (3D IoU < 0.7)",
-               title="False positives before and after verification",
-               ylim=(0, 1.2 * max(before, 1)))
+        ax.set(
+            ylabel="False positives (3D IoU < 0.7)",
+            title="False positives before and after verification",
+            ylim=(0, 1.2 * max(before, 1)),
+        )
         ax.legend(fontsize="small", ncols=2, loc="upper right")
         self.ax_, self.figure_ = ax, ax.figure
         return self

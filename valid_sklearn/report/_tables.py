@@ -43,12 +43,20 @@ def tp_fp_counts(labels: np.ndarray, kept: Mapping[str, np.ndarray]) -> pd.DataF
     for name, mask in kept.items():
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != y.shape:
-            raise ValueError(f"kept[{name!r}]: got {mask.shape[0]} flags; expected one per "
-                             f"labelled box ({y.shape[0]})")
+            raise ValueError(
+                f"kept[{name!r}]: got {mask.shape[0]} flags; expected one per "
+                f"labelled box ({y.shape[0]})"
+            )
         tp, fp = int((mask & y).sum()), int((mask & ~y).sum())
-        rows.append({"setting": name, "tp": tp, "fp": fp,
-                     "tp_loss": 1 - tp / max(int(y.sum()), 1),
-                     "fp_reduction": 1 - fp / max(int((~y).sum()), 1)})
+        rows.append(
+            {
+                "setting": name,
+                "tp": tp,
+                "fp": fp,
+                "tp_loss": 1 - tp / max(int(y.sum()), 1),
+                "fp_reduction": 1 - fp / max(int((~y).sum()), 1),
+            }
+        )
     return pd.DataFrame(rows).set_index("setting")
 
 
@@ -82,23 +90,35 @@ def ap_table(results: Mapping[str, pd.DataFrame], class_name: str = "Car") -> pd
     frames = []
     for name, res in results.items():
         part = res[res["class"] == class_name].melt(
-            id_vars=["metric", "difficulty"], value_vars=["ap_r40", "ap_r11"],
-            var_name="recall", value_name="ap")
+            id_vars=["metric", "difficulty"],
+            value_vars=["ap_r40", "ap_r11"],
+            var_name="recall",
+            value_name="ap",
+        )
         part["setting"] = name
         frames.append(part)
     long = pd.concat(frames, ignore_index=True)
     long["recall"] = long["recall"].map({"ap_r40": "R40", "ap_r11": "R11"})
-    table = long.pivot_table(index="setting", columns=["metric", "difficulty", "recall"],
-                             values="ap", sort=False)
+    table = long.pivot_table(
+        index="setting", columns=["metric", "difficulty", "recall"], values="ap", sort=False
+    )
     metrics = [m for m in ("2d", "bev", "3d", "aos") if m in table.columns.get_level_values(0)]
-    order = [(m, d, r) for m in metrics for d in ("easy", "moderate", "hard")
-             for r in ("R40", "R11") if (m, d, r) in table.columns]
-    return table.reindex(columns=pd.MultiIndex.from_tuples(
-        order, names=["metric", "difficulty", "recall"]), index=list(results))
+    order = [
+        (m, d, r)
+        for m in metrics
+        for d in ("easy", "moderate", "hard")
+        for r in ("R40", "R11")
+        if (m, d, r) in table.columns
+    ]
+    return table.reindex(
+        columns=pd.MultiIndex.from_tuples(order, names=["metric", "difficulty", "recall"]),
+        index=list(results),
+    )
 
 
-def confidence_bands(scores: np.ndarray, labels: np.ndarray, edges=None, n_bands: int = 10
-                     ) -> pd.DataFrame:
+def confidence_bands(
+    scores: np.ndarray, labels: np.ndarray, edges=None, n_bands: int = 10
+) -> pd.DataFrame:
     """True and false positives per confidence band (the paper's Fig. 3).
 
     Parameters
@@ -136,7 +156,13 @@ def confidence_bands(scores: np.ndarray, labels: np.ndarray, edges=None, n_bands
     fp = np.bincount(band[~y], minlength=len(edges) - 1)
     with np.errstate(invalid="ignore"):
         share = fp / (tp + fp)
-    return pd.DataFrame({
-        "band": pd.IntervalIndex.from_breaks(edges, closed="left"),
-        "low": edges[:-1], "high": edges[1:], "tp": tp, "fp": fp, "fp_share": share,
-    })
+    return pd.DataFrame(
+        {
+            "band": pd.IntervalIndex.from_breaks(edges, closed="left"),
+            "low": edges[:-1],
+            "high": edges[1:],
+            "tp": tp,
+            "fp": fp,
+            "fp_share": share,
+        }
+    )

@@ -1,0 +1,58 @@
+"""Sphinx configuration: numpydoc, autosummary and a sphinx-gallery of ``examples/``."""
+
+import os
+import sys
+
+sys.path.insert(0, os.path.abspath(".."))
+import valid_sklearn  # noqa: E402
+
+project = "valid_sklearn"
+author = "the valid_sklearn developers"
+copyright = "2026, the valid_sklearn developers"
+release = version = valid_sklearn.__version__
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "sphinx.ext.intersphinx",
+    "numpydoc",
+    "sphinx_gallery.gen_gallery",
+]
+autosummary_generate = True
+autodoc_default_options = {"members": True, "inherited-members": False}
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+default_role = "obj"
+exclude_patterns = [
+    "_build",
+    "auto_examples/*.ipynb",
+    "auto_examples/*.py",
+    "auto_examples/*.zip",
+    "auto_examples/*.md5",
+    "auto_examples/*.json",
+]
+html_theme = "alabaster"
+intersphinx_mapping = {}  # no network on the build machines: plain references only
+suppress_warnings = ["ref.python"]
+nitpicky = False
+
+sphinx_gallery_conf = {
+    "examples_dirs": "../examples",
+    "gallery_dirs": "auto_examples",
+    "filename_pattern": r"/plot_",
+    "download_all_examples": False,
+    "abort_on_example_error": True,
+    "remove_config_comments": True,
+}
+
+
+def _skip_sklearn_plumbing(app, what, name, obj, skip, options):
+    """Leave out what scikit-learn's base classes add (metadata routing, get/set_params)."""
+    owner = getattr(obj, "__module__", "") or ""
+    if name.startswith("set_") and name.endswith("_request"):
+        return True
+    return True if owner.startswith("sklearn") else skip
+
+
+def setup(app):
+    app.connect("autodoc-skip-member", _skip_sklearn_plumbing)

@@ -1,0 +1,64 @@
+"""
+Quick start: verify Point-GNN boxes with a camera, rescore, evaluate
+====================================================================
+
+Train :class:`~valid_sklearn.VaLIDVerifier` on half of the KITTI val frames, drop the boxes it
+rejects on the other half, rescore the rest ``score * p`` and compare Car AP with the LiDAR
+detector alone, using the devkit-exact :func:`~valid_sklearn.kitti_evaluate`.
+"""
+
+# %%
+# The data: real KITTI ground truth, a LiDAR and two camera detectors
+# --------------------------------------------------------------------
+from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
+from valid_sklearn.datasets import load_kitti_val
+from valid_sklearn.experiment import make_valid_pipeline, split_frames
+
+data = load_kitti_val()
+lidar, gt = data.lidar["pointgnn"], data.ground_truth
+print(data.DESCR.splitlines()[0])
+print(f"{len(lidar)} Point-GNN boxes on {len(data.frames)} frames")
+
+# %%
+# Labels and a split by frame (never by row: boxes of one frame stay together)
+# ----------------------------------------------------------------------------
+y = label_detections(lidar, gt)  # 1 when 3D IoU >= 0.7 with a ground-truth car
+train_frames, test_frames = split_frames(data.frames, seed=0)
+train = lidar["frame"].isin(train_frames).to_numpy()
+print(f"positives: {y.mean():.1%} of all boxes")
+
+# %%
+# Fit FeatureBuilder -> VaLIDVerifier with the Cascade R-CNN camera
+# -----------------------------------------------------------------
+pipe = make_valid_pipeline(
+    {"cascade_rcnn": data.cameras["cascade_rcnn"]}, data.image_sizes, random_state=0
+)
+pipe.fit(lidar[train], y[train])
+
+rescored = rescore_detections(pipe, lidar[~train], drop_rejected=False)
+kept = rescored["accepted"].to_numpy()
+y_test = y[~train]
+fp_cut = 1 - (kept & (y_test == 0)).sum() / (y_test == 0).sum()
+tp_cut = 1 - (kept & (y_test == 1)).sum() / (y_test == 1).sum()
+print(f"false positives removed: {fp_cut:.1%}, true positives lost: {tp_cut:.2%}")
+
+# %%
+# KITTI AP before and after
+# -------------------------
+before = kitti_evaluate(
+    lidar[~train], gt, frames=test_frames, classes=["Car"], metrics=["2d", "3d"]
+)
+after = kitti_evaluate(
+    rescored[kept], gt, frames=test_frames, classes=["Car"], metrics=["2d", "3d"]
+)
+table = before[["metric", "difficulty", "ap_r40"]].assign(valid=after["ap_r40"].to_numpy())
+print(table.round(2).to_string(index=False))
+
+# %%
+# The precision-recall curves behind those numbers
+# ------------------------------------------------
+from valid_sklearn.report import KittiPRCurveDisplay  # noqa: E402
+
+KittiPRCurveDisplay.from_results(
+    {"Point-GNN": before, "VaLID": after}, metric="3d", difficulties=("moderate",)
+)
