@@ -30,3 +30,16 @@ def same_key_pairs(key_a: np.ndarray, key_b: np.ndarray) -> tuple[np.ndarray, np
     ia = np.repeat(np.arange(len(key_a)), count)
     within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
     return ia, order_b[np.repeat(lo, count) + within]
+
+
+def table_pairs(
+    a: pd.DataFrame, b: pd.DataFrame, same_class: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
+    """Row pairs of two box tables in the same frame (and of the same ``type`` if asked)."""
+    frames = pd.Index(sorted(set(a["frame"].astype(str)) | set(b["frame"].astype(str))))
+    ka, kb = codes(a["frame"], frames), codes(b["frame"], frames)
+    if same_class:
+        types = pd.Index(sorted(set(a["type"]) | set(b["type"])))
+        ka = ka * len(types) + types.get_indexer(a["type"])
+        kb = kb * len(types) + types.get_indexer(b["type"])
+    return same_key_pairs(ka, kb)

@@ -11,7 +11,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from ._pairs import codes, same_key_pairs
+from ._pairs import table_pairs
 from .geometry import iou_2d
 from .tables import BOX_2D, KittiFormatError, validate_table
 
@@ -182,11 +182,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
 
     def _match(self, X: pd.DataFrame, cam: pd.DataFrame, threshold: float):
         """Best same-frame, same-class camera box per LiDAR row: (index or -1, IoU)."""
-        frames = pd.Index(sorted(set(X["frame"].astype(str)) | set(cam["frame"].astype(str))))
-        types = pd.Index(sorted(set(X["type"]) | set(cam["type"])))
-        kx = codes(X["frame"], frames) * len(types) + types.get_indexer(X["type"])
-        kc = codes(cam["frame"], frames) * len(types) + types.get_indexer(cam["type"])
-        i, j = same_key_pairs(kx, kc)
+        i, j = table_pairs(X, cam, same_class=True)
         iou = iou_2d(X[list(BOX_2D)].to_numpy()[i], cam[list(BOX_2D)].to_numpy()[j])
         ok = iou >= threshold
         i, j, iou = i[ok], j[ok], iou[ok]

@@ -7,10 +7,10 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from ._pairs import codes, same_key_pairs
+from ._pairs import table_pairs
 from .geometry import pair_overlap
 from .metrics._kitti import MIN_HEIGHT, NEIGHBOUR_CLASS
-from .tables import BOX_2D, BOX_3D, known_frames, validate_table
+from .tables import BOX_2D, BOX_3D, validate_table
 
 __all__ = ["label_detections", "DEFAULT_IOU_THRESHOLDS"]
 
@@ -20,18 +20,12 @@ _METRICS = ("3d", "bev", "2d")
 
 
 def _best_overlap(
-    det: pd.DataFrame, gt: pd.DataFrame, metric: str, same_class: bool
+    det: pd.DataFrame, gt: pd.DataFrame, metric: str, same_class: bool, criterion="union"
 ) -> np.ndarray:
     """Per detection, the largest overlap with a ground-truth row of the same frame."""
-    frames = pd.Index(sorted(set(known_frames(det)) | set(known_frames(gt))))
-    kd, kg = codes(det["frame"], frames), codes(gt["frame"], frames)
-    if same_class:
-        types = pd.Index(sorted(set(det["type"]) | set(gt["type"])))
-        kd = kd * len(types) + types.get_indexer(det["type"])
-        kg = kg * len(types) + types.get_indexer(gt["type"])
-    i, j = same_key_pairs(kd, kg)
+    i, j = table_pairs(det, gt, same_class)
     cols = list(BOX_2D if metric == "2d" else BOX_3D)
-    ov = pair_overlap(det[cols].to_numpy()[i], gt[cols].to_numpy()[j], metric)
+    ov = pair_overlap(det[cols].to_numpy()[i], gt[cols].to_numpy()[j], metric, criterion)
     best = np.zeros(len(det))
     np.maximum.at(best, i, ov)
     return best
@@ -97,17 +91,7 @@ def label_detections(
     lower = gt["type"].astype(str).str.lower()
     small = (det["y2"] - det["y1"]).to_numpy() < min(MIN_HEIGHT)
     dontcare = gt[(lower == "dontcare").to_numpy()]
-    cover = np.zeros(len(det))
-    if len(dontcare):
-        frames = pd.Index(sorted(set(known_frames(det)) | set(known_frames(dontcare))))
-        i, j = same_key_pairs(codes(det["frame"], frames), codes(dontcare["frame"], frames))
-        ov = pair_overlap(
-            det[list(BOX_2D)].to_numpy()[i],
-            dontcare[list(BOX_2D)].to_numpy()[j],
-            "2d",
-            criterion="a",
-        )
-        np.maximum.at(cover, i, ov)
+    cover = _best_overlap(det, dontcare, "2d", same_class=False, criterion="a")
     in_dontcare = cover > np.nan_to_num(need, nan=np.inf)
     # a neighbour (Van, Person_sitting) relabelled as the class it shadows
     shadow = {v.lower(): k for k, v in NEIGHBOUR_CLASS.items()}
