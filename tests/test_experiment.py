@@ -44,6 +44,17 @@ def test_fusion_lifts_3d_ap_and_controls_are_reported(demo):
     assert counts.loc["VaLID both cameras, rescore only", "fp_reduction"] == 0
 
 
+def test_devkit_counts_per_difficulty(demo):
+    out, _, _ = demo
+    table = pd.read_csv(out / "tp_fp_by_difficulty.csv", index_col=[0, 1])
+    base = table.loc["LiDAR only"]
+    assert (base["tp"] + base["fn"] <= base["n_gt"]).all()
+    both = table.loc["VaLID both cameras"]
+    # the evaluation's own false positives fall too, at every difficulty
+    assert (both["fp_reduction"] > 0.3).all() and (both["tp_loss"] < 0.01).all()
+    assert (both["n_gt"] == base["n_gt"]).all()
+
+
 def test_figures_written(demo):
     out, _, _ = demo
     for name in (

@@ -47,6 +47,9 @@ def test_ground_truth_against_itself_is_100(gt_val):
     assert len(res) == 3 * 4 * 3  # every class, every metric, every difficulty
     np.testing.assert_allclose(res["ap_r40"], 100.0, atol=1e-9)
     np.testing.assert_allclose(res["ap_r11"], 100.0, atol=1e-9)
+    # every evaluated box found, nothing spurious (neutral ones count as neither)
+    assert (res["fp"] == 0).all() and (res["fn"] == 0).all()
+    np.testing.assert_array_equal(res["tp"], res["n_gt"])
 
 
 def test_n_gt_counts_the_devkit_denominator(pointgnn, gt_val):
@@ -56,6 +59,12 @@ def test_n_gt_counts_the_devkit_denominator(pointgnn, gt_val):
     easy = ((cars["occluded"] <= 0) & (cars["truncated"] <= 0.15) & (height > 40)).sum()
     assert res["n_gt"].iloc[0] == easy
     assert res["n_gt"].is_monotonic_increasing
+    # counts with every box kept: (tp, fp, fn) easy / moderate / hard for Point-GNN 2D
+    assert res[["tp", "fp", "fn"]].to_numpy().tolist() == [
+        [2832, 830, 19],
+        [7476, 2210, 268],
+        [10123, 2210, 700],
+    ]
 
 
 def test_frames_restrict_the_evaluation(pointgnn, gt_val, val_frames):

@@ -20,7 +20,7 @@ from .baselines import MatchVerifier
 from .features import FeatureBuilder
 from .labels import label_detections
 from .metrics import KittiAPScorer, kitti_evaluate
-from .report import ap_table, confidence_bands, tp_fp_counts
+from .report import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
 from .rescoring import rescore_detections
 from .tables import known_frames
 from .verifier import VaLIDVerifier
@@ -133,6 +133,26 @@ class SavedModel:
         Whether features were normalised by image size (then ``image_sizes`` is needed).
     versions : dict of str to str
         Library and dependency versions at training time.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.experiment import SavedModel, fit_model
+    >>> data = load_kitti_val()
+    >>> part = data.lidar["pointgnn"]
+    >>> part = part[part["frame"].isin(data.frames[:200])]
+    >>> model = fit_model(part, {"rgb": data.cameras["fpointnet"]}, data.ground_truth,
+    ...                   data.image_sizes, max_epochs=2, random_state=0)
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "model.pkl"
+    >>> model.save(path)
+    >>> loaded = SavedModel.load(path)
+    >>> loaded.camera_names, loaded.feature_names[-1], "torch" in loaded.versions
+    (['rgb'], 'rgb_iou', True)
+    >>> loaded.rescore(part, {"cascade": data.cameras["cascade_rcnn"]}, data.image_sizes)
+    Traceback (most recent call last):
+    ...
+    ValueError: the model was trained with cameras ['rgb'] (in that order); got ['cascade']
     """
 
     verifier: VaLIDVerifier
@@ -209,7 +229,27 @@ class SavedModel:
 def fit_model(
     lidar, cameras, ground_truth, image_sizes, iou_threshold=0.5, **verifier_params
 ) -> SavedModel:
-    """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs."""
+    """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs.
+
+    Parameters
+    ----------
+    lidar : DataFrame
+        LiDAR box table of the training frames.
+    cameras : dict of str to DataFrame
+        Camera tables, in feature-block order.
+    ground_truth : DataFrame
+        KITTI labels of the same frames.
+    image_sizes : DataFrame or dict
+        See :class:`~valid_sklearn.FeatureBuilder`.
+    iou_threshold : float or dict, default=0.5
+    **verifier_params
+        :class:`~valid_sklearn.VaLIDVerifier` parameters.
+
+    Returns
+    -------
+    model : SavedModel
+        See :class:`SavedModel` for an example.
+    """
     y = label_detections(lidar, ground_truth)
     pipe = make_valid_pipeline(cameras, image_sizes, iou_threshold, **verifier_params)
     return SavedModel.from_pipeline(pipe.fit(lidar, y))
@@ -240,10 +280,11 @@ def run_experiment(
     Returns
     -------
     result : Bunch
-        ``counts`` (TP/FP kept per setting on the test half), ``ap`` (Car AP table per
-        setting), ``results`` (the :func:`~valid_sklearn.kitti_evaluate` frames), ``bands``
-        (TP/FP per confidence band for LiDAR and each camera), ``match_params`` (the
-        MatchVerifier grid's choice), ``train_frames``, ``test_frames``.
+        ``counts`` (TP/FP kept per setting on the test half), ``by_difficulty`` (the
+        devkit's 3D TP/FP per difficulty), ``ap`` (Car AP table per setting), ``results``
+        (the :func:`~valid_sklearn.kitti_evaluate` frames), ``bands`` (TP/FP per confidence
+        band for LiDAR and each camera), ``match_params`` (the MatchVerifier grid's choice),
+        ``train_frames``, ``test_frames``.
     """
     if data is None:
         from .datasets import load_kitti_val
@@ -302,6 +343,7 @@ def run_experiment(
         )
     return Bunch(
         counts=tp_fp_counts(y_te, kept),
+        by_difficulty=difficulty_counts(results, baseline=LIDAR_ONLY),
         ap=ap_table(results),
         results=results,
         bands=bands,
@@ -354,10 +396,18 @@ def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None 
         f"MatchVerifier grid choice (GroupKFold by frame, Car 3D AP R40 moderate): "
         f"{exp.match_params}\n"
     )
+    print("The devkit's Car 3D counts per difficulty (every kept box, matched one to one):")
+    print(
+        exp.by_difficulty.to_string(
+            formatters={"tp_loss": "{:.2%}".format, "fp_reduction": "{:.1%}".format}
+        ),
+        "\n",
+    )
     print("Car AP (R40 / R11) on the test half:")
     print(exp.ap.round(2).to_string(), "\n")
     head.to_csv(out / "tp_fp_counts.csv")
     exp.ap.to_csv(out / "ap_table.csv")
+    exp.by_difficulty.to_csv(out / "tp_fp_by_difficulty.csv")
     pd.concat(exp.bands, names=["detector"]).to_csv(out / "confidence_bands.csv")
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))

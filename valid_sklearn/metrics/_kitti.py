@@ -212,10 +212,12 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute
     tp[ok] = (ignored_gt[group_gt[ok]] == 0) & (ignored_det[pd_[c[ok]]] == 0)
     thresholds = _thresholds(score[pd_[c[tp]]], n_gt)
 
-    # pass 2 at every threshold: largest overlap among evaluated detections, else any
-    # too-small one (it absorbs the ground truth without counting)
+    # pass 2 at every threshold, and once more with every detection (the counts reported):
+    # largest overlap among evaluated detections, else any too-small one (it absorbs the
+    # ground truth without counting)
+    levels = np.r_[thresholds, -np.inf]
     key = np.where(ignored_det[pd_] == 0, ov[cand], -1.0)
-    avail = score[pd_][None, :] >= thresholds[:, None]
+    avail = score[pd_][None, :] >= levels[:, None]
     chosen, group_gt, assigned = _wavefront(pg, pd_, key, avail, data.gt_frame, n_det)
     ok = chosen >= 0
     det_of = pd_[np.where(ok, chosen, 0)]
@@ -226,11 +228,14 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute
         data.pair_det[data.dontcare["2d" if metric == "aos" else metric] > MIN_OVERLAP[cls]]
     ] = True
     open_det = (ignored_det == 0) & ~in_dontcare
-    fps = ((score[None, :] >= thresholds[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
+    fps = ((score[None, :] >= levels[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
+    found = (ok & (ignored_gt[group_gt][None, :] == 0)).sum(axis=1)
+    counts = {"tp": int(tps[-1]), "fp": int(fps[-1]), "fn": n_gt - int(found[-1])}
+    tps, fps = tps[:-1], fps[:-1]
     with np.errstate(invalid="ignore", divide="ignore"):
         if metric == "aos":
-            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of]
-            sim = np.where(is_tp, (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
+            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of[:-1]]
+            sim = np.where(is_tp[:-1], (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
             values = sim / (tps + fps)
         else:
             values = tps / (tps + fps)
@@ -238,7 +243,7 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute
     curve[: len(thresholds)] = np.nan_to_num(values)
     # interpolated precision: the running maximum from the right
     curve[: len(thresholds)] = np.maximum.accumulate(curve[::-1])[::-1][: len(thresholds)]
-    return curve, n_gt
+    return curve, n_gt, counts
 
 
 def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
@@ -293,7 +298,8 @@ def kitti_evaluate(
     results : DataFrame
         One row per evaluated (class, metric, difficulty), columns ``class, metric,
         difficulty, ap_r11, ap_r40`` (percent, as the devkit prints), ``n_gt`` (the
-        ground-truth count behind the recall) and ``precision`` (the 41 interpolated
+        ground-truth count behind the recall), ``tp, fp, fn`` (the devkit's counts with every
+        detection kept, whatever its score) and ``precision`` (the 41 interpolated
         precisions, or orientation similarities for AOS, at recall 0, 1/40, ..., 1).
 
     Raises
@@ -370,7 +376,7 @@ def kitti_evaluate(
         disable=None if progress is None else not progress,
         leave=False,
     ):
-        curve, n_gt = _evaluate_one(data, cls, m, d, compute_aos)
+        curve, n_gt, counts = _evaluate_one(data, cls, m, d, compute_aos)
         rows.append(
             {
                 "class": cls,
@@ -379,8 +385,20 @@ def kitti_evaluate(
                 "ap_r11": 100.0 * curve[R11].mean(),
                 "ap_r40": 100.0 * curve[R40].mean(),
                 "n_gt": n_gt,
+                **counts,
                 "precision": curve,
             }
         )
-    columns = ["class", "metric", "difficulty", "ap_r11", "ap_r40", "n_gt", "precision"]
+    columns = [
+        "class",
+        "metric",
+        "difficulty",
+        "ap_r11",
+        "ap_r40",
+        "n_gt",
+        "tp",
+        "fp",
+        "fn",
+        "precision",
+    ]
     return pd.DataFrame(rows, columns=columns)

@@ -1,7 +1,7 @@
 """Reports (DataFrames) and figures (Display objects) of a verification experiment."""
 
 from ._plots import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
-from ._tables import ap_table, confidence_bands, tp_fp_counts
+from ._tables import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
 
 __all__ = [
     "ConfidenceBandDisplay",
@@ -9,5 +9,6 @@ __all__ = [
     "KittiPRCurveDisplay",
     "ap_table",
     "confidence_bands",
+    "difficulty_counts",
     "tp_fp_counts",
 ]

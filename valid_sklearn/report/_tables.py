@@ -7,7 +7,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-__all__ = ["ap_table", "confidence_bands", "tp_fp_counts"]
+__all__ = ["ap_table", "confidence_bands", "difficulty_counts", "tp_fp_counts"]
 
 
 def tp_fp_counts(labels: np.ndarray, kept: Mapping[str, np.ndarray]) -> pd.DataFrame:
@@ -166,3 +166,58 @@ def confidence_bands(
             "fp_share": share,
         }
     )
+
+
+def difficulty_counts(
+    results: Mapping[str, pd.DataFrame],
+    metric: str = "3d",
+    class_name: str = "Car",
+    baseline: str | None = None,
+) -> pd.DataFrame:
+    """The devkit's true and false positives per difficulty, for each setting.
+
+    These are the evaluation's own counts with every detection kept: a true positive matches
+    a ground-truth box of that difficulty (one box each), a false positive matches nothing
+    and lies in no DontCare region; boxes matched to neutral ground truth or too small for the
+    difficulty count as neither.
+
+    Parameters
+    ----------
+    results : mapping of str to DataFrame
+        Setting name -> :func:`~valid_sklearn.kitti_evaluate` output.
+    metric : str, default='3d'
+    class_name : str, default='Car'
+    baseline : str, default=None
+        A setting to compare with: adds ``fp_reduction`` and ``tp_loss`` against it.
+
+    Returns
+    -------
+    counts : DataFrame
+        Index ``(setting, difficulty)``; columns ``n_gt, tp, fp, fn`` and, with a baseline,
+        ``tp_loss, fp_reduction``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import kitti_evaluate
+    >>> from valid_sklearn.report import difficulty_counts
+    >>> data = load_kitti_val()
+    >>> res = kitti_evaluate(data.lidar["pointgnn"], data.ground_truth, metrics=["3d"])
+    >>> difficulty_counts({"Point-GNN": res})
+                          n_gt    tp    fp    fn
+    setting   difficulty
+    Point-GNN easy        2906  2697  1384   164
+              moderate    7874  6727  3690  1058
+              hard       10960  8968  3690  1899
+    """
+    parts = []
+    for name, res in results.items():
+        rows = res[(res["class"] == class_name) & (res["metric"] == metric)]
+        parts.append(rows[["difficulty", "n_gt", "tp", "fp", "fn"]].assign(setting=name))
+    table = pd.concat(parts).set_index(["setting", "difficulty"])
+    if baseline is not None:
+        base = table.loc[baseline]
+        diff = table.index.get_level_values("difficulty")
+        table["tp_loss"] = 1 - table["tp"].to_numpy() / base.loc[diff, "tp"].to_numpy()
+        table["fp_reduction"] = 1 - table["fp"].to_numpy() / base.loc[diff, "fp"].to_numpy()
+    return table
