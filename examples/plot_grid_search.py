@@ -50,5 +50,7 @@ cols = [
     "mean_test_ap3d_moderate",
     "mean_test_ap2d_moderate",
 ]
-print(res.sort_values("rank_test_ap3d_moderate")[cols].round(2).to_string(index=False))
+scores = ["mean_test_ap3d_moderate", "mean_test_ap2d_moderate"]
+best_first = res.sort_values("rank_test_ap3d_moderate")[cols]
+print(best_first.round({c: 2 for c in scores}).to_string(index=False))
 print("best:", search.best_params_)
