@@ -143,49 +143,44 @@ def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     ca, cb = np.broadcast_arrays(np.asarray(ca, np.float64), np.asarray(cb, np.float64))
     shape = ca.shape[:-2]
     ca = ca.reshape(-1, 4, 2)
-    cb = cb.reshape(-1, 4, 2)
-    n_pairs = ca.shape[0]
     origin = ca.mean(axis=1, keepdims=True)  # shoelace on local coordinates keeps precision
-    pts = np.zeros((n_pairs, _MAX_VERTICES, 2))
+    cb = cb.reshape(-1, 4, 2) - origin
+    pts = np.zeros((ca.shape[0], _MAX_VERTICES, 2))
     pts[:, :4] = ca - origin
-    cb = cb - origin
-    count = np.full(n_pairs, 4)
-    slots = np.arange(_MAX_VERTICES)
-    rows = np.arange(n_pairs)[:, None]
-    with np.errstate(invalid="ignore", divide="ignore"):  # padding slots may hold NaN
-        return _clip_area(pts, cb, count, slots, rows, ca, shape)
+    count = np.full(ca.shape[0], 4)
+    with np.errstate(invalid="ignore", divide="ignore"):  # empty slots may hold NaN
+        for k in range(4):
+            pts, count = _clip(pts, count, cb[:, k, None], cb[:, (k + 1) % 4, None])
+        valid, nxt = _ring(pts, count)
+        cross = pts[..., 0] * nxt[..., 1] - pts[..., 1] * nxt[..., 0]
+        area = np.maximum(0.5 * np.where(valid, cross, 0.0).sum(axis=1), 0.0)
+    undefined = np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2))
+    return np.where(undefined, np.nan, area).reshape(shape)
 
 
-def _clip_area(pts, cb, count, slots, rows, ca, shape):
-    n_pairs = pts.shape[0]
-    for k in range(4):
-        e0, e1 = cb[:, k][:, None], cb[:, (k + 1) % 4][:, None]
-        valid = slots[None] < count[:, None]
-        nxt_idx = np.where(slots[None] + 1 < count[:, None], slots[None] + 1, 0)
-        nxt = pts[rows, nxt_idx]
-        d_cur = _cross(e0, e1, pts)
-        d_nxt = _cross(e0, e1, nxt)
-        keep = valid & (d_cur >= 0)
-        crossing = valid & (((d_cur > 0) & (d_nxt < 0)) | ((d_cur < 0) & (d_nxt > 0)))
-        t = d_cur / (d_cur - d_nxt)
-        cut = pts + (nxt - pts) * t[..., None]
-        cand = np.stack([pts, cut], axis=2).reshape(n_pairs, 2 * _MAX_VERTICES, 2)
-        mask = np.stack([keep, crossing], axis=2).reshape(n_pairs, 2 * _MAX_VERTICES)
-        count = mask.sum(axis=1)
-        if count.max(initial=0) > _MAX_VERTICES:  # pragma: no cover - needs non-convex input
-            raise FloatingPointError("polygon clipping exceeded its vertex budget")
-        order = np.argsort(~mask, axis=1, kind="stable")[:, :_MAX_VERTICES]
-        pts = cand[rows, order]
-    valid = slots[None] < count[:, None]
-    nxt = pts[rows, np.where(slots[None] + 1 < count[:, None], slots[None] + 1, 0)]
-    cross = pts[..., 0] * nxt[..., 1] - pts[..., 1] * nxt[..., 0]
-    area = 0.5 * np.where(valid, cross, 0.0).sum(axis=1)
-    area = np.where(
-        np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2)),
-        np.nan,
-        np.maximum(area, 0.0),
-    )
-    return area.reshape(shape)
+def _ring(pts: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Which vertex slots are used, and each vertex's successor around the polygon."""
+    slots = np.arange(pts.shape[1])[None]
+    after = np.where(slots + 1 < count[:, None], slots + 1, 0)
+    return slots < count[:, None], pts[np.arange(len(pts))[:, None], after]
+
+
+def _clip(pts: np.ndarray, count: np.ndarray, e0: np.ndarray, e1: np.ndarray):
+    """One Sutherland-Hodgman step: keep the part left of the edge ``e0 -> e1``."""
+    valid, nxt = _ring(pts, count)
+    d_cur = _cross(e0, e1, pts)
+    d_nxt = _cross(e0, e1, nxt)
+    keep = valid & (d_cur >= 0)
+    crossing = valid & (((d_cur > 0) & (d_nxt < 0)) | ((d_cur < 0) & (d_nxt > 0)))
+    cut = pts + (nxt - pts) * (d_cur / (d_cur - d_nxt))[..., None]
+    n, k = valid.shape
+    cand = np.stack([pts, cut], axis=2).reshape(n, 2 * k, 2)
+    mask = np.stack([keep, crossing], axis=2).reshape(n, 2 * k)
+    count = mask.sum(axis=1)
+    if count.max(initial=0) > k:  # pragma: no cover - needs non-convex input
+        raise FloatingPointError("polygon clipping exceeded its vertex budget")
+    order = np.argsort(~mask, axis=1, kind="stable")[:, :k]
+    return cand[np.arange(n)[:, None], order], count
 
 
 def iou_bev(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:
@@ -213,7 +208,7 @@ def iou_bev(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.
     """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    inter = bev_intersection(bev_corners(a)[..., :, :], bev_corners(b))
+    inter = bev_intersection(bev_corners(a), bev_corners(b))
     return _ratio(inter, a[..., 1] * a[..., 2], b[..., 1] * b[..., 2], criterion)
 
 
