@@ -6,6 +6,7 @@ Bad input ends with a one-line message and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -13,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from . import __version__
+from ._progress import ENV as PROGRESS_ENV
 
 EXIT_BAD_INPUT = 2
 
@@ -90,7 +92,7 @@ def cmd_fit(args) -> None:
     frames = read_frame_list(args.frames) if args.frames else None
     lidar = read_kitti_detections(args.lidar, frames=frames)
     cameras = _parse_cameras(args.camera, frames)
-    gt = read_kitti_labels(args.gt, frames=frames if frames is not None else None)
+    gt = read_kitti_labels(args.gt, frames=frames)
     sizes = read_image_sizes(args.image_sizes)
     params = {
         "hidden_sizes": tuple(args.hidden_sizes),
@@ -144,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
         "and evaluate them exactly as the KITTI devkit does.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    bar = argparse.ArgumentParser(add_help=False)
+    bar = argparse.ArgumentParser(add_help=False)  # --progress / --no-progress
     bar.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
@@ -216,6 +218,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``valid-sklearn`` and ``python -m valid_sklearn``."""
     args = build_parser().parse_args(argv)
+    if args.progress is not None:  # every bar, the verifier's training bars included
+        os.environ[PROGRESS_ENV] = "1" if args.progress else "0"
     try:
         args.func(args)
     except (_Fail, ValueError, OSError, KeyError) as exc:

@@ -13,9 +13,9 @@ import pandas as pd
 from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import Pipeline
 from sklearn.utils import Bunch
-from tqdm.auto import tqdm
 
 from . import __version__
+from ._progress import progress_bar
 from .baselines import MatchVerifier
 from .features import FeatureBuilder
 from .labels import label_detections
@@ -305,7 +305,7 @@ def run_experiment(
     results = {LIDAR_ONLY: evaluate(X_te)}
     jobs = [(f"VaLID {name}", cams) for name, cams in SETTINGS.items()]
     jobs.append(("VaLID no camera", ()))
-    bar = tqdm(jobs, desc="settings", disable=None if progress is None else not progress)
+    bar = progress_bar(jobs, show=progress, desc="settings")
     for name, cams in bar:
         bar.set_postfix_str(name)
         pipe = make_valid_pipeline(

@@ -13,7 +13,8 @@ from sklearn.utils.multiclass import check_classification_targets, type_of_targe
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 from skorch import NeuralNetBinaryClassifier
 from skorch.callbacks import Callback
-from tqdm.auto import tqdm
+
+from ._progress import progress_bar
 
 __all__ = ["VaLIDVerifier"]
 
@@ -107,7 +108,7 @@ class _EpochBar(Callback):
     """A tqdm bar over epochs; quiet when stderr is not a terminal."""
 
     def on_train_begin(self, net, **kwargs):
-        self.bar_ = tqdm(total=net.max_epochs, desc="VaLID training", leave=False, disable=None)
+        self.bar_ = progress_bar(total=net.max_epochs, desc="VaLID training", leave=False)
 
     def on_epoch_end(self, net, **kwargs):
         self.bar_.update()
@@ -168,7 +169,9 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
     Notes
     -----
     There is no internal validation split: a row-level split would leak frames. Use
-    :class:`~sklearn.model_selection.GroupKFold` over frames to validate.
+    :class:`~sklearn.model_selection.GroupKFold` over frames to validate. A progress bar
+    over epochs shows on a terminal; ``VALID_SKLEARN_PROGRESS=0`` silences it (``1`` forces
+    it), as it does every bar of the package.
 
     Examples
     --------

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
 
 from .._pairs import codes, same_key_pairs
+from .._progress import progress_bar
 from ..geometry import pair_overlap
 from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
 
@@ -291,7 +291,8 @@ def kitti_evaluate(
     metrics : iterable of str, default=('2d', 'bev', '3d', 'aos')
         AOS is reported only when every detection carries an orientation (``alpha``).
     progress : bool, default=None
-        Show a progress bar; ``None`` shows it on a terminal only.
+        Show a progress bar; ``None``: as ``$VALID_SKLEARN_PROGRESS`` says (``0`` or
+        ``1``), else on a terminal only.
 
     Returns
     -------
@@ -370,12 +371,7 @@ def kitti_evaluate(
     geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
     data = _prepare(det, gt, frames, geometric)
     rows = []
-    for cls, m, d in tqdm(
-        jobs,
-        desc="KITTI evaluation",
-        disable=None if progress is None else not progress,
-        leave=False,
-    ):
+    for cls, m, d in progress_bar(jobs, show=progress, desc="KITTI evaluation", leave=False):
         curve, n_gt, counts = _evaluate_one(data, cls, m, d, compute_aos)
         rows.append(
             {

@@ -1,0 +1,17 @@
+"""One switch for every progress bar: shown on a terminal, silenced on request."""
+
+from __future__ import annotations
+
+import os
+
+from tqdm.auto import tqdm
+
+#: "0" silences every bar, "1" shows them even off a terminal; unset: terminal only.
+ENV = "VALID_SKLEARN_PROGRESS"
+
+
+def progress_bar(iterable=None, *, show: bool | None = None, **kwargs) -> tqdm:
+    """A tqdm bar; ``show=None`` defers to ``$VALID_SKLEARN_PROGRESS``, then to the terminal."""
+    if show is None:
+        show = {"0": False, "1": True}.get(os.environ.get(ENV, ""))
+    return tqdm(iterable, disable=None if show is None else not show, **kwargs)
