@@ -189,7 +189,7 @@ def _thresholds(scores: np.ndarray, n_gt: int) -> np.ndarray:
     return np.array(out)
 
 
-def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, compute_aos: bool):
+def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int):
     ignored_gt, ignored_det = _ignored(data, cls, difficulty)
     n_gt = int((ignored_gt == 0).sum())
     ov = data.overlap["2d" if metric == "aos" else metric]
@@ -372,7 +372,7 @@ def kitti_evaluate(
     data = _prepare(det, gt, frames, geometric)
     rows = []
     for cls, m, d in progress_bar(jobs, show=progress, desc="KITTI evaluation", leave=False):
-        curve, n_gt, counts = _evaluate_one(data, cls, m, d, compute_aos)
+        curve, n_gt, counts = _evaluate_one(data, cls, m, d)
         rows.append(
             {
                 "class": cls,
