@@ -192,11 +192,6 @@ class SavedModel:
             cameras, image_sizes, self.iou_threshold, self.matched_flag, verifier=self.verifier
         )
         pipe.named_steps["features"].fit(lidar)
-        names = list(pipe.named_steps["features"].get_feature_names_out())
-        if names != self.feature_names:  # pragma: no cover - guarded by the camera check
-            raise ValueError(
-                f"feature layout {names} differs from the model's {self.feature_names}"
-            )
         return pipe
 
     def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=True) -> pd.DataFrame:

@@ -20,7 +20,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .tables import COLUMNS, NUMERIC_COLUMNS, KittiFormatError, check_rows, format_problem
+from .tables import (
+    COLUMNS,
+    NUMERIC_COLUMNS,
+    KittiFormatError,
+    check_rows,
+    format_problem,
+    known_frames,
+    validate_table,
+)
 
 __all__ = [
     "KittiFormatError",
@@ -516,8 +524,6 @@ def write_kitti_detections(
         frame   x1     x2  score
     0  000003  1.5  30.25    0.9
     """
-    from .tables import known_frames, validate_table
-
     table = validate_table(table, require_score=True, name="detections")
     frames = known_frames(table) if frames is None else sorted({str(f) for f in frames})
     outside = set(map(str, pd.unique(table["frame"].astype(str)))) - set(frames)

@@ -55,7 +55,7 @@ class _Frames:
     pair_gt: np.ndarray
     pair_det: np.ndarray
     overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
-    dontcare: dict[str, np.ndarray]  # metric -> overlap over detection area with DontCare
+    dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
 
 
 def _lower(values: pd.Series) -> np.ndarray:
@@ -78,13 +78,11 @@ def _prepare(
     box_d = det[list(BOX_2D)].to_numpy()[pair_det]
     box_g = gt[list(BOX_2D)].to_numpy()[pair_gt]
     overlap = {"2d": pair_overlap(box_d, box_g, "2d")}
-    dontcare = {"2d": np.where(is_dc, pair_overlap(box_d, box_g, "2d", criterion="a"), 0.0)}
+    dontcare = np.where(is_dc, pair_overlap(box_d, box_g, "2d", criterion="a"), 0.0)
     b3_d = det[list(BOX_3D)].to_numpy()[pair_det]
     b3_g = gt[list(BOX_3D)].to_numpy()[pair_gt]
     for metric in geometric:
         overlap[metric] = pair_overlap(b3_d, b3_g, metric)
-        # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing
-        dontcare[metric] = np.zeros(len(pair_gt))
     return _Frames(
         gt_type=gt_type,
         gt_alpha=gt["alpha"].to_numpy(),
@@ -223,10 +221,11 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int):
     det_of = pd_[np.where(ok, chosen, 0)]
     is_tp = ok & (ignored_gt[group_gt][None, :] == 0) & (ignored_det[det_of] == 0)
     tps = is_tp.sum(axis=1)
+    # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing in
+    # BEV or 3D, so they rescue detections only on the image
     in_dontcare = np.zeros(n_det, dtype=bool)
-    in_dontcare[
-        data.pair_det[data.dontcare["2d" if metric == "aos" else metric] > MIN_OVERLAP[cls]]
-    ] = True
+    if metric in ("2d", "aos"):
+        in_dontcare[data.pair_det[data.dontcare > MIN_OVERLAP[cls]]] = True
     open_det = (ignored_det == 0) & ~in_dontcare
     fps = ((score[None, :] >= levels[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
     found = (ok & (ignored_gt[group_gt][None, :] == 0)).sum(axis=1)

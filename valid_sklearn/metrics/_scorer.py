@@ -3,7 +3,6 @@ from __future__ import annotations
 import pandas as pd
 
 from ..rescoring import rescore_detections
-from ..tables import validate_table
 from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
 
 
@@ -81,9 +80,9 @@ class KittiAPScorer:
 
     def __call__(self, estimator, X: pd.DataFrame, y=None) -> float:
         self._check()
-        table = validate_table(X, require_score=True, name="X")
-        frames = pd.unique(table["frame"].astype(str))
-        rescored = rescore_detections(estimator, X, threshold=self.threshold)
+        scored = rescore_detections(estimator, X, drop_rejected=False, threshold=self.threshold)
+        frames = pd.unique(scored["frame"].astype(str))  # every frame of X, kept or not
+        rescored = scored[scored["accepted"].to_numpy()]
         res = kitti_evaluate(
             rescored,
             self.ground_truth,
