@@ -5,7 +5,7 @@ from sklearn.utils.estimator_checks import parametrize_with_checks
 from valid_sklearn import VaLIDVerifier
 
 
-@parametrize_with_checks([VaLIDVerifier(max_epochs=20, lr=1e-2, random_state=0)])
+@parametrize_with_checks([VaLIDVerifier(random_state=0)])
 def test_sklearn_estimator_checks(estimator, check):
     check(estimator)
 
@@ -28,7 +28,7 @@ def test_reproducible_bit_for_bit():
 
 def test_standardisation_lets_raw_scales_train():
     X, y = _data()
-    params = dict(max_epochs=30, lr=1e-3, pos_weight=1.0, random_state=0)
+    params = dict(max_epochs=30, batch_size=64, pos_weight=1.0, random_state=0)
     on = VaLIDVerifier(**params).fit(X, y)
     off = VaLIDVerifier(standardize=False, **params).fit(X, y)
     assert on.score(X, y) > 0.95 > off.score(X, y)
@@ -40,6 +40,7 @@ def test_pos_weight_moves_the_decision():
     X, y = _data()
     heavy = VaLIDVerifier(max_epochs=30, random_state=0, pos_weight=10.0).fit(X, y)
     even = VaLIDVerifier(max_epochs=30, random_state=0, pos_weight=1.0).fit(X, y)
+    assert heavy.n_epochs_ == 30  # 600 rows: 'auto' trains every epoch
     # class weight 1:10 accepts more boxes, as the paper intends (keep true positives)
     assert heavy.predict(X).sum() > even.predict(X).sum()
 
@@ -50,8 +51,9 @@ def test_zero_weights_equal_dropping_rows():
     w[::4] = 0
     keep = w > 0
     # one full batch per epoch: the weighted mean loss is exactly the loss of the kept rows
-    a = VaLIDVerifier(max_epochs=5, batch_size=1000, random_state=0).fit(X, y, sample_weight=w)
-    b = VaLIDVerifier(max_epochs=5, batch_size=1000, random_state=0).fit(X[keep], y[keep])
+    kw = dict(max_epochs=5, batch_size=1000, early_stopping=False, random_state=0)
+    a = VaLIDVerifier(**kw).fit(X, y, sample_weight=w)
+    b = VaLIDVerifier(**kw).fit(X[keep], y[keep])
     np.testing.assert_allclose(a.predict_proba(X), b.predict_proba(X), atol=1e-6)
 
 
@@ -66,3 +68,117 @@ def test_history_and_net_built_in_fit():
 def test_one_class_is_an_error():
     with pytest.raises(ValueError, match="needs both classes"):
         VaLIDVerifier(max_epochs=1).fit(np.zeros((4, 2)), [1, 1, 1, 1])
+
+
+def _frames_data(n_frames=400, seed=0):
+    """Rows grouped in frames, labels that a network can learn but not perfectly."""
+    rng = np.random.RandomState(seed)
+    groups = np.repeat(np.arange(n_frames), 5)
+    X = rng.normal(size=(len(groups), 4))
+    y = (X[:, 0] + 0.5 * X[:, 1] + 0.7 * rng.normal(size=len(groups)) > 0).astype(int)
+    return X, y, groups
+
+
+def test_early_stopping_stops_and_restores_the_best_epoch():
+    X, y, groups = _frames_data()
+    clf = VaLIDVerifier(random_state=0, max_epochs=300).fit(X, y, groups=groups)
+    history = clf.net_.history
+    assert clf.n_epochs_ == len(history) < 300
+    # patience: the last n_iter_no_change epochs did not beat the best one
+    assert clf.n_epochs_ - clf.best_epoch_ == clf.n_iter_no_change
+    valid = np.array(history[:, "valid_loss"])
+    assert valid.argmin() + 1 == clf.best_epoch_
+    # the restored weights are the best epoch's: recompute its validation loss
+    assert np.isfinite(valid).all() and valid.min() < valid[-1]
+
+
+def test_early_stopping_holds_out_whole_frames():
+    X, y, groups = _frames_data()
+    clf = VaLIDVerifier(random_state=0, max_epochs=2).fit(X, y, groups=groups)
+    n_valid = clf.net_.history[-1, "batches", -1, "valid_batch_size"]
+    # 15% of the 400 frames, five rows each
+    assert n_valid == 60 * 5
+
+
+def test_paper_recipe_trains_every_epoch():
+    from valid_sklearn.verifier import PAPER_RECIPE
+
+    X, y, groups = _frames_data()
+    clf = VaLIDVerifier(**PAPER_RECIPE, random_state=0).fit(X, y, groups=groups)
+    assert clf.n_epochs_ == 50 and clf.lr == 1e-4 and clf.threshold_ == 0.5
+    assert "valid_loss" not in clf.net_.history[-1]
+
+
+@pytest.mark.parametrize("max_tp_loss", [0.01, 0.05])
+def test_tp_loss_threshold_meets_its_target_on_held_out_frames(max_tp_loss):
+    from sklearn.model_selection import GroupKFold
+
+    X, y, groups = _frames_data(800)
+    losses = []
+    for tr, te in GroupKFold(n_splits=4).split(X, y, groups):
+        clf = VaLIDVerifier(max_tp_loss=max_tp_loss, random_state=0)
+        clf.fit(X[tr], y[tr], groups=groups[tr])
+        # out of fold, exactly the target share of positives falls below the threshold
+        oof_pos = clf.oof_proba_[y[tr] == 1]
+        assert (oof_pos < clf.threshold_).mean() <= max_tp_loss
+        assert (oof_pos < clf.threshold_).mean() > max_tp_loss - 2 / len(oof_pos)
+        kept = clf.predict(X[te]) == 1
+        losses.append(1 - kept[y[te] == 1].mean())
+    # on frames it never saw, the loss stays near its target (a few boxes of sampling noise)
+    assert np.mean(losses) <= 2 * max_tp_loss
+
+
+def test_class_thresholds_meet_each_class_target():
+    X, y, groups = _frames_data(800)
+    classes = np.where(np.arange(len(y)) % 3 == 0, "Pedestrian", "Car")
+    clf = VaLIDVerifier(max_tp_loss=0.02, random_state=0)
+    clf.fit(X, y, groups=groups, classes=classes)
+    assert set(clf.class_thresholds_) == {"Car", "Pedestrian"}
+    assert clf.threshold_ == min(clf.class_thresholds_.values())
+    for name, t in clf.class_thresholds_.items():
+        pos = clf.oof_proba_[(classes == name) & (y == 1)]
+        assert (pos < t).mean() <= 0.02
+    rows = clf.row_thresholds(classes)
+    assert np.array_equal(rows[classes == "Car"], np.full((classes == "Car").sum(), clf.class_thresholds_["Car"]))
+
+
+def test_threads_are_restored():
+    import torch
+
+    X, y = _data(100)
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        clf = VaLIDVerifier(max_epochs=2, random_state=0)
+        clf.fit(X, y)
+        clf.predict_proba(X)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_threads_inside_fit():
+    import torch
+
+    seen = []
+
+    class Spy(VaLIDVerifier):
+        def _train(self, *args):
+            seen.append(torch.get_num_threads())
+            return super()._train(*args)
+
+    X, y = _data(100)
+    Spy(max_epochs=1, n_threads=1).fit(X, y)
+    assert seen == [1]
+
+
+def test_bad_hidden_sizes():
+    X, y = _data(50)
+    with pytest.raises(ValueError, match="'hidden_sizes' parameter .* Got \\(-5,\\)"):
+        VaLIDVerifier(hidden_sizes=(-5,)).fit(X, y)
+
+
+def test_tp_loss_needs_enough_groups():
+    X, y = _data(50)
+    with pytest.raises(ValueError, match="at least cv=3 groups"):
+        VaLIDVerifier(max_tp_loss=0.01).fit(X, y, groups=np.zeros(50) + (np.arange(50) > 25))

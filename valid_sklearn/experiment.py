@@ -20,6 +20,7 @@ from .baselines import MatchVerifier
 from .features import FeatureBuilder
 from .labels import label_detections
 from .metrics import KittiAPScorer, kitti_evaluate
+from .pipeline import make_valid_pipeline
 from .report import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
 from .rescoring import rescore_detections
 from .tables import known_frames
@@ -62,42 +63,6 @@ def split_frames(frames: Sequence[str], seed: int = 0) -> tuple[list[str], list[
     perm = np.random.default_rng(seed).permutation(len(frames))
     half = len(frames) // 2
     return sorted(frames[perm[:half]].tolist()), sorted(frames[perm[half:]].tolist())
-
-
-def make_valid_pipeline(
-    cameras: Mapping[str, pd.DataFrame],
-    image_sizes=None,
-    iou_threshold=0.5,
-    matched_flag: bool = False,
-    verifier=None,
-    **verifier_params,
-) -> Pipeline:
-    """``Pipeline([('features', FeatureBuilder(...)), ('verifier', VaLIDVerifier(...))])``.
-
-    The step names make grids read ``verifier__lr``, ``features__iou_threshold``.
-
-    Examples
-    --------
-    >>> from valid_sklearn.experiment import make_valid_pipeline
-    >>> pipe = make_valid_pipeline({}, lr=1e-3)
-    >>> pipe.get_params()["verifier__lr"]
-    0.001
-    """
-    verifier = VaLIDVerifier(**verifier_params) if verifier is None else verifier
-    return Pipeline(
-        [
-            (
-                "features",
-                FeatureBuilder(
-                    dict(cameras),
-                    image_sizes=image_sizes,
-                    iou_threshold=iou_threshold,
-                    matched_flag=matched_flag,
-                ),
-            ),
-            ("verifier", verifier),
-        ]
-    )
 
 
 def _versions() -> dict[str, str]:

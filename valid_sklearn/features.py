@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 from numbers import Real
 
@@ -13,11 +14,15 @@ from sklearn.utils.validation import check_is_fitted
 
 from ._pairs import table_pairs
 from .geometry import iou_2d
-from .tables import BOX_2D, KittiFormatError, validate_table
+from .tables import BOX_2D, KittiFormatError, ValidSklearnWarning, validate_table
 
 __all__ = ["FeatureBuilder"]
 
 _BOX_FEATURES = ("cx", "cy", "w", "h")
+#: The optional LiDAR-side block (``lidar_3d=True``): range, size, yaw, crowding.
+_LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
+#: Warn when a camera covers less than this share of the LiDAR frames.
+MIN_CAMERA_COVERAGE = 0.5
 
 
 def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -52,11 +57,21 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     matched_flag : bool, default=False
         Add a 0/1 ``<camera>_matched`` column per camera. Zero-fill alone cannot tell "no
         match" from a box at the origin; the flag says it explicitly, as CLOCs' sentinel does.
+    class_feature : bool, default=True
+        Append a one-hot ``class_<name>`` column per class seen in ``fit``, so that one
+        verifier can tell a pedestrian from a car of the same 2D geometry. A class seen
+        only at ``transform`` is an error.
+    lidar_3d : bool, default=False
+        Append LiDAR-side features the paper does not use: range ``sqrt(x^2 + z^2)``, the
+        3D size ``h, w, l``, ``sin`` and ``cos`` of the yaw, and the largest 2D IoU with
+        another LiDAR box of the frame (an ablation; off by default).
 
     Attributes
     ----------
     camera_names_ : list of str
         The cameras, in block order.
+    classes_ : ndarray of str
+        Classes seen in ``fit`` (the one-hot columns, with ``class_feature``).
     n_features_out_ : int
         Width of the feature vector.
 
@@ -69,7 +84,10 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     Camera tables are matched with a frame-and-class join and one vectorised IoU over all
     candidate pairs; no loop over frames or boxes. ``transform`` works on any frame the camera
     tables and image sizes cover, seen in ``fit`` or not; a frame without a camera box simply
-    has no match. Input rows and output rows correspond one to one, in order.
+    has no match. Input rows and output rows correspond one to one, in order. A
+    :class:`~valid_sklearn.tables.ValidSklearnWarning` says when a camera covers fewer than
+    half of the LiDAR frames, or when its class names differ from the LiDAR's only by case
+    (they are matched exactly).
 
     Examples
     --------
@@ -80,11 +98,13 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     ...                     image_sizes=data.image_sizes).set_output(transform="pandas")
     >>> X = fb.fit_transform(data.lidar["pointgnn"])
     >>> X.shape
-    (16057, 11)
+    (16057, 12)
     >>> list(X.columns[4:8])
     ['lidar_score', 'fpointnet_cx', 'fpointnet_cy', 'fpointnet_w']
     >>> X.iloc[0].round(3).tolist()
-    [0.326, 0.514, 0.025, 0.052, 4.108, 0.327, 0.511, 0.028, 0.056, 0.998, 0.777]
+    [0.326, 0.514, 0.025, 0.052, 4.108, 0.327, 0.511, 0.028, 0.056, 0.998, 0.777, 1.0]
+    >>> X.columns[-1]
+    'class_Car'
     """
 
     _parameter_constraints: dict = {
@@ -92,13 +112,25 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         "image_sizes": [pd.DataFrame, dict, None],
         "iou_threshold": [Interval(Real, 0, 1, closed="right"), dict],
         "matched_flag": ["boolean"],
+        "class_feature": ["boolean"],
+        "lidar_3d": ["boolean"],
     }
 
-    def __init__(self, cameras, image_sizes=None, iou_threshold=0.5, matched_flag=False):
+    def __init__(
+        self,
+        cameras,
+        image_sizes=None,
+        iou_threshold=0.5,
+        matched_flag=False,
+        class_feature=True,
+        lidar_3d=False,
+    ):
         self.cameras = cameras
         self.image_sizes = image_sizes
         self.iou_threshold = iou_threshold
         self.matched_flag = matched_flag
+        self.class_feature = class_feature
+        self.lidar_3d = lidar_3d
 
     def _thresholds(self) -> dict[str, float]:
         if not isinstance(self.iou_threshold, Mapping):
@@ -123,6 +155,12 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             return None
         if isinstance(self.image_sizes, Mapping):
             items = list(self.image_sizes.items())
+            bad = [k for k, v in items if np.ndim(v) != 1 or len(v) != 2]
+            if bad:
+                raise KittiFormatError(
+                    f"image_sizes[{bad[0]!r}]: got {self.image_sizes[bad[0]]!r}; expected a "
+                    "(width, height) pair"
+                )
             sizes = pd.DataFrame(
                 {
                     "frame": [str(k) for k, _ in items],
@@ -134,11 +172,21 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             sizes = self.image_sizes
         missing = [c for c in ("frame", "width", "height") if c not in sizes.columns]
         if missing:
-            raise ValueError(
+            raise KittiFormatError(
                 f"image_sizes: missing column {missing[0]!r}; expected columns "
                 "frame, width, height"
             )
-        return sizes.set_index(sizes["frame"].astype(str))[["width", "height"]].astype(float)
+        out = sizes.set_index(sizes["frame"].astype(str))[["width", "height"]]
+        for col in ("width", "height"):
+            values = pd.to_numeric(out[col], errors="coerce").to_numpy(dtype=float)
+            bad = ~(np.isfinite(values) & (values > 0))
+            if bad.any():
+                pos = int(np.flatnonzero(bad)[0])
+                raise KittiFormatError(
+                    f"image_sizes row {pos} (frame {out.index[pos]!r}), field '{col}': got "
+                    f"{out[col].iloc[pos]!r}; expected a finite, positive number of pixels"
+                )
+        return out.astype(float)
 
     @_fit_context(prefer_skip_nested_validation=True)
     def fit(self, X: pd.DataFrame, y=None):
@@ -155,7 +203,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         -------
         self : FeatureBuilder
         """
-        validate_table(X, require_score=True, name="X")
+        X = validate_table(X, require_score=True, name="X")
         self._thresholds()
         self._sizes_ = self._sizes()
         self._cameras_ = {
@@ -163,8 +211,40 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             for name, table in self.cameras.items()
         }
         self.camera_names_ = list(self.cameras)
+        self.classes_ = np.asarray(sorted(map(str, pd.unique(X["type"]))), dtype=object)
+        self._check_cameras(X)
         self.n_features_out_ = len(self.get_feature_names_out())
         return self
+
+    def _check_cameras(self, X: pd.DataFrame) -> None:
+        """Warn about camera tables that cannot say much about these LiDAR boxes."""
+        if not len(X):
+            return
+        lidar_frames = set(map(str, pd.unique(X["frame"].astype(str))))
+        lidar_types = set(map(str, pd.unique(X["type"])))
+        for name, cam in self._cameras_.items():
+            covered = len(lidar_frames & set(map(str, pd.unique(cam["frame"].astype(str)))))
+            if covered < MIN_CAMERA_COVERAGE * len(lidar_frames):
+                warnings.warn(
+                    f"cameras[{name!r}] has boxes on {covered} of the {len(lidar_frames)} "
+                    "LiDAR frames; expected most frames covered (are the frame ids of the "
+                    "same dataset?)",
+                    ValidSklearnWarning,
+                    stacklevel=3,
+                )
+            cam_types = set(map(str, pd.unique(cam["type"])))
+            by_case = {t.lower(): t for t in cam_types}
+            clash = sorted(
+                t for t in lidar_types - cam_types if t.lower() in by_case
+            )
+            if clash:
+                warnings.warn(
+                    f"cameras[{name!r}] calls class {by_case[clash[0].lower()]!r} what the "
+                    f"LiDAR table calls {clash[0]!r}; class names are matched exactly, so "
+                    "these boxes never match (rename one of them)",
+                    ValidSklearnWarning,
+                    stacklevel=3,
+                )
 
     def _frame_sizes(self, X: pd.DataFrame) -> np.ndarray:
         if self._sizes_ is None:
@@ -210,8 +290,19 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         X = validate_table(X, require_score=True, name="X")
+        classes = X["type"].astype(str)
+        code = pd.Index(self.classes_).get_indexer(classes)
+        if self.class_feature and (code < 0).any():
+            pos = int(np.flatnonzero(code < 0)[0])
+            raise KittiFormatError(
+                f"X row {pos} (index {X.index[pos]!r}), field 'type': got "
+                f"{classes.iloc[pos]!r}; expected a class seen in fit "
+                f"({', '.join(map(str, self.classes_))})"
+            )
         sizes = self._frame_sizes(X)
         blocks = [_normalised_boxes(X[list(BOX_2D)].to_numpy(), sizes), X[["score"]].to_numpy()]
+        if self.lidar_3d:
+            blocks.append(self._lidar_3d_block(X))
         thresholds = self._thresholds()
         for name in self.camera_names_:
             cam = self._cameras_[name]
@@ -225,15 +316,37 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             if self.matched_flag:
                 block[hit, 6] = 1.0
             blocks.append(block)
+        if self.class_feature:
+            blocks.append((code[:, None] == np.arange(len(self.classes_))).astype(float))
         return np.hstack(blocks)
+
+    @staticmethod
+    def _lidar_3d_block(X: pd.DataFrame) -> np.ndarray:
+        """Range, 3D size, yaw and crowding of every LiDAR box (NaN-free: 0 where unknown)."""
+        x, z, ry = (X[c].to_numpy() for c in ("x", "z", "ry"))
+        i, j = table_pairs(X, X)
+        other = i != j
+        i, j = i[other], j[other]
+        box = X[list(BOX_2D)].to_numpy()
+        crowd = np.zeros(len(X))
+        np.maximum.at(crowd, i, iou_2d(box[i], box[j]))
+        block = np.column_stack(
+            [np.hypot(x, z), X["h"], X["w"], X["l"], np.sin(ry), np.cos(ry), crowd]
+        )
+        return np.nan_to_num(block.astype(float), nan=0.0)
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
         """Names of the output columns: ``lidar_cx, ..., <camera>_iou[, <camera>_matched]``."""
+        check_is_fitted(self, "classes_")
         names = [f"lidar_{f}" for f in _BOX_FEATURES] + ["lidar_score"]
+        if self.lidar_3d:
+            names += [f"lidar_{f}" for f in _LIDAR_3D_FEATURES]
         for cam in self.cameras:
             names += [f"{cam}_{f}" for f in (*_BOX_FEATURES, "score", "iou")]
             if self.matched_flag:
                 names.append(f"{cam}_matched")
+        if self.class_feature:
+            names += [f"class_{c}" for c in self.classes_]
         return np.asarray(names, dtype=object)
 
     def __sklearn_tags__(self):

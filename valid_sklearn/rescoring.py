@@ -12,10 +12,32 @@ __all__ = ["rescore_detections", "DEFAULT_THRESHOLD"]
 DEFAULT_THRESHOLD = 0.5
 
 
-def _estimator_threshold(estimator) -> float:
-    """The acceptance threshold of a verifier, or of the last step of a pipeline."""
+def row_thresholds(estimator, classes: pd.Series) -> np.ndarray:
+    """The acceptance threshold of every row for a verifier or a pipeline ending in one.
+
+    A verifier fitted for a true-positive loss (``row_thresholds``) gives its class
+    thresholds; otherwise its fitted ``threshold_``, its ``threshold``, or 0.5.
+    """
     final = estimator.steps[-1][1] if hasattr(estimator, "steps") else estimator
-    return float(getattr(final, "threshold", DEFAULT_THRESHOLD))
+    if hasattr(final, "row_thresholds"):
+        t = final.row_thresholds(classes.astype(str).to_numpy())
+    else:
+        t = getattr(final, "threshold_", getattr(final, "threshold", DEFAULT_THRESHOLD))
+    return np.broadcast_to(np.asarray(t, dtype=np.float64), (len(classes),))
+
+
+def check_threshold(threshold, name: str = "threshold") -> float:
+    """A probability threshold in [0, 1], or a ValueError in scikit-learn's wording."""
+    try:
+        value = float(threshold)
+    except (TypeError, ValueError):
+        value = np.nan
+    if not 0 <= value <= 1:  # NaN fails too
+        raise ValueError(
+            f"The '{name}' parameter must be a float in the range [0, 1]. "
+            f"Got {threshold!r} instead."
+        )
+    return value
 
 
 def rescore_detections(
@@ -35,9 +57,11 @@ def rescore_detections(
         The LiDAR box table the estimator reads.
     drop_rejected : bool, default=True
         Leave out boxes with ``p_valid < threshold``. With False every box is returned and the
-        ``accepted`` column says which the verifier keeps.
+        ``accepted`` column says which the verifier keeps. A table without rows (or frames
+        without boxes) is valid and gives an empty result.
     threshold : float, default=None
-        ``None`` takes the estimator's ``threshold`` (its last step's in a pipeline), else 0.5.
+        ``None`` takes the estimator's fitted threshold (its last step's in a pipeline: the
+        class thresholds chosen for ``max_tp_loss``, else ``threshold``), else 0.5.
 
     Returns
     -------
@@ -61,10 +85,15 @@ def rescore_detections(
     0         10.0      0.9    9.0
     """
     table = validate_table(detections, require_score=True, name="detections")
-    threshold = _estimator_threshold(estimator) if threshold is None else float(threshold)
-    p = np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+    if threshold is not None:
+        threshold = check_threshold(threshold)
+    if len(table):
+        p = np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+        cut = row_thresholds(estimator, table["type"]) if threshold is None else threshold
+    else:  # nothing to verify: estimators refuse 0 samples
+        p, cut = np.zeros(0), 0.0
     table["score_lidar"] = table["score"]
     table["p_valid"] = p
-    table["accepted"] = p >= threshold
+    table["accepted"] = p >= cut
     table["score"] = table["score_lidar"] * p
     return table[table["accepted"].to_numpy()] if drop_rejected else table

@@ -16,6 +16,7 @@ __all__ = [
     "BOX_2D",
     "BOX_3D",
     "KittiFormatError",
+    "ValidSklearnWarning",
     "empty_table",
     "known_frames",
     "validate_table",
@@ -54,6 +55,10 @@ class KittiFormatError(ValueError):
     The message names where (file and line, or table column and row), the field, what was
     found and what was expected.
     """
+
+
+class ValidSklearnWarning(UserWarning):
+    """Input that is valid but probably not what was meant (filter it by this class)."""
 
 
 def format_problem(where: str, field: str, got: object, expected: str) -> str:

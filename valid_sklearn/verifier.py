@@ -2,21 +2,41 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager
 from numbers import Integral, Real
 
 import numpy as np
 import torch
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
+from sklearn.model_selection import GroupKFold, GroupShuffleSplit, check_cv
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 from skorch import NeuralNetBinaryClassifier
-from skorch.callbacks import Callback
+from skorch.callbacks import Callback, EarlyStopping
+from skorch.dataset import Dataset
+from skorch.helper import predefined_split
 
 from ._progress import progress_bar
 
-__all__ = ["VaLIDVerifier"]
+__all__ = ["PAPER_RECIPE", "VaLIDVerifier", "tp_loss_threshold"]
+
+#: The paper's fixed training recipe (Adam 1e-4, 50 epochs, threshold 0.5, no early
+#: stopping): ``VaLIDVerifier(**PAPER_RECIPE)`` reproduces it.
+PAPER_RECIPE: dict = {
+    "lr": 1e-4,
+    "max_epochs": 50,
+    "batch_size": 64,
+    "early_stopping": False,
+    "max_tp_loss": None,
+    "threshold": 0.5,
+}
+#: ``early_stopping='auto'`` holds out frames from this many rows on.
+_AUTO_EARLY_STOPPING = 1000
+#: Rows are cut into this many contiguous blocks when no frame groups are given.
+_FALLBACK_BLOCKS = 20
 
 _PREDICT_BATCH = 65536
 # float64: cheap for a network this small, and weighted fits then equal repeated rows to
@@ -104,6 +124,49 @@ class _Net(NeuralNetBinaryClassifier):
         return loss.mean()
 
 
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run torch with ``n`` intra-op threads inside the block, then restore the caller's.
+
+    A network this small gains nothing from intra-op threads, and on a loaded machine they
+    cost many times the work itself; parallelism belongs to joblib (``n_jobs``).
+    """
+    old = torch.get_num_threads()
+    change = n is not None and n != old
+    if change:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if change:
+            torch.set_num_threads(old)
+
+
+def tp_loss_threshold(p: np.ndarray, y: np.ndarray, max_tp_loss: float) -> float:
+    """The largest threshold that rejects at most ``max_tp_loss`` of the positives.
+
+    Boxes with ``p >= threshold`` are kept; ``floor(max_tp_loss * n_positives)`` positives
+    (or fewer, with ties) fall below it. With no positive nothing is rejected (0.0).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.verifier import tp_loss_threshold
+    >>> p = np.array([0.1, 0.2, 0.3, 0.9, 0.05, 0.6])
+    >>> y = np.array([1, 1, 1, 1, 0, 0])
+    >>> float(tp_loss_threshold(p, y, 0.25)), float(tp_loss_threshold(p, y, 0.2))
+    (0.2, 0.1)
+    """
+    pos = np.sort(np.asarray(p)[np.asarray(y) == 1])
+    if pos.size == 0:
+        return 0.0
+    return float(pos[min(int(np.floor(max_tp_loss * pos.size + 1e-9)), pos.size - 1)])
+
+
+def _silent(_text: str) -> None:
+    """Sink of EarlyStopping's messages: the fitted attributes say when it stopped."""
+
+
 class _EpochBar(Callback):
     """A tqdm bar over epochs; quiet when stderr is not a terminal."""
 
@@ -122,29 +185,57 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
 
     A 3-layer ReLU MLP that outputs a logit, trained by skorch's
     :class:`~skorch.NeuralNetBinaryClassifier` with binary cross-entropy in which the
-    positive class weighs ``pos_weight`` (the paper's class weight 1:10), Adam, ``lr=1e-4``,
-    50 epochs. Inputs are standardised inside the estimator, so raw LiDAR scores (Point-GNN's
-    run from 0.25 to 187) and normalised box coordinates train together.
+    positive class weighs ``pos_weight`` (the paper's class weight 1:10) and Adam. Inputs
+    are standardised inside the estimator, so raw LiDAR scores (Point-GNN's run from 0.25 to
+    187) and normalised box coordinates train together.
+
+    The defaults train to convergence whatever the data size: Adam at ``1e-3`` for up to
+    ``max_epochs`` epochs, stopped by skorch's :class:`~skorch.callbacks.EarlyStopping` when
+    the loss on held-out *frames* has not improved for ``n_iter_no_change`` epochs, with the
+    best epoch's weights restored. The paper's fixed recipe is :data:`PAPER_RECIPE`
+    (``VaLIDVerifier(**PAPER_RECIPE)``: Adam ``1e-4``, 50 epochs, batch 64, threshold 0.5).
 
     Parameters
     ----------
     hidden_sizes : tuple of int, default=(64, 32)
         Widths of the two hidden layers.
-    lr : float, default=1e-4
-        Adam learning rate.
-    max_epochs : int, default=50
-    batch_size : int, default=64
+    lr : float, default=1e-3
+        Adam learning rate (the paper: 1e-4).
+    max_epochs : int, default=200
+        Epochs at most (the paper: 50, without early stopping).
+    batch_size : int, default=256
     pos_weight : float, default=10.0
         Weight of positives in the loss relative to negatives.
+    early_stopping : 'auto' or bool, default='auto'
+        Hold out ``validation_fraction`` of the frames (``groups``) and stop when their loss
+        stops improving; the best epoch's weights are kept. ``'auto'``: on from 1000 rows
+        (below that, ``max_epochs`` full epochs, as scikit-learn's gradient boosting does).
+    validation_fraction : float, default=0.15
+        Share of the groups held out for early stopping.
+    n_iter_no_change : int, default=10
+        Patience of the early stopping, in epochs.
     threshold : float, default=0.5
-        ``predict`` says "real" when ``p >= threshold``; rescoring drops the rest.
+        ``predict`` says "real" when ``p >= threshold``; rescoring drops the rest. Used as
+        it is when ``max_tp_loss`` is None.
+    max_tp_loss : float or None, default=None
+        Operating point by true-positive loss: the threshold is chosen from out-of-fold
+        predictions (``cv`` folds over ``groups``) as the largest that rejects at most this
+        share of the real boxes, per class when ``classes`` are given to ``fit``.
+    cv : int, cross-validation generator or iterable, default=3
+        The out-of-fold predictions that pick the threshold: an int is that many
+        :class:`~sklearn.model_selection.GroupKFold` folds over ``groups``; a splitter or a
+        list of ``(train, test)`` index pairs is used as it is.
     standardize : bool, default=True
         Centre and scale every feature with the (weighted) training mean and deviation.
     random_state : int, RandomState instance or None, default=None
-        Seeds weight initialisation and batch order: the same seed gives the same
-        probabilities on the CPU.
+        Seeds weight initialisation, batch order and the held-out split: the same seed gives
+        the same probabilities on the CPU.
     device : str, default='cpu'
         Torch device of the network.
+    n_threads : int or None, default=1
+        Torch intra-op threads during ``fit`` and ``predict_proba`` (the caller's setting is
+        restored afterwards); ``None`` leaves torch's setting alone. Run fits in parallel
+        with joblib (``n_jobs``) instead.
     verbose : int, default=0
         1 shows skorch's epoch table.
 
@@ -152,7 +243,19 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
     ----------
     classes_ : ndarray of shape (2,)
     net_ : skorch.NeuralNetBinaryClassifier
-        The trained network; ``net_.history`` holds the training loss per epoch.
+        The trained network; ``net_.history`` holds the losses per epoch.
+    n_epochs_ : int
+        Epochs trained (fewer than ``max_epochs`` when early stopping stopped the training).
+    best_epoch_ : int
+        The epoch whose weights were kept (the last one without early stopping).
+    threshold_ : float
+        The threshold in use: ``threshold``, or the one chosen for ``max_tp_loss`` (the
+        smallest class threshold when there are several, so that ``predict`` without classes
+        keeps every class's target).
+    class_thresholds_ : dict of str to float
+        Threshold per class when ``max_tp_loss`` was set and ``classes`` were given.
+    oof_proba_ : ndarray of shape (n_samples,)
+        Out-of-fold probabilities that chose the threshold (only with ``max_tp_loss``).
     mean_ : ndarray of shape (n_features,)
         Feature means removed before the network.
     scale_ : ndarray of shape (n_features,)
@@ -168,10 +271,12 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
 
     Notes
     -----
-    There is no internal validation split: a row-level split would leak frames. Use
-    :class:`~sklearn.model_selection.GroupKFold` over frames to validate. A progress bar
-    over epochs shows on a terminal; ``VALID_SKLEARN_PROGRESS=0`` silences it (``1`` forces
-    it), as it does every bar of the package.
+    Held-out data is always split by ``groups`` (the frame of every row;
+    :func:`~valid_sklearn.experiment.make_valid_pipeline` passes them), never by row: boxes
+    of one frame share a camera image. Without ``groups`` the rows are cut into 20
+    contiguous blocks, which keeps the frames of a frame-sorted table together except at the
+    block edges. A progress bar over epochs shows on a terminal;
+    ``VALID_SKLEARN_PROGRESS=0`` silences it (``1`` forces it).
 
     Examples
     --------
@@ -180,11 +285,14 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
     >>> rng = np.random.RandomState(0)
     >>> X = rng.normal(size=(400, 3))
     >>> y = (X[:, 0] + 0.3 * rng.normal(size=400) > 0).astype(int)
-    >>> clf = VaLIDVerifier(lr=1e-2, max_epochs=20, pos_weight=1.0, random_state=0).fit(X, y)
-    >>> clf.score(X, y) > 0.9
-    True
+    >>> clf = VaLIDVerifier(pos_weight=1.0, early_stopping=True, random_state=0).fit(X, y)
+    >>> clf.score(X, y) > 0.9, clf.n_epochs_ < clf.max_epochs
+    (True, True)
     >>> clf.predict_proba(X[:2]).shape
     (2, 2)
+    >>> tuned = VaLIDVerifier(max_tp_loss=0.02, random_state=0).fit(X, y)
+    >>> bool(tuned.threshold_ < 0.5)
+    True
     """
 
     _parameter_constraints: dict = {
@@ -193,24 +301,36 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         "max_epochs": [Interval(Integral, 1, None, closed="left")],
         "batch_size": [Interval(Integral, 1, None, closed="left")],
         "pos_weight": [Interval(Real, 0, None, closed="neither")],
+        "early_stopping": [StrOptions({"auto"}), "boolean"],
+        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
+        "n_iter_no_change": [Interval(Integral, 1, None, closed="left")],
         "threshold": [Interval(Real, 0, 1, closed="both")],
+        "max_tp_loss": [Interval(Real, 0, 1, closed="left"), None],
+        "cv": ["cv_object"],
         "standardize": ["boolean"],
         "random_state": ["random_state"],
         "device": [StrOptions({"cpu", "cuda", "mps"}), str],
+        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
         "verbose": ["verbose"],
     }
 
     def __init__(
         self,
         hidden_sizes=(64, 32),
-        lr=1e-4,
-        max_epochs=50,
-        batch_size=64,
+        lr=1e-3,
+        max_epochs=200,
+        batch_size=256,
         pos_weight=10.0,
+        early_stopping="auto",
+        validation_fraction=0.15,
+        n_iter_no_change=10,
         threshold=0.5,
+        max_tp_loss=None,
+        cv=3,
         standardize=True,
         random_state=None,
         device="cpu",
+        n_threads=1,
         verbose=0,
     ):
         self.hidden_sizes = hidden_sizes
@@ -218,18 +338,42 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         self.max_epochs = max_epochs
         self.batch_size = batch_size
         self.pos_weight = pos_weight
+        self.early_stopping = early_stopping
+        self.validation_fraction = validation_fraction
+        self.n_iter_no_change = n_iter_no_change
         self.threshold = threshold
+        self.max_tp_loss = max_tp_loss
+        self.cv = cv
         self.standardize = standardize
         self.random_state = random_state
         self.device = device
+        self.n_threads = n_threads
         self.verbose = verbose
 
-    def _build_net(self, n_features: int, seed: int) -> _Net:
-        generator = torch.Generator().manual_seed(seed)
+    def _check_hidden_sizes(self) -> tuple[int, ...]:
+        sizes = tuple(self.hidden_sizes)
+        if not sizes or not all(isinstance(h, Integral) and h >= 1 for h in sizes):
+            raise ValueError(
+                "The 'hidden_sizes' parameter of VaLIDVerifier must be a non-empty tuple of "
+                f"positive integers. Got {self.hidden_sizes!r} instead."
+            )
+        return tuple(int(h) for h in sizes)
+
+    def _build_net(self, n_features: int, seed: int, valid: Dataset | None) -> _Net:
+        callbacks = [] if self.verbose else [("progress", _EpochBar())]
+        if valid is not None:
+            callbacks.append(
+                (
+                    "early_stopping",
+                    EarlyStopping(
+                        patience=self.n_iter_no_change, threshold=0, load_best=True, sink=_silent
+                    ),
+                )
+            )
         return _Net(
             MLP,
             module__n_features=n_features,
-            module__hidden_sizes=tuple(int(h) for h in self.hidden_sizes),
+            module__hidden_sizes=self._check_hidden_sizes(),
             criterion=torch.nn.BCEWithLogitsLoss,
             criterion__pos_weight=torch.tensor(float(self.pos_weight), dtype=_DTYPE),
             criterion__reduction="none",
@@ -237,19 +381,80 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             lr=self.lr,
             max_epochs=self.max_epochs,
             batch_size=self.batch_size,
-            train_split=None,
+            train_split=None if valid is None else predefined_split(valid),
             device=self.device,
             verbose=self.verbose,
-            callbacks=None if self.verbose else [("progress", _EpochBar())],
-            generator=generator,
+            callbacks=callbacks,
+            generator=torch.Generator().manual_seed(seed),
         )
 
     def _scaled(self, X: np.ndarray) -> torch.Tensor:
         return torch.as_tensor((X - self.mean_) / self.scale_, dtype=_DTYPE)
 
+    @staticmethod
+    def _inputs(X: torch.Tensor, w: np.ndarray | None) -> dict:
+        return {"X": X} if w is None else {"X": X, "sample_weight": torch.as_tensor(w)}
+
+    def _train(self, X, y, sw, weighted, groups, seed) -> tuple[_Net, int, int]:
+        """One network on rows ``X``; early stopping holds out a share of the groups."""
+        Xs = self._scaled(X)
+        yt = torch.as_tensor(y, dtype=_DTYPE)
+        valid = None
+        n_groups = len(np.unique(groups))
+        on = len(y) >= _AUTO_EARLY_STOPPING if self.early_stopping == "auto" else self.early_stopping
+        if on and n_groups >= 2:
+            split = GroupShuffleSplit(
+                n_splits=1, test_size=self.validation_fraction, random_state=seed
+            )
+            fit_idx, val_idx = next(split.split(X, y, groups))
+            if len(val_idx) and len(fit_idx):
+                valid = Dataset(self._inputs(Xs[val_idx], sw[val_idx]), yt[val_idx])
+                Xs, yt, sw = Xs[fit_idx], yt[fit_idx], sw[fit_idx]
+        net = self._build_net(X.shape[1], seed, valid)
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(seed)
+            net.initialize()
+            net.partial_fit(self._inputs(Xs, sw if weighted else None), yt)
+        n_epochs = len(net.history)
+        if valid is None:
+            return net, n_epochs, n_epochs
+        best = [h["epoch"] for h in net.history if h.get("valid_loss_best")]
+        return net, n_epochs, int(best[-1]) if best else n_epochs
+
+    def _proba(self, net: _Net, X: np.ndarray) -> np.ndarray:
+        return np.asarray(net.predict_proba({"X": self._scaled(X)}), dtype=np.float64)[:, 1]
+
+    def _tune_threshold(self, X, y, sw, weighted, groups, classes, seed) -> None:
+        """Thresholds for ``max_tp_loss`` from out-of-fold probabilities over the groups."""
+        if isinstance(self.cv, Integral):
+            n_groups = len(np.unique(groups))
+            if n_groups < self.cv:
+                raise ValueError(
+                    f"VaLIDVerifier with max_tp_loss needs at least cv={self.cv} groups "
+                    f"(frames) for its out-of-fold predictions; got {n_groups}"
+                )
+            folds = GroupKFold(n_splits=self.cv).split(X, y, groups)
+        else:
+            folds = check_cv(self.cv).split(X, y, groups)
+        oof = np.zeros(len(y))
+        for k, (tr, te) in enumerate(folds):
+            net, _, _ = self._train(X[tr], y[tr], sw[tr], weighted, groups[tr], seed + 1 + k)
+            oof[te] = self._proba(net, X[te])
+        self.oof_proba_ = oof
+        self.class_thresholds_ = {}
+        if classes is not None:
+            for name in np.unique(classes):
+                rows = classes == name
+                if (y[rows] == 1).any():
+                    self.class_thresholds_[str(name)] = tp_loss_threshold(
+                        oof[rows], y[rows], self.max_tp_loss
+                    )
+        overall = tp_loss_threshold(oof, y, self.max_tp_loss)
+        self.threshold_ = min([overall, *self.class_thresholds_.values()])
+
     @_fit_context(prefer_skip_nested_validation=True)
-    def fit(self, X, y, sample_weight=None):
-        """Train the network.
+    def fit(self, X, y, sample_weight=None, groups=None, classes=None):
+        """Train the network (and pick the operating point when ``max_tp_loss`` is set).
 
         Parameters
         ----------
@@ -259,6 +464,12 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             Two classes; the larger label (e.g. 1) is the "real box" class.
         sample_weight : array-like of shape (n_samples,), default=None
             Per-row loss weights, e.g. 0 for boxes the evaluation ignores anyway.
+        groups : array-like of shape (n_samples,), default=None
+            The frame of every row: held-out rows for early stopping and for the threshold
+            are whole groups.
+        classes : array-like of shape (n_samples,), default=None
+            The object class of every row, for one threshold per class with
+            ``max_tp_loss``.
 
         Returns
         -------
@@ -278,6 +489,10 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
                 f"VaLIDVerifier needs both classes in y to train; got only one class: "
                 f"{self.classes_.tolist()}"
             )
+        self._check_hidden_sizes()
+        groups = self._groups(groups, len(y), "groups")
+        if classes is not None:
+            classes = np.asarray(self._groups(classes, len(y), "classes"), dtype=str)
         sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
         if self.standardize:
             self.mean_ = np.average(X, axis=0, weights=sw)
@@ -285,17 +500,29 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             self.scale_ = np.where(scale > 0, scale, 1.0)
         else:
             self.mean_, self.scale_ = np.zeros(X.shape[1]), np.ones(X.shape[1])
-        seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max))
-        net = self._build_net(X.shape[1], seed)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            net.initialize()
-            inputs = {"X": self._scaled(X)}
-            if sample_weight is not None:
-                inputs["sample_weight"] = torch.as_tensor(sw, dtype=_DTYPE)
-            net.partial_fit(inputs, torch.as_tensor(y_index, dtype=_DTYPE))
-        self.net_ = net
+        seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
+        weighted = sample_weight is not None
+        with torch_threads(self.n_threads):
+            self.net_, self.n_epochs_, self.best_epoch_ = self._train(
+                X, y_index, sw, weighted, groups, seed
+            )
+            self.class_thresholds_ = {}
+            self.threshold_ = float(self.threshold)
+            if self.max_tp_loss is not None:
+                self._tune_threshold(X, y_index, sw, weighted, groups, classes, seed)
         return self
+
+    @staticmethod
+    def _groups(values, n: int, name: str) -> np.ndarray:
+        if values is None:  # contiguous blocks: a frame-sorted table keeps its frames together
+            return np.arange(n) * _FALLBACK_BLOCKS // max(n, 1)
+        values = np.asarray(values)
+        if values.shape != (n,):
+            raise ValueError(
+                f"VaLIDVerifier.fit: '{name}' has shape {values.shape}; expected one value per "
+                f"row of X ({n},)"
+            )
+        return values
 
     def predict_proba(self, X) -> np.ndarray:
         """Probability of each class, ``[:, 1]`` being "real box".
@@ -310,22 +537,46 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         """
         check_is_fitted(self)
         X = validate_data(self, X, dtype=np.float64, reset=False)
-        proba = self.net_.predict_proba({"X": self._scaled(X)})
-        return np.asarray(proba, dtype=np.float64)
+        if len(X) == 0:
+            return np.zeros((0, 2))
+        with torch_threads(self.n_threads):
+            p = self._proba(self.net_, X)
+        return np.column_stack([1 - p, p])
 
-    def predict(self, X) -> np.ndarray:
-        """``classes_[1]`` where ``p >= threshold``, else ``classes_[0]``.
+    def row_thresholds(self, classes=None) -> np.ndarray | float:
+        """The acceptance threshold of every row: its class's, else ``threshold_``.
+
+        Parameters
+        ----------
+        classes : array-like of str, default=None
+            The class of every row; ``None`` gives ``threshold_``.
+
+        Returns
+        -------
+        thresholds : ndarray of float or float
+        """
+        check_is_fitted(self)
+        if classes is None or not self.class_thresholds_:
+            return self.threshold_
+        names = np.asarray(classes, dtype=str)
+        return np.array([self.class_thresholds_.get(c, self.threshold_) for c in names])
+
+    def predict(self, X, classes=None) -> np.ndarray:
+        """``classes_[1]`` where ``p >= threshold`` (the row's class threshold), else ``classes_[0]``.
 
         Parameters
         ----------
         X : array-like of shape (n_samples, n_features)
+        classes : array-like of str, default=None
+            The object class of every row, for the class thresholds of ``max_tp_loss``.
 
         Returns
         -------
         y : ndarray of shape (n_samples,)
         """
         check_is_fitted(self)
-        return self.classes_[(self.predict_proba(X)[:, 1] >= self.threshold).astype(int)]
+        p = self.predict_proba(X)[:, 1]
+        return self.classes_[(p >= self.row_thresholds(classes)).astype(int)]
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

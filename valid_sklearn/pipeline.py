@@ -1,0 +1,104 @@
+"""FeatureBuilder -> verifier as one estimator on detection tables, frames kept together."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import pandas as pd
+from sklearn.pipeline import Pipeline
+from sklearn.utils.validation import has_fit_parameter
+
+from .features import FeatureBuilder
+
+__all__ = ["VaLIDPipeline", "make_valid_pipeline"]
+
+
+class VaLIDPipeline(Pipeline):
+    """A :class:`~sklearn.pipeline.Pipeline` that tells its verifier each row's frame and class.
+
+    The detection table holds the frame and the class of every box, but the verifier only
+    sees the feature matrix. ``fit`` passes ``groups=X['frame']`` and ``classes=X['type']``
+    to the final step when its ``fit`` accepts them, so that early stopping and the
+    operating point hold out whole frames and pick one threshold per class; ``predict``
+    passes the classes on. Everything else is scikit-learn's ``Pipeline``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.pipeline import make_valid_pipeline
+    >>> pipe = make_valid_pipeline({}, lr=1e-3)
+    >>> type(pipe).__name__, pipe.get_params()["verifier__lr"]
+    ('VaLIDPipeline', 0.001)
+    """
+
+    def _table_params(self, X, method: str, names: tuple[str, ...]) -> dict:
+        final = self._final_estimator
+        if not isinstance(X, pd.DataFrame) or final == "passthrough":
+            return {}
+        step = self.steps[-1][0]
+        column = {"groups": "frame", "classes": "type"}
+        params = {}
+        for name in names:
+            accepts = (
+                has_fit_parameter(final, name)
+                if method == "fit"
+                else name in getattr(final, method).__code__.co_varnames
+            )
+            if accepts and column[name] in X.columns:
+                values = X[column[name]].astype(str).to_numpy()
+                params[name if method != "fit" else f"{step}__{name}"] = values
+        return params
+
+    def fit(self, X, y=None, **params):
+        """Fit the steps; the verifier gets the frames and classes of ``X``'s rows."""
+        params = {**self._table_params(X, "fit", ("groups", "classes")), **params}
+        return super().fit(X, y, **params)
+
+    def predict(self, X, **params):
+        """The verdict of every row, with its class's threshold."""
+        return super().predict(X, **{**self._table_params(X, "predict", ("classes",)), **params})
+
+
+def make_valid_pipeline(
+    cameras: Mapping[str, pd.DataFrame],
+    image_sizes=None,
+    iou_threshold=0.5,
+    matched_flag: bool = False,
+    verifier=None,
+    *,
+    class_feature: bool = True,
+    lidar_3d: bool = False,
+    **verifier_params,
+) -> VaLIDPipeline:
+    """``VaLIDPipeline([('features', FeatureBuilder(...)), ('verifier', VaLIDVerifier(...))])``.
+
+    The step names make grids read ``verifier__lr``, ``features__iou_threshold``.
+
+    Parameters
+    ----------
+    cameras, image_sizes, iou_threshold, matched_flag, class_feature, lidar_3d
+        :class:`~valid_sklearn.FeatureBuilder` parameters.
+    verifier : classifier, default=None
+        The final step; ``None`` builds ``VaLIDVerifier(**verifier_params)``.
+    **verifier_params
+        :class:`~valid_sklearn.VaLIDVerifier` parameters.
+
+    Examples
+    --------
+    >>> from valid_sklearn.pipeline import make_valid_pipeline
+    >>> pipe = make_valid_pipeline({}, max_tp_loss=0.01)
+    >>> pipe.named_steps["verifier"].max_tp_loss
+    0.01
+    """
+    if verifier is None:
+        from .verifier import VaLIDVerifier  # torch only when a verifier is built
+
+        verifier = VaLIDVerifier(**verifier_params)
+    features = FeatureBuilder(
+        dict(cameras),
+        image_sizes=image_sizes,
+        iou_threshold=iou_threshold,
+        matched_flag=matched_flag,
+        class_feature=class_feature,
+        lidar_3d=lidar_3d,
+    )
+    return VaLIDPipeline([("features", features), ("verifier", verifier)])
