@@ -51,7 +51,8 @@ def main() -> None:
     _write_tar(
         OUT / "label_2_val.tar.gz", "label_2", {f"{f}.txt": labels[f"{f}.txt"] for f in val}
     )
-    shutil.copyfile(src / "lidar" / "pointgnn_val.tar.gz", OUT / "pointgnn_val.tar.gz")
+    for lidar in ("pointgnn_val.tar.gz", "pointrcnn_val.tar.gz"):
+        shutil.copyfile(src / "lidar" / lidar, OUT / lidar)
     shutil.copyfile(src / "camera" / "fpointnet_rgb_val.txt.gz", OUT / "fpointnet_rgb_val.txt.gz")
     cascade = _members(src / "camera" / "cascade_rcnn_2d.tar.gz")
     _write_tar(

@@ -19,7 +19,7 @@ from ._progress import progress_bar
 from .baselines import MatchVerifier
 from .features import FeatureBuilder
 from .labels import label_detections
-from .metrics import KittiAPScorer, kitti_evaluate
+from .metrics import CLASSES, DIFFICULTIES, KittiAPScorer, kitti_evaluate
 from .pipeline import make_valid_pipeline
 from .report import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
 from .rescoring import rescore_detections
@@ -43,6 +43,10 @@ SETTINGS: dict[str, tuple[str, ...]] = {
     "both cameras": ("fpointnet", "cascade_rcnn"),
 }
 LIDAR_ONLY = "LiDAR only"
+#: Display names of the embedded LiDAR detectors.
+LIDARS: dict[str, str] = {"pointgnn": "Point-GNN", "pointrcnn": "PointRCNN"}
+#: What :func:`~valid_sklearn.pipeline.make_valid_pipeline` gets in the experiment.
+DEFAULT_PIPELINE: dict = {}
 EVAL_METRICS = ("2d", "bev", "3d")
 MATCH_GRID = {
     "verifier__min_iou": [0.5, 0.6, 0.7],
@@ -223,94 +227,272 @@ def _score_cut_same_tp(scores: np.ndarray, y: np.ndarray, n_tp: int) -> np.ndarr
     return scores >= tp_scores[min(n_tp, len(tp_scores)) - 1]
 
 
+def _class_cut(p: np.ndarray, y: np.ndarray, types: np.ndarray, max_tp_loss: float):
+    """Per-class thresholds for a TP-loss target from out-of-fold ``p`` (as the verifier)."""
+    from .verifier import tp_loss_threshold
+
+    return {
+        c: tp_loss_threshold(p[types == c], y[types == c], max_tp_loss)
+        for c in np.unique(types)
+        if (y[types == c] == 1).any()
+    }
+
+
+def _apply_cut(p: np.ndarray, types: np.ndarray, cuts: Mapping[str, float]) -> np.ndarray:
+    t = np.array([cuts.get(c, min(cuts.values(), default=0.0)) for c in types])
+    return p >= t
+
+
+class _Split:
+    """One frame split of one LiDAR table: labels, halves, and evaluation of settings."""
+
+    def __init__(self, data: Bunch, lidar_name: str, seed: int):
+        self.data, self.lidar_name, self.seed = data, lidar_name, seed
+        lidar = data.lidar[lidar_name]
+        self.classes = [c for c in CLASSES if (lidar["type"] == c).any()]
+        y = label_detections(lidar, data.ground_truth)
+        self.train_frames, self.test_frames = split_frames(known_frames(lidar), seed)
+        train = lidar["frame"].isin(self.train_frames).to_numpy()
+        self.X_tr, self.y_tr = lidar[train], y[train]
+        self.X_te, self.y_te = lidar[~train], y[~train]
+        self.types_tr = self.X_tr["type"].astype(str).to_numpy()
+        self.types_te = self.X_te["type"].astype(str).to_numpy()
+        self.kept: dict[str, np.ndarray] = {}
+        self.scores: dict[str, np.ndarray] = {}
+
+    def add(self, name: str, kept: np.ndarray, scores: np.ndarray | None = None) -> None:
+        self.kept[name] = np.asarray(kept, dtype=bool)
+        self.scores[name] = self.X_te["score"].to_numpy() if scores is None else scores
+
+    def pipeline(self, cams: Sequence[str], **params) -> Pipeline:
+        cameras = {c: self.data.cameras[c] for c in cams}
+        pipe = make_valid_pipeline(cameras, self.data.image_sizes, random_state=self.seed, **params)
+        return pipe.fit(self.X_tr, self.y_tr)
+
+    def add_verifier(self, name: str, pipe: Pipeline, operating_points=()) -> None:
+        """The verifier's own operating point, rescore-only, and extra TP-loss targets."""
+        r = rescore_detections(pipe, self.X_te, drop_rejected=False)
+        p, score = r["p_valid"].to_numpy(), r["score"].to_numpy()
+        self.add(name, r["accepted"].to_numpy(), score)
+        self.add(f"{name}, rescore only", np.ones(len(p), bool), score)
+        verifier = pipe.named_steps["verifier"]
+        for target in operating_points:
+            cuts = _class_cut(verifier.oof_proba_, self.y_tr, self.types_tr, target)
+            self.add(f"{name} @ {target:.1%} TP loss", _apply_cut(p, self.types_te, cuts), score)
+
+    def evaluate(self) -> pd.DataFrame:
+        """Tidy rows: one per setting and class, label counts, devkit counts and 3D AP."""
+        gt = self.data.ground_truth
+        rows = []
+        for name, kept in self.kept.items():
+            det = self.X_te[kept].assign(score=self.scores[name][kept])
+            res = kitti_evaluate(
+                det, gt, frames=self.test_frames, classes=self.classes, metrics=["3d"],
+                progress=False,
+            )
+            for cls in self.classes:
+                own = self.types_te == cls
+                pos, neg = own & (self.y_te == 1), own & (self.y_te == 0)
+                row = {
+                    "lidar": LIDARS.get(self.lidar_name, self.lidar_name),
+                    "seed": self.seed,
+                    "setting": name,
+                    "class": cls,
+                    "tp": int((kept & pos).sum()),
+                    "fp": int((kept & neg).sum()),
+                    "tp_loss": 1 - (kept & pos).sum() / max(pos.sum(), 1),
+                    "fp_reduction": 1 - (kept & neg).sum() / max(neg.sum(), 1),
+                }
+                ev = res[res["class"] == cls].set_index("difficulty")
+                for d in DIFFICULTIES:
+                    row[f"ap3d_{d}"] = float(ev.loc[d, "ap_r40"]) if d in ev.index else 0.0
+                for d in ("easy", "hard"):
+                    for k in ("tp", "fp"):
+                        row[f"devkit_{k}_{d}"] = int(ev.loc[d, k]) if d in ev.index else 0
+                rows.append(row)
+        return pd.DataFrame(rows)
+
+
+def _hgb_control(split: _Split, cams: Sequence[str], max_tp_loss: float) -> None:
+    """HistGradientBoosting on the same features, same operating-point rule (an ablation)."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.model_selection import cross_val_predict
+
+    features = make_valid_pipeline({c: split.data.cameras[c] for c in cams}, split.data.image_sizes)
+    fb = features.named_steps["features"].fit(split.X_tr)
+    F_tr, F_te = fb.transform(split.X_tr), fb.transform(split.X_te)
+    hgb = HistGradientBoostingClassifier(class_weight={0: 1, 1: 10}, random_state=split.seed)
+    frames = split.X_tr["frame"].astype(str).to_numpy()
+    oof = cross_val_predict(
+        hgb, F_tr, split.y_tr, groups=frames, cv=GroupKFold(3), method="predict_proba"
+    )[:, 1]
+    p = hgb.fit(F_tr, split.y_tr).predict_proba(F_te)[:, 1]
+    cuts = _class_cut(oof, split.y_tr, split.types_tr, max_tp_loss)
+    split.add(
+        "HistGradientBoosting both cameras",
+        _apply_cut(p, split.types_te, cuts),
+        split.X_te["score"].to_numpy() * p,
+    )
+
+
+def run_split(
+    data: Bunch,
+    lidar: str,
+    seed: int,
+    settings: Mapping[str, Sequence[str]] | None = None,
+    controls: bool = True,
+    operating_points: Sequence[float] = (),
+    **pipeline_params,
+) -> pd.DataFrame:
+    """Train on one half of the frames of one LiDAR table, evaluate on the other half.
+
+    Parameters
+    ----------
+    data : Bunch
+        As :func:`~valid_sklearn.datasets.load_kitti_val` returns.
+    lidar : str
+        Key of ``data.lidar``.
+    seed : int
+        Seeds the frame split and the networks.
+    settings : dict of str to tuple of str, default=None
+        Setting name -> cameras; ``None``: :data:`SETTINGS`.
+    controls : bool, default=True
+        Also run the controls on both cameras: no camera, a LiDAR score cut keeping as many
+        true positives, the grid-searched :class:`~valid_sklearn.baselines.MatchVerifier`,
+        HistGradientBoosting on the same features, and the LiDAR-3D features.
+    operating_points : sequence of float, default=()
+        Extra TP-loss targets evaluated from the same fit (out-of-fold thresholds).
+    **pipeline_params
+        :func:`~valid_sklearn.pipeline.make_valid_pipeline` parameters.
+
+    Returns
+    -------
+    rows : DataFrame
+        One row per setting and class: ``lidar, seed, setting, class, tp, fp, tp_loss,
+        fp_reduction`` (by the training labels), ``ap3d_easy, ap3d_moderate, ap3d_hard`` (3D
+        AP R40 of the test half) and the devkit's ``devkit_tp_easy, devkit_fp_easy,
+        devkit_tp_hard, devkit_fp_hard``.
+    """
+    params = {**DEFAULT_PIPELINE, **pipeline_params}
+    settings = SETTINGS if settings is None else settings
+    split = _Split(data, lidar, seed)
+    split.add(LIDAR_ONLY, np.ones(len(split.X_te), bool))
+    for name, cams in settings.items():
+        split.add_verifier(f"VaLID {name}", split.pipeline(cams, **params), operating_points)
+    if controls:
+        both = SETTINGS["both cameras"]
+        pipe = split.pipeline((), **params)
+        r = rescore_detections(pipe, split.X_te, drop_rejected=False)
+        split.add("VaLID no camera", r["accepted"].to_numpy(), r["score"].to_numpy())
+        ref = split.kept.get("VaLID both cameras")
+        if ref is not None:
+            n_tp = int((ref & (split.y_te == 1)).sum())
+            split.add(
+                "LiDAR score cut, same TPs",
+                _score_cut_same_tp(split.X_te["score"].to_numpy(), split.y_te, n_tp),
+            )
+        rule = make_valid_pipeline(
+            {c: data.cameras[c] for c in both}, data.image_sizes, verifier=MatchVerifier()
+        )
+        search = GridSearchCV(
+            rule.set_output(transform="pandas"),
+            MATCH_GRID,
+            scoring=KittiAPScorer(data.ground_truth, class_name=split.classes[0]),
+            cv=GroupKFold(n_splits=3),
+        )
+        search.fit(split.X_tr, split.y_tr, groups=split.X_tr["frame"].astype(str))
+        split.add("MatchVerifier both cameras", search.predict(split.X_te) == 1)
+        _hgb_control(split, both, params["max_tp_loss"])
+        pipe = split.pipeline(both, lidar_3d=True, **params)
+        r = rescore_detections(pipe, split.X_te, drop_rejected=False)
+        split.add("VaLID both cameras + LiDAR 3D", r["accepted"].to_numpy(), r["score"].to_numpy())
+    return split.evaluate()
+
+
+def summarise(rows: pd.DataFrame, baseline: str = LIDAR_ONLY) -> pd.DataFrame:
+    """Mean and spread over splits, with 3D AP gains against ``baseline`` per split.
+
+    Parameters
+    ----------
+    rows : DataFrame
+        :func:`run_split` rows of one or more seeds (and LiDAR tables).
+    baseline : str, default='LiDAR only'
+
+    Returns
+    -------
+    summary : DataFrame
+        Index ``(lidar, class, setting)``; for each of ``tp_loss, fp_reduction, ap3d_easy,
+        ap3d_moderate, ap3d_hard, gain_easy, gain_moderate, gain_hard`` its ``mean`` and
+        ``std`` over the splits, and ``n_splits``.
+    """
+    rows = rows.copy()
+    key = ["lidar", "seed", "class"]
+    base = rows[rows["setting"] == baseline].set_index(key)
+    for d in DIFFICULTIES:
+        ref = base[f"ap3d_{d}"].reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
+        rows[f"gain_{d}"] = rows[f"ap3d_{d}"] - ref
+    values = ["tp_loss", "fp_reduction"] + [f"ap3d_{d}" for d in DIFFICULTIES]
+    values += [f"gain_{d}" for d in DIFFICULTIES]
+    order = list(dict.fromkeys(rows["setting"]))
+    g = rows.groupby(["lidar", "class", "setting"], sort=False)[values]
+    out = pd.concat({"mean": g.mean(), "std": g.std(ddof=1)}, axis=1).swaplevel(axis=1)
+    out = out[[(v, s) for v in values for s in ("mean", "std")]]
+    out[("n_splits", "")] = g.size()
+    return out.reindex(order, level="setting")
+
+
 def run_experiment(
-    data: Bunch | None = None, seed: int = 0, progress: bool | None = None
+    data: Bunch | None = None,
+    lidars: Sequence[str] | None = None,
+    seeds: Sequence[int] = (0,),
+    controls: bool = True,
+    progress: bool | None = None,
+    n_jobs: int | None = None,
+    **pipeline_params,
 ) -> Bunch:
-    """Train on one half of the val frames, test on the other, for every camera setting.
+    """:func:`run_split` for every LiDAR table and seed, and the summary over seeds.
 
     Parameters
     ----------
     data : Bunch, default=None
         As :func:`~valid_sklearn.datasets.load_kitti_val` returns (the default).
-    seed : int, default=0
-        Seeds the frame split and the networks.
+    lidars : sequence of str, default=None
+        Keys of ``data.lidar``; ``None``: all of them.
+    seeds : sequence of int, default=(0,)
+        One frame split per seed.
+    controls : bool, default=True
+        See :func:`run_split`.
     progress : bool, default=None
-        Progress bars; ``None``: on a terminal only.
+        Progress bar over the splits; ``None``: on a terminal only.
+    n_jobs : int, default=None
+        Splits run in parallel with joblib (each network trains on one thread).
+    **pipeline_params
+        :func:`~valid_sklearn.pipeline.make_valid_pipeline` parameters.
 
     Returns
     -------
     result : Bunch
-        ``counts`` (TP/FP kept per setting on the test half), ``by_difficulty`` (the
-        devkit's 3D TP/FP per difficulty), ``ap`` (Car AP table per setting), ``results``
-        (the :func:`~valid_sklearn.kitti_evaluate` frames), ``bands`` (TP/FP per confidence
-        band for LiDAR and each camera), ``match_params`` (the MatchVerifier grid's choice),
-        ``train_frames``, ``test_frames``.
+        ``rows`` (all :func:`run_split` rows) and ``summary`` (:func:`summarise`).
     """
+    from joblib import Parallel, delayed
+
     if data is None:
         from .datasets import load_kitti_val
 
         data = load_kitti_val()
-    lidar, gt, sizes = data.lidar["pointgnn"], data.ground_truth, data.image_sizes
-    y = label_detections(lidar, gt)
-    train_frames, test_frames = split_frames(known_frames(lidar), seed)
-    train = lidar["frame"].isin(train_frames).to_numpy()
-    X_tr, y_tr, X_te, y_te = lidar[train], y[train], lidar[~train], y[~train]
-
-    def evaluate(det):
-        return kitti_evaluate(
-            det, gt, frames=test_frames, classes=["Car"], metrics=EVAL_METRICS, progress=False
-        )
-
-    kept = {LIDAR_ONLY: np.ones(len(X_te), bool)}
-    results = {LIDAR_ONLY: evaluate(X_te)}
-    jobs = [(f"VaLID {name}", cams) for name, cams in SETTINGS.items()]
-    jobs.append(("VaLID no camera", ()))
-    bar = progress_bar(jobs, show=progress, desc="settings")
-    for name, cams in bar:
-        bar.set_postfix_str(name)
-        pipe = make_valid_pipeline(
-            {c: data.cameras[c] for c in cams}, sizes, random_state=seed
-        ).fit(X_tr, y_tr)
-        r = rescore_detections(pipe, X_te, drop_rejected=False)
-        kept[name] = r["accepted"].to_numpy()
-        results[name] = evaluate(r[r["accepted"].to_numpy()])
-        if cams == SETTINGS["both cameras"]:
-            kept["VaLID both cameras, rescore only"] = np.ones(len(X_te), bool)
-            results["VaLID both cameras, rescore only"] = evaluate(r)
-
-    rule = make_valid_pipeline(data.cameras, sizes, verifier=MatchVerifier())
-    search = GridSearchCV(
-        rule.set_output(transform="pandas"),
-        MATCH_GRID,
-        scoring=KittiAPScorer(gt),
-        cv=GroupKFold(n_splits=3),
-    )
-    search.fit(X_tr, y_tr, groups=X_tr["frame"].astype(str))
-    kept["MatchVerifier both cameras"] = search.predict(X_te) == 1
-    results["MatchVerifier both cameras"] = evaluate(X_te[kept["MatchVerifier both cameras"]])
-
-    n_tp = int((kept["VaLID both cameras"] & (y_te == 1)).sum())
-    cut = _score_cut_same_tp(X_te["score"].to_numpy(), y_te, n_tp)
-    kept["LiDAR score cut, same TPs"] = cut
-    results["LiDAR score cut, same TPs"] = evaluate(X_te[cut])
-
-    bands = {"Point-GNN (LiDAR)": confidence_bands(X_te["score"], y_te)}
-    for cam_name, table in data.cameras.items():
-        cars = table[(table["type"] == "Car").to_numpy() & table["frame"].isin(test_frames)]
-        labels = label_detections(cars, gt, metric="2d")
-        bands[f"{cam_name} (camera, Car)"] = confidence_bands(
-            cars["score"], labels, edges=np.linspace(0, 1, 11)
-        )
-    return Bunch(
-        counts=tp_fp_counts(y_te, kept),
-        by_difficulty=difficulty_counts(results, baseline=LIDAR_ONLY),
-        ap=ap_table(results),
-        results=results,
-        bands=bands,
-        match_params=search.best_params_,
-        train_frames=train_frames,
-        test_frames=test_frames,
-    )
+    lidars = list(data.lidar) if lidars is None else list(lidars)
+    jobs = [(lidar, seed) for lidar in lidars for seed in seeds]
+    bar = progress_bar(total=len(jobs), show=progress, desc="frame splits")
+    parts = []
+    for part in Parallel(n_jobs=n_jobs, return_as="generator")(
+        delayed(run_split)(data, lidar, seed, controls=controls, **pipeline_params)
+        for lidar, seed in jobs
+    ):
+        parts.append(part)
+        bar.update()
+    bar.close()
+    rows = pd.concat(parts, ignore_index=True)
+    return Bunch(rows=rows, summary=summarise(rows))
 
 
 def _headline(exp: Bunch) -> pd.DataFrame:

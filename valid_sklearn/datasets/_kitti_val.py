@@ -24,6 +24,10 @@ ground_truth  KITTI label_2 of the val frames, every class kept (DontCare, Van, 
 lidar         'pointgnn': Point-GNN (public car_auto_T3_train checkpoint, LiDAR only), Car,
               16,057 boxes; scores are unnormalised (0.25 to 187), alpha is always 0;
               266 frames have no box. From vishnuu95/PointGnnNAttention @ db592a99.
+              'pointrcnn': PointRCNN (mmdetection3d's 3-class model, LiDAR only, trained
+              on train), Car/Pedestrian/Cyclist, 37,740 boxes on all 3769 frames; sigmoid
+              scores 0.10 to 0.99; alpha and rotation are not wrapped to [-pi, pi].
+              From open-mmlab/mmdetection3d @ 802ce734.
 cameras       'fpointnet': the 2D detector of Frustum-PointNets, Car/Pedestrian/Cyclist,
               29,789 boxes on 3764 frames, scores >= 0.01, boxes not clipped to the image.
               From charlesq34/frustum-pointnets @ 2ffdd345.
@@ -55,7 +59,8 @@ def load_kitti_val() -> Bunch:
     Returns
     -------
     data : :class:`~sklearn.utils.Bunch`
-        ``ground_truth`` (box table), ``lidar`` (``{'pointgnn': table}``), ``cameras``
+        ``ground_truth`` (box table), ``lidar`` (``{'pointgnn': table, 'pointrcnn':
+        table}``), ``cameras``
         (``{'fpointnet': table, 'cascade_rcnn': table}``), ``image_sizes`` (DataFrame
         ``frame, width, height``), ``frames`` (list of the 3769 val ids) and ``DESCR``.
 
@@ -70,6 +75,8 @@ def load_kitti_val() -> Bunch:
     >>> data = load_kitti_val()
     >>> len(data.frames), len(data.lidar["pointgnn"]), len(data.cameras["fpointnet"])
     (3769, 16057, 29789)
+    >>> data.lidar["pointrcnn"]["type"].value_counts().tolist()
+    [22839, 10788, 4113]
     >>> data.ground_truth["type"].value_counts()[["Car", "Pedestrian", "Cyclist"]].tolist()
     [14385, 2280, 893]
     """
@@ -77,7 +84,10 @@ def load_kitti_val() -> Bunch:
     frames = read_frame_list(d / "val.txt")
     return Bunch(
         ground_truth=read_kitti_labels(d / "label_2_val.tar.gz", frames=frames),
-        lidar={"pointgnn": read_kitti_detections(d / "pointgnn_val.tar.gz", frames=frames)},
+        lidar={
+            name: read_kitti_detections(d / f"{name}_val.tar.gz", frames=frames)
+            for name in ("pointgnn", "pointrcnn")
+        },
         cameras={
             "fpointnet": read_frame_list_detections(d / "fpointnet_rgb_val.txt.gz", frames=frames),
             "cascade_rcnn": read_kitti_detections(d / "cascade_rcnn_val.tar.gz", frames=frames),
