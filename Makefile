@@ -17,7 +17,7 @@ $(VENV)/.installed-%: setup.cfg pyproject.toml | $(BIN)/python
 	touch $@
 
 demo: $(VENV)/.installed-plot
-	$(BIN)/valid-sklearn demo --out $(OUT)
+	$(BIN)/valid-sklearn demo --out $(OUT) --overwrite
 
 test: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest

@@ -30,6 +30,8 @@ CONFIGS: dict[str, dict] = {
     "converged": {"max_tp_loss": 0.01},
     "converged_no_class": {"max_tp_loss": 0.01, "class_feature": False},
     "converged_lr3e-3": {"max_tp_loss": 0.01, "lr": 3e-3},
+    # ablation: LiDAR-side features the paper does not use
+    "converged_3d": {"max_tp_loss": 0.01, "lidar_3d": True},
 }
 OPERATING_POINTS = (0.0025, 0.005, 0.01, 0.02)
 OUT = Path(__file__).resolve().parent / "results"
@@ -41,10 +43,22 @@ def main() -> None:
     parser.add_argument("--config", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     parser.add_argument("--lidars", nargs="+", default=None)
     parser.add_argument("--controls", action="store_true", help="also the controls/ablations")
+    parser.add_argument(
+        "--per-class",
+        action="store_true",
+        help="one verifier per class: PointRCNN split into one table per class",
+    )
     parser.add_argument("--n-jobs", type=int, default=2)
     args = parser.parse_args()
     print(f"machine: {machine()}")
     data = load_kitti_val()
+    suffix = ""
+    if args.per_class:  # same frames, same splits: each class's table is verified alone
+        table = data.lidar["pointrcnn"]
+        data.lidar = {
+            f"pointrcnn_{c}": table[table["type"] == c] for c in pd.unique(table["type"])
+        }
+        suffix = "_per_class"
     OUT.mkdir(exist_ok=True)
     pd.set_option("display.width", 250, "display.max_rows", 500)
     for name in args.config:
@@ -61,7 +75,7 @@ def main() -> None:
             **params,
         )
         elapsed = time.perf_counter() - t
-        res.rows.assign(config=name).to_csv(OUT / f"defaults_{name}.csv", index=False)
+        res.rows.assign(config=name).to_csv(OUT / f"defaults_{name}{suffix}.csv", index=False)
         cols = ["tp_loss", "fp_reduction", "gain_easy", "gain_moderate", "gain_hard"]
         summary = res.summary[cols]
         print(f"\n== {name}: {params}  ({elapsed:.0f} s, seeds {args.seeds})")

@@ -139,7 +139,9 @@ def test_class_thresholds_meet_each_class_target():
         pos = clf.oof_proba_[(classes == name) & (y == 1)]
         assert (pos < t).mean() <= 0.02
     rows = clf.row_thresholds(classes)
-    assert np.array_equal(rows[classes == "Car"], np.full((classes == "Car").sum(), clf.class_thresholds_["Car"]))
+    assert np.array_equal(
+        rows[classes == "Car"], np.full((classes == "Car").sum(), clf.class_thresholds_["Car"])
+    )
 
 
 def test_threads_are_restored():

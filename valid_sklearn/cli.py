@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -23,35 +24,71 @@ class _Fail(Exception):
     """A user error the command reports in one line."""
 
 
-def _read_detections(path: str, fmt: str, frames):
+def _parse_class_map(spec: str | None) -> dict[int, str] | None:
+    """``1=Pedestrian,2=Car,3=Cyclist`` -> ``{1: 'Pedestrian', ...}``."""
+    if spec is None:
+        return None
+    out = {}
+    for item in spec.split(","):
+        key, sep, name = item.partition("=")
+        if not sep or not key.strip().lstrip("-").isdigit() or not name.strip():
+            raise _Fail(f"--class-map {spec!r}: expected ID=NAME pairs, e.g. 1=Pedestrian,2=Car")
+        out[int(key)] = name.strip()
+    return out
+
+
+def _read_detections(path: str, fmt: str, frames, class_map=None):
     from .io import read_frame_list_detections, read_kitti_detections
 
+    if fmt == "auto":
+        fmt = _detection_format(path)
     if fmt == "list":
-        return read_frame_list_detections(path, frames=frames)
+        return read_frame_list_detections(path, class_map=class_map, frames=frames)
     return read_kitti_detections(path, frames=frames)
 
 
-def _camera_format(path: str) -> str:
+def _detection_format(path: str) -> str:
+    """A one-list file is a single .txt / .txt.gz; anything else is per-frame KITTI files."""
     p = Path(path)
     return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
 
 
-def _parse_cameras(specs: Sequence[str], frames) -> dict[str, pd.DataFrame]:
+def _parse_cameras(specs: Sequence[str], frames, class_map=None) -> dict[str, pd.DataFrame]:
     cameras = {}
     for spec in specs:
         name, sep, path = spec.partition("=")
         if not sep or not name or not path:
-            raise _Fail(f"--camera {spec!r}: expected NAME=PATH")
+            raise _Fail(f"--camera {spec!r}: expected NAME=PATH or NAME=list:PATH")
         if name in cameras:
             raise _Fail(f"--camera {name!r} given twice")
-        cameras[name] = _read_detections(path, _camera_format(path), frames)
-    if not cameras:
-        raise _Fail("at least one --camera NAME=PATH is needed")
+        fmt, colon, rest = path.partition(":")
+        fmt, path = (fmt, rest) if colon and fmt in ("list", "kitti") else ("auto", path)
+        cameras[name] = _read_detections(path, fmt, frames, class_map)
     return cameras
 
 
 def _print_table(table: pd.DataFrame) -> None:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+
+
+def _inputs(args, names: Sequence[str]) -> list[Path]:
+    paths = [getattr(args, n) for n in names if getattr(args, n, None)]
+    paths += [
+        spec.partition("=")[2].partition(":")[2] or spec.partition("=")[2]
+        for spec in getattr(args, "camera", [])
+    ]
+    return [Path(p) for p in paths if p]
+
+
+def _check_out(out: Path, inputs: Sequence[Path]) -> None:
+    """Refuse an output folder that is, holds or lies inside one of the inputs."""
+    target = out.resolve()
+    for src in inputs:
+        src = src.resolve()
+        if target == src or src.is_relative_to(target) or target.is_relative_to(src):
+            raise _Fail(
+                f"--out {out}: overlaps the input {src}; expected a folder apart from every input"
+            )
 
 
 # --------------------------------------------------------------------------- commands
@@ -61,10 +98,11 @@ def cmd_evaluate(args) -> None:
     from .tables import known_frames
 
     frames = read_frame_list(args.frames) if args.frames else None
-    det = _read_detections(args.det, args.det_format, frames)
+    fmt = args.det_format
+    det = _read_detections(args.det, fmt, frames, _parse_class_map(args.class_map))
     if frames is None:
         frames = known_frames(det)
-        if args.det_format == "list":
+        if (_detection_format(args.det) if fmt == "auto" else fmt) == "list":
             print(
                 "note: without --frames, frames with no detection in the list are not evaluated",
                 file=sys.stderr,
@@ -75,23 +113,31 @@ def cmd_evaluate(args) -> None:
     table = res.drop(columns="precision")
     _print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
     if args.output:
-        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-        table.to_csv(args.output, index=False)
+        from ._atomic import atomic_file
+
+        with atomic_file(args.output, "w") as f:
+            table.to_csv(f, index=False)
 
 
 def cmd_demo(args) -> None:
     from .experiment import run_demo
 
-    run_demo(out=Path(args.out), seed=args.seed, progress=args.progress)
+    run_demo(
+        out=Path(args.out),
+        seeds=args.seeds,
+        progress=args.progress,
+        overwrite=args.overwrite,
+        n_jobs=args.n_jobs,
+    )
 
 
 def cmd_fit(args) -> None:
-    from .experiment import fit_model
     from .io import read_frame_list, read_image_sizes, read_kitti_detections, read_kitti_labels
+    from .persistence import fit_model
 
     frames = read_frame_list(args.frames) if args.frames else None
     lidar = read_kitti_detections(args.lidar, frames=frames)
-    cameras = _parse_cameras(args.camera, frames)
+    cameras = _parse_cameras(args.camera, frames, _parse_class_map(args.class_map))
     gt = read_kitti_labels(args.gt, frames=frames)
     sizes = read_image_sizes(args.image_sizes)
     params = {
@@ -100,112 +146,252 @@ def cmd_fit(args) -> None:
         "max_epochs": args.epochs,
         "batch_size": args.batch_size,
         "pos_weight": args.pos_weight,
-        "threshold": args.threshold,
         "random_state": args.seed,
+        "max_tp_loss": None if args.max_tp_loss <= 0 else args.max_tp_loss,
+        "early_stopping": {"auto": "auto", "on": True, "off": False}[args.early_stopping],
     }
+    if args.threshold is not None:
+        params["threshold"], params["max_tp_loss"] = args.threshold, None
     model = fit_model(lidar, cameras, gt, sizes, iou_threshold=args.iou_threshold, **params)
     model.save(args.model)
+    v = model.verifier
+    per_class = ", ".join(f"{c} {t:.4f}" for c, t in sorted(model.class_thresholds.items()))
     print(
-        f"saved {args.model}: cameras {', '.join(cameras)}, "
-        f"{len(lidar)} LiDAR boxes on {lidar['frame'].nunique()} frames"
+        f"saved {args.model}: cameras {', '.join(cameras) or '(none)'}, {len(lidar)} LiDAR "
+        f"boxes on {lidar['frame'].nunique()} frames, {v.n_epochs_} epochs (best "
+        f"{v.best_epoch_}), threshold {model.threshold:.4f}"
+        + (f" (per class: {per_class})" if per_class else "")
     )
 
 
 def cmd_verify(args) -> None:
-    from .experiment import SavedModel
     from .io import (
         read_frame_list,
         read_image_sizes,
         read_kitti_detections,
         write_kitti_detections,
     )
+    from .persistence import SavedModel
     from .tables import known_frames
 
+    out = Path(args.out)
+    _check_out(out, _inputs(args, ("model", "lidar", "image_sizes", "frames")))
     frames = read_frame_list(args.frames) if args.frames else None
     model = SavedModel.load(args.model)
     lidar = read_kitti_detections(args.lidar, frames=frames)
-    cameras = _parse_cameras(args.camera, frames)
+    cameras = _parse_cameras(args.camera, frames, _parse_class_map(args.class_map))
     sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
-    rescored = model.rescore(lidar, cameras, sizes, drop_rejected=not args.keep_rejected)
+    rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
+    accepted = rescored["accepted"].to_numpy()
+    written = rescored if args.keep_rejected else rescored[accepted]
     paths = write_kitti_detections(
-        rescored.drop(columns=["score_lidar", "p_valid", "accepted"]),
-        args.out,
+        written.drop(columns=["score_lidar", "p_valid", "accepted"]),
+        out,
         frames=known_frames(lidar),
+        overwrite=args.overwrite,
     )
+    per_class = ", ".join(f"{c} {t:.4f}" for c, t in sorted(model.class_thresholds.items()))
     print(
-        f"wrote {len(paths)} files to {args.out}: kept {int(rescored['accepted'].sum())} of "
-        f"{len(lidar)} boxes"
+        f"wrote {len(paths)} files to {out}: {len(written)} boxes; the verifier accepted "
+        f"{int(accepted.sum())} of {len(lidar)} (threshold {model.threshold:.4f}"
+        + (f"; per class: {per_class}" if per_class else "")
+        + ")"
+        + ("; rejected boxes written too (--keep-rejected)" if args.keep_rejected else "")
     )
 
 
 # --------------------------------------------------------------------------- parser
+_PATHS = (
+    "PATH is a folder of NNNNNN.txt files, a .zip or a .tar.gz holding them; camera "
+    "detections may also be one list file (image_path class score x1 y1 x2 y2 a line, "
+    "plain or .gz), as Frustum-PointNets writes them."
+)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Examples kept as written; a default shown where there is one to show."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default in (None, False, [], argparse.SUPPRESS):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, list) else default
+        return f"{text} (default: {shown})".strip()
+
+
+def _sub(sub, name: str, parents, help: str, description: str, example: str):
+    return sub.add_parser(
+        name,
+        parents=parents,
+        help=help,
+        description=f"{description}\n\n{_PATHS}",
+        epilog=f"example:\n  {example}",
+        formatter_class=_Formatter,
+    )
+
+
+def _add_camera_options(p, required: bool) -> None:
+    p.add_argument(
+        "--camera",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="a camera 2D detector, repeatable; the order is the feature-block order. "
+        "NAME=list:PATH or NAME=kitti:PATH forces the format (default: a single .txt/.txt.gz "
+        "file is a one-list file)" + ("" if required else ". None at all: the no-camera control"),
+    )
+    p.add_argument(
+        "--class-map",
+        metavar="ID=NAME,...",
+        help="class ids of one-list files (default: Frustum-PointNets', "
+        "1=Pedestrian,2=Car,3=Cyclist)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from .pipeline import DEFAULT_MAX_TP_LOSS
+    from .verifier import PAPER_RECIPE
+
     parser = argparse.ArgumentParser(
         prog="valid-sklearn",
         description="VaLID late fusion: verify LiDAR 3D detections with camera 2D detections, "
-        "and evaluate them exactly as the KITTI devkit does.",
+        "and evaluate them exactly as the KITTI devkit does. Run 'valid-sklearn COMMAND "
+        "--help' for each command.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    bar = argparse.ArgumentParser(add_help=False)  # --progress / --no-progress
-    bar.add_argument(
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
         help="progress bars (default: on a terminal only)",
     )
-    sub = parser.add_subparsers(dest="command", required=True)
+    common.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser(
+    p = _sub(
+        sub,
         "demo",
-        parents=[bar],
-        help="the VaLID experiment on the embedded KITTI val data: tables and figures",
+        [common],
+        "the VaLID experiment on the embedded KITTI val data: tables and figures",
+        "Train on one half of the 3769 embedded KITTI val frames and test on the other, for "
+        "each LiDAR detector (Point-GNN, PointRCNN), camera setting and class, over several "
+        "frame splits; print the tables and write tidy CSV tables and PNG figures.",
+        "valid-sklearn demo --out demo_out --seeds 0 1 2",
     )
     p.add_argument("--out", default="demo_out", help="folder for CSV tables and figures")
-    p.add_argument("--seed", type=int, default=0, help="seed of the frame split and training")
+    p.add_argument(
+        "--seeds", type=int, nargs="+", default=[0, 1, 2], help="one frame split per seed"
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
+    p.add_argument(
+        "--n-jobs", type=int, default=-1, help="frame splits in parallel (-1: every core)"
+    )
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("evaluate", parents=[bar], help="KITTI AP of detections (devkit-exact)")
-    p.add_argument("--gt", required=True, help="label_2 folder, .zip or .tar.gz")
-    p.add_argument("--det", required=True, help="results folder/archive, or a one-list file")
-    p.add_argument("--det-format", choices=["kitti", "list"], default="kitti")
+    p = _sub(
+        sub,
+        "evaluate",
+        [common],
+        "KITTI AP of detections (devkit-exact)",
+        "KITTI average precision (R40 and R11; 2D, BEV, 3D, AOS; easy, moderate, hard) of a "
+        "detection result, computed as the official devkit's evaluate_object.cpp does.",
+        "valid-sklearn evaluate --gt label_2.tar.gz --det results/data --frames val.txt",
+    )
+    p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
+    p.add_argument("--det", required=True, help="detections: result PATH or a one-list file")
+    p.add_argument(
+        "--det-format",
+        choices=["auto", "kitti", "list"],
+        default="auto",
+        help="auto: a single .txt/.txt.gz file is a one-list file, anything else KITTI files",
+    )
+    p.add_argument("--class-map", metavar="ID=NAME,...", help="class ids of a one-list file")
     p.add_argument(
         "--frames",
         help="split file: the evaluated frames (default: the frames the detections cover)",
     )
-    p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian")
-    p.add_argument("--output", help="CSV with class, metric, difficulty, ap_r11, ap_r40, n_gt")
+    p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian (default: all)")
+    p.add_argument("--output", help="CSV with class, metric, difficulty, AP and counts")
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser(
-        "fit", parents=[bar], help="train a FeatureBuilder + VaLIDVerifier pipeline and save it"
+    p = _sub(
+        sub,
+        "fit",
+        [common],
+        "train a FeatureBuilder + VaLIDVerifier pipeline and save it",
+        "Label the LiDAR boxes against the ground truth (3D IoU >= 0.7 Car, 0.5 Pedestrian "
+        "and Cyclist), build VaLID features from the cameras, train the verifier and save it "
+        "as a safe model file (skops, no code inside). Frames are held out whole for early "
+        "stopping and for the operating point. The paper's recipe: --lr "
+        f"{PAPER_RECIPE['lr']} --epochs {PAPER_RECIPE['max_epochs']} --batch-size "
+        f"{PAPER_RECIPE['batch_size']} --early-stopping off --threshold 0.5.",
+        "valid-sklearn fit --lidar lidar/data --camera rgb=rgb_detection_train.txt "
+        "--gt label_2 --image-sizes image_sizes.txt --frames train.txt --model model.skops",
     )
-    p.add_argument("--lidar", required=True)
-    p.add_argument("--camera", action="append", default=[], metavar="NAME=PATH")
-    p.add_argument("--gt", required=True)
-    p.add_argument("--image-sizes", required=True)
-    p.add_argument("--frames")
-    p.add_argument("--model", required=True, help="output .pkl")
-    p.add_argument("--iou-threshold", type=float, default=0.5)
-    p.add_argument("--hidden-sizes", type=int, nargs="+", default=[64, 32])
-    p.add_argument("--lr", type=float, default=1e-4)
-    p.add_argument("--epochs", type=int, default=50)
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--pos-weight", type=float, default=10.0)
-    p.add_argument("--threshold", type=float, default=0.5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lidar", required=True, help="LiDAR detections: result PATH")
+    _add_camera_options(p, required=False)
+    p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
+    p.add_argument("--image-sizes", required=True, help="text file of 'frame width height' lines")
+    p.add_argument("--frames", help="split file: the training frames (default: all found)")
+    p.add_argument("--model", required=True, help="model file to write (.skops)")
+    p.add_argument(
+        "--iou-threshold",
+        type=float,
+        default=0.5,
+        help="camera matching: the minimum 2D IoU between a LiDAR box and a camera box "
+        "(not the 3D label rule)",
+    )
+    p.add_argument(
+        "--max-tp-loss",
+        type=float,
+        default=DEFAULT_MAX_TP_LOSS,
+        help="operating point: reject at most this share of the real boxes of each class, "
+        "chosen on held-out frames; 0 uses --threshold",
+    )
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=None,
+        help="a fixed probability threshold instead of --max-tp-loss (the paper: 0.5)",
+    )
+    p.add_argument(
+        "--hidden-sizes", type=int, nargs="+", default=[64, 32], help="hidden layer widths"
+    )
+    p.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    p.add_argument("--epochs", type=int, default=200, help="epochs at most")
+    p.add_argument("--batch-size", type=int, default=256, help="rows per training step")
+    p.add_argument(
+        "--early-stopping",
+        choices=["auto", "on", "off"],
+        default="auto",
+        help="stop when held-out frames stop improving (auto: from 1000 boxes)",
+    )
+    p.add_argument(
+        "--pos-weight", type=float, default=10.0, help="weight of real boxes in the loss"
+    )
+    p.add_argument("--seed", type=int, default=0, help="seeds the networks and splits")
     p.set_defaults(func=cmd_fit)
 
-    p = sub.add_parser(
+    p = _sub(
+        sub,
         "verify",
-        parents=[bar],
-        help="rescore LiDAR detections with a saved model and write KITTI result files",
+        [common],
+        "rescore LiDAR detections with a saved model and write KITTI result files",
+        "Apply a saved model: drop the boxes it rejects, rescore the rest score * p and "
+        "write one KITTI result file per frame into a new folder (written aside and renamed "
+        "when complete).",
+        "valid-sklearn verify --model model.skops --lidar lidar/data --camera "
+        "rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out verified/data",
     )
-    p.add_argument("--model", required=True)
-    p.add_argument("--lidar", required=True)
-    p.add_argument("--camera", action="append", default=[], metavar="NAME=PATH")
-    p.add_argument("--image-sizes")
-    p.add_argument("--frames")
-    p.add_argument("--out", required=True)
+    p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
+    p.add_argument("--lidar", required=True, help="LiDAR detections: result PATH")
+    _add_camera_options(p, required=False)
+    p.add_argument("--image-sizes", help="'frame width height' file (needed by most models)")
+    p.add_argument("--frames", help="split file: the frames to verify (default: all found)")
+    p.add_argument("--out", required=True, help="output folder (new or empty)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out as a whole")
     p.add_argument(
         "--keep-rejected",
         action="store_true",
@@ -221,8 +407,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.progress is not None:  # every bar, the verifier's training bars included
         os.environ[PROGRESS_ENV] = "1" if args.progress else "0"
     try:
-        args.func(args)
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            args.func(args)
     except (_Fail, ValueError, OSError, KeyError) as exc:
-        print(f"valid-sklearn {args.command}: error: {exc}", file=sys.stderr)
+        if args.debug:
+            raise
+        print(f"valid-sklearn {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        if args.debug:
+            raise
+        print(
+            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit "
+            "(try fewer frames with --frames)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # the promise: one line, never a traceback without --debug
+        if args.debug:
+            raise
+        print(
+            f"valid-sklearn {args.command}: error: unexpected {type(exc).__name__}: "
+            f"{_one_line(exc)} (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
         return EXIT_BAD_INPUT
     return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    if isinstance(exc, KeyError) and exc.args:
+        text = f"missing key {exc.args[0]!r}"
+    return " ".join(text.split())

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import pickle
-import platform
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -14,25 +11,22 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 from sklearn.pipeline import Pipeline
 from sklearn.utils import Bunch
 
-from . import __version__
 from ._progress import progress_bar
 from .baselines import MatchVerifier
-from .features import FeatureBuilder
 from .labels import label_detections
 from .metrics import CLASSES, DIFFICULTIES, KittiAPScorer, kitti_evaluate
+from .metrics._kitti import N_SAMPLE_PTS
 from .pipeline import make_valid_pipeline
-from .report import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
+from .report import confidence_bands, paper_table, summarise_splits
 from .rescoring import rescore_detections
 from .tables import known_frames
-from .verifier import VaLIDVerifier
 
 __all__ = [
     "SETTINGS",
-    "SavedModel",
-    "fit_model",
     "make_valid_pipeline",
     "run_demo",
     "run_experiment",
+    "run_split",
     "split_frames",
 ]
 
@@ -67,156 +61,6 @@ def split_frames(frames: Sequence[str], seed: int = 0) -> tuple[list[str], list[
     perm = np.random.default_rng(seed).permutation(len(frames))
     half = len(frames) // 2
     return sorted(frames[perm[:half]].tolist()), sorted(frames[perm[half:]].tolist())
-
-
-def _versions() -> dict[str, str]:
-    import numpy
-    import sklearn
-    import skorch
-    import torch
-
-    return {
-        "valid_sklearn": __version__,
-        "python": platform.python_version(),
-        "numpy": numpy.__version__,
-        "pandas": pd.__version__,
-        "scikit-learn": sklearn.__version__,
-        "torch": torch.__version__,
-        "skorch": skorch.__version__,
-    }
-
-
-@dataclass
-class SavedModel:
-    """A trained verifier and the feature layout it expects, without the training data.
-
-    Attributes
-    ----------
-    verifier : fitted VaLIDVerifier
-    camera_names : list of str
-        The cameras, in feature-block order.
-    feature_names : list of str
-    iou_threshold : float or dict
-    matched_flag : bool
-    normalised : bool
-        Whether features were normalised by image size (then ``image_sizes`` is needed).
-    versions : dict of str to str
-        Library and dependency versions at training time.
-
-    Examples
-    --------
-    >>> import tempfile, pathlib
-    >>> from valid_sklearn.datasets import load_kitti_val
-    >>> from valid_sklearn.experiment import SavedModel, fit_model
-    >>> data = load_kitti_val()
-    >>> part = data.lidar["pointgnn"]
-    >>> part = part[part["frame"].isin(data.frames[:200])]
-    >>> model = fit_model(part, {"rgb": data.cameras["fpointnet"]}, data.ground_truth,
-    ...                   data.image_sizes, max_epochs=2, random_state=0)
-    >>> path = pathlib.Path(tempfile.mkdtemp()) / "model.pkl"
-    >>> model.save(path)
-    >>> loaded = SavedModel.load(path)
-    >>> loaded.camera_names, loaded.feature_names[-1], "torch" in loaded.versions
-    (['rgb'], 'rgb_iou', True)
-    >>> loaded.rescore(part, {"cascade": data.cameras["cascade_rcnn"]}, data.image_sizes)
-    Traceback (most recent call last):
-    ...
-    ValueError: the model was trained with cameras ['rgb'] (in that order); got ['cascade']
-    """
-
-    verifier: VaLIDVerifier
-    camera_names: list[str]
-    feature_names: list[str]
-    iou_threshold: float | dict = 0.5
-    matched_flag: bool = False
-    normalised: bool = True
-    versions: dict[str, str] = field(default_factory=_versions)
-
-    @classmethod
-    def from_pipeline(cls, pipe: Pipeline) -> SavedModel:
-        fb = pipe.named_steps["features"]
-        return cls(
-            pipe.named_steps["verifier"],
-            list(fb.camera_names_),
-            list(fb.get_feature_names_out()),
-            fb.iou_threshold,
-            fb.matched_flag,
-            fb.image_sizes is not None,
-        )
-
-    def pipeline(
-        self, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame], image_sizes=None
-    ) -> Pipeline:
-        """The fitted pipeline for new camera tables, after checking they fit the model."""
-        if list(cameras) != self.camera_names:
-            raise ValueError(
-                f"the model was trained with cameras {self.camera_names} (in that "
-                f"order); got {list(cameras)}"
-            )
-        if self.normalised and image_sizes is None:
-            raise ValueError(
-                "the model was trained on features normalised by image size; expected image sizes"
-            )
-        pipe = make_valid_pipeline(
-            cameras, image_sizes, self.iou_threshold, self.matched_flag, verifier=self.verifier
-        )
-        pipe.named_steps["features"].fit(lidar)
-        return pipe
-
-    def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=True) -> pd.DataFrame:
-        """:func:`~valid_sklearn.rescore_detections` with this model."""
-        return rescore_detections(
-            self.pipeline(lidar, cameras, image_sizes), lidar, drop_rejected=drop_rejected
-        )
-
-    def save(self, path) -> None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as f:
-            pickle.dump(self, f)
-
-    @classmethod
-    def load(cls, path) -> SavedModel:
-        """Load a model written by :meth:`save` (only load files you trust: pickle)."""
-        with open(path, "rb") as f:
-            try:
-                model = pickle.load(f)
-            except (pickle.UnpicklingError, EOFError, AttributeError, ImportError) as exc:
-                raise ValueError(f"{path}: not a valid_sklearn model ({exc})") from exc
-        if not isinstance(model, cls):
-            raise ValueError(
-                f"{path}: got a {type(model).__name__}; expected a valid_sklearn "
-                "SavedModel written by 'valid-sklearn fit'"
-            )
-        return model
-
-
-def fit_model(
-    lidar, cameras, ground_truth, image_sizes, iou_threshold=0.5, **verifier_params
-) -> SavedModel:
-    """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs.
-
-    Parameters
-    ----------
-    lidar : DataFrame
-        LiDAR box table of the training frames.
-    cameras : dict of str to DataFrame
-        Camera tables, in feature-block order.
-    ground_truth : DataFrame
-        KITTI labels of the same frames.
-    image_sizes : DataFrame or dict
-        See :class:`~valid_sklearn.FeatureBuilder`.
-    iou_threshold : float or dict, default=0.5
-    **verifier_params
-        :class:`~valid_sklearn.VaLIDVerifier` parameters.
-
-    Returns
-    -------
-    model : SavedModel
-        See :class:`SavedModel` for an example.
-    """
-    y = label_detections(lidar, ground_truth)
-    pipe = make_valid_pipeline(cameras, image_sizes, iou_threshold, **verifier_params)
-    return SavedModel.from_pipeline(pipe.fit(lidar, y))
 
 
 def _score_cut_same_tp(scores: np.ndarray, y: np.ndarray, n_tp: int) -> np.ndarray:
@@ -266,7 +110,9 @@ class _Split:
 
     def pipeline(self, cams: Sequence[str], **params) -> Pipeline:
         cameras = {c: self.data.cameras[c] for c in cams}
-        pipe = make_valid_pipeline(cameras, self.data.image_sizes, random_state=self.seed, **params)
+        pipe = make_valid_pipeline(
+            cameras, self.data.image_sizes, random_state=self.seed, **params
+        )
         return pipe.fit(self.X_tr, self.y_tr)
 
     def add_verifier(self, name: str, pipe: Pipeline, operating_points=()) -> None:
@@ -278,16 +124,21 @@ class _Split:
         verifier = pipe.named_steps["verifier"]
         for target in operating_points:
             cuts = _class_cut(verifier.oof_proba_, self.y_tr, self.types_tr, target)
-            self.add(f"{name} @ {target:.1%} TP loss", _apply_cut(p, self.types_te, cuts), score)
+            self.add(f"{name} @ {target:.2%} TP loss", _apply_cut(p, self.types_te, cuts), score)
 
-    def evaluate(self) -> pd.DataFrame:
-        """Tidy rows: one per setting and class, label counts, devkit counts and 3D AP."""
+    def evaluate(self) -> Bunch:
+        """Tidy rows (one per setting and class: label counts, devkit counts, 3D AP) and the
+        3D precision curves."""
         gt = self.data.ground_truth
-        rows = []
+        rows, curves = [], []
         for name, kept in self.kept.items():
             det = self.X_te[kept].assign(score=self.scores[name][kept])
             res = kitti_evaluate(
-                det, gt, frames=self.test_frames, classes=self.classes, metrics=["3d"],
+                det,
+                gt,
+                frames=self.test_frames,
+                classes=self.classes,
+                metrics=["3d"],
                 progress=False,
             )
             for cls in self.classes:
@@ -304,13 +155,27 @@ class _Split:
                     "fp_reduction": 1 - (kept & neg).sum() / max(neg.sum(), 1),
                 }
                 ev = res[res["class"] == cls].set_index("difficulty")
+                for d in ev.index:
+                    curves.append(
+                        pd.DataFrame(
+                            {
+                                "lidar": row["lidar"],
+                                "seed": self.seed,
+                                "setting": name,
+                                "class": cls,
+                                "difficulty": d,
+                                "recall": np.linspace(0, 1, N_SAMPLE_PTS),
+                                "precision": ev.loc[d, "precision"],
+                            }
+                        )
+                    )
                 for d in DIFFICULTIES:
                     row[f"ap3d_{d}"] = float(ev.loc[d, "ap_r40"]) if d in ev.index else 0.0
                 for d in ("easy", "hard"):
                     for k in ("tp", "fp"):
                         row[f"devkit_{k}_{d}"] = int(ev.loc[d, k]) if d in ev.index else 0
                 rows.append(row)
-        return pd.DataFrame(rows)
+        return Bunch(rows=pd.DataFrame(rows), curves=pd.concat(curves, ignore_index=True))
 
 
 def _hgb_control(split: _Split, cams: Sequence[str], max_tp_loss: float) -> None:
@@ -318,7 +183,9 @@ def _hgb_control(split: _Split, cams: Sequence[str], max_tp_loss: float) -> None
     from sklearn.ensemble import HistGradientBoostingClassifier
     from sklearn.model_selection import cross_val_predict
 
-    features = make_valid_pipeline({c: split.data.cameras[c] for c in cams}, split.data.image_sizes)
+    features = make_valid_pipeline(
+        {c: split.data.cameras[c] for c in cams}, split.data.image_sizes
+    )
     fb = features.named_steps["features"].fit(split.X_tr)
     F_tr, F_te = fb.transform(split.X_tr), fb.transform(split.X_te)
     hgb = HistGradientBoostingClassifier(class_weight={0: 1, 1: 10}, random_state=split.seed)
@@ -343,7 +210,7 @@ def run_split(
     controls: bool = True,
     operating_points: Sequence[float] = (),
     **pipeline_params,
-) -> pd.DataFrame:
+) -> Bunch:
     """Train on one half of the frames of one LiDAR table, evaluate on the other half.
 
     Parameters
@@ -367,11 +234,12 @@ def run_split(
 
     Returns
     -------
-    rows : DataFrame
-        One row per setting and class: ``lidar, seed, setting, class, tp, fp, tp_loss,
-        fp_reduction`` (by the training labels), ``ap3d_easy, ap3d_moderate, ap3d_hard`` (3D
-        AP R40 of the test half) and the devkit's ``devkit_tp_easy, devkit_fp_easy,
-        devkit_tp_hard, devkit_fp_hard``.
+    result : Bunch
+        ``rows``: one per setting and class, ``lidar, seed, setting, class, tp, fp,
+        tp_loss, fp_reduction`` (by the training labels), ``ap3d_easy, ap3d_moderate,
+        ap3d_hard`` (3D AP R40 of the test half) and the devkit's ``devkit_tp_easy,
+        devkit_fp_easy, devkit_tp_hard, devkit_fp_hard``; ``curves``: the 41 interpolated 3D
+        precisions per setting, class and difficulty, one row per recall point.
     """
     params = {**DEFAULT_PIPELINE, **pipeline_params}
     settings = SETTINGS if settings is None else settings
@@ -409,38 +277,6 @@ def run_split(
     return split.evaluate()
 
 
-def summarise(rows: pd.DataFrame, baseline: str = LIDAR_ONLY) -> pd.DataFrame:
-    """Mean and spread over splits, with 3D AP gains against ``baseline`` per split.
-
-    Parameters
-    ----------
-    rows : DataFrame
-        :func:`run_split` rows of one or more seeds (and LiDAR tables).
-    baseline : str, default='LiDAR only'
-
-    Returns
-    -------
-    summary : DataFrame
-        Index ``(lidar, class, setting)``; for each of ``tp_loss, fp_reduction, ap3d_easy,
-        ap3d_moderate, ap3d_hard, gain_easy, gain_moderate, gain_hard`` its ``mean`` and
-        ``std`` over the splits, and ``n_splits``.
-    """
-    rows = rows.copy()
-    key = ["lidar", "seed", "class"]
-    base = rows[rows["setting"] == baseline].set_index(key)
-    for d in DIFFICULTIES:
-        ref = base[f"ap3d_{d}"].reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
-        rows[f"gain_{d}"] = rows[f"ap3d_{d}"] - ref
-    values = ["tp_loss", "fp_reduction"] + [f"ap3d_{d}" for d in DIFFICULTIES]
-    values += [f"gain_{d}" for d in DIFFICULTIES]
-    order = list(dict.fromkeys(rows["setting"]))
-    g = rows.groupby(["lidar", "class", "setting"], sort=False)[values]
-    out = pd.concat({"mean": g.mean(), "std": g.std(ddof=1)}, axis=1).swaplevel(axis=1)
-    out = out[[(v, s) for v in values for s in ("mean", "std")]]
-    out[("n_splits", "")] = g.size()
-    return out.reindex(order, level="setting")
-
-
 def run_experiment(
     data: Bunch | None = None,
     lidars: Sequence[str] | None = None,
@@ -472,14 +308,12 @@ def run_experiment(
     Returns
     -------
     result : Bunch
-        ``rows`` (all :func:`run_split` rows) and ``summary`` (:func:`summarise`).
+        ``rows`` and ``curves`` (all :func:`run_split` tables), ``summary``
+        (:func:`~valid_sklearn.report.summarise_splits`) and the ``data``.
     """
     from joblib import Parallel, delayed
 
-    if data is None:
-        from .datasets import load_kitti_val
-
-        data = load_kitti_val()
+    data = _load() if data is None else data
     lidars = list(data.lidar) if lidars is None else list(lidars)
     jobs = [(lidar, seed) for lidar in lidars for seed in seeds]
     bar = progress_bar(total=len(jobs), show=progress, desc="frame splits")
@@ -491,86 +325,163 @@ def run_experiment(
         parts.append(part)
         bar.update()
     bar.close()
-    rows = pd.concat(parts, ignore_index=True)
-    return Bunch(rows=rows, summary=summarise(rows))
+    rows = pd.concat([p.rows for p in parts], ignore_index=True)
+    curves = pd.concat([p.curves for p in parts], ignore_index=True)
+    return Bunch(rows=rows, curves=curves, summary=summarise_splits(rows), data=data)
 
 
-def _headline(exp: Bunch) -> pd.DataFrame:
-    """FP reduction, TP loss and Car 3D AP R40 moderate per setting."""
-    ap = exp.ap[("3d", "moderate", "R40")]
-    table = exp.counts.join(ap.rename("ap3d_mod_r40"), how="outer")
-    base = float(ap[LIDAR_ONLY])
-    table["ap3d_gain"] = table["ap3d_mod_r40"] - base
-    return table.loc[list(exp.ap.index)]
+CAMERAS: dict[str, str] = {"fpointnet": "Frustum-PointNets", "cascade_rcnn": "Cascade R-CNN"}
+#: The settings of the demo's figures: the method per camera setting.
+MAIN_SETTINGS = [f"VaLID {name}" for name in SETTINGS]
 
 
-def run_demo(out: Path | str = "demo_out", seed: int = 0, progress: bool | None = None) -> Bunch:
-    """Run :func:`run_experiment` on the embedded data, print the tables, write CSV and PNG."""
-    import matplotlib
+def _long_summary(summary: pd.DataFrame) -> pd.DataFrame:
+    """The summary as a tidy table: one row per (lidar, class, setting, measure)."""
+    flat = summary.drop(columns="n_splits", level=0)
+    long = flat.stack(level=0, future_stack=True).reset_index()
+    long = long.rename(columns={long.columns[3]: "measure"})
+    return long.merge(
+        summary[("n_splits", "")].rename("n_splits").reset_index(),
+        on=["lidar", "class", "setting"],
+    )
 
-    matplotlib.use("Agg")
+
+def _bands(data: Bunch, seed: int) -> pd.DataFrame:
+    """TP/FP per score decile on the test half, for each LiDAR and camera (Car boxes)."""
+    gt = data.ground_truth
+    parts = []
+    for key, table in [*data.lidar.items(), *data.cameras.items()]:
+        is_lidar = key in data.lidar
+        frames = split_frames(known_frames(data.lidar[next(iter(data.lidar))]), seed)[1]
+        cars = table[(table["type"] == "Car").to_numpy() & table["frame"].isin(frames)]
+        labels = label_detections(cars, gt, metric="3d" if is_lidar else "2d")
+        bands = confidence_bands(cars["score"], labels, n_bands=10)
+        name = LIDARS.get(key, CAMERAS.get(key, key))
+        parts.append(
+            bands.drop(columns="band").assign(
+                detector=name, kind="LiDAR (3D IoU)" if is_lidar else "camera (2D IoU)"
+            )
+        )
+    return pd.concat(parts, ignore_index=True)[
+        ["detector", "kind", "low", "high", "tp", "fp", "fp_share"]
+    ]
+
+
+def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
     import matplotlib.pyplot as plt
 
     from .report import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    exp = run_experiment(seed=seed, progress=progress)
-    head = _headline(exp)
-    pd.set_option("display.width", 200)
-    print(
-        f"VaLID on KITTI val (Point-GNN LiDAR, Car): trained on {len(exp.train_frames)} "
-        f"frames, tested on {len(exp.test_frames)} (seed {seed})\n"
+    disp = FPReductionDisplay.from_summary(exp.summary, settings=MAIN_SETTINGS)
+    disp.figure_.suptitle(
+        f"VaLID on KITTI val, test halves of {exp.summary[('n_splits', '')].max()} frame "
+        "splits (mean, bars: spread)"
     )
-    print("True/false positives kept on the test half (labels: 3D IoU >= 0.7):")
-    print(
-        head.to_string(
-            formatters={
-                "tp_loss": "{:.2%}".format,
-                "fp_reduction": "{:.1%}".format,
-                "ap3d_mod_r40": "{:.2f}".format,
-                "ap3d_gain": "{:+.2f}".format,
-            }
-        ),
-        "\n",
-    )
-    print(
-        f"MatchVerifier grid choice (GroupKFold by frame, Car 3D AP R40 moderate): "
-        f"{exp.match_params}\n"
-    )
-    print("The devkit's Car 3D counts per difficulty (every kept box, matched one to one):")
-    print(
-        exp.by_difficulty.to_string(
-            formatters={"tp_loss": "{:.2%}".format, "fp_reduction": "{:.1%}".format}
-        ),
-        "\n",
-    )
-    print("Car AP (R40 / R11) on the test half:")
-    print(exp.ap.round(2).to_string(), "\n")
-    head.to_csv(out / "tp_fp_counts.csv")
-    exp.ap.to_csv(out / "ap_table.csv")
-    exp.by_difficulty.to_csv(out / "tp_fp_by_difficulty.csv")
-    pd.concat(exp.bands, names=["detector"]).to_csv(out / "confidence_bands.csv")
+    disp.figure_.tight_layout()
+    disp.figure_.savefig(out / "fp_reduction.png", dpi=110)
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
-    pick = {k: exp.results[k] for k in (LIDAR_ONLY, "VaLID both cameras")}
-    KittiPRCurveDisplay.from_results(
-        pick, metric="3d", difficulties=("moderate", "hard"), ax=axes[0]
-    )
-    KittiPRCurveDisplay.from_results(
-        pick, metric="2d", difficulties=("moderate", "hard"), ax=axes[1]
-    )
+    groups = list(dict.fromkeys(zip(exp.rows["lidar"], exp.rows["class"])))
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.6 * len(groups), 4.4))
+    curves = exp.curves[(exp.curves["seed"] == seed) & (exp.curves["difficulty"] == "moderate")]
+    for ax, (lidar, cls) in zip(np.atleast_1d(axes), groups):
+        pick = curves[(curves["lidar"] == lidar) & (curves["class"] == cls)]
+        shown = {
+            name: pick.loc[pick["setting"] == name, "precision"].to_numpy()
+            for name in (LIDAR_ONLY, "VaLID both cameras")
+            if (pick["setting"] == name).any()
+        }
+        KittiPRCurveDisplay(shown, f"{lidar} {cls}, 3D moderate\n(test half, seed {seed})").plot(
+            ax=ax
+        )
     fig.tight_layout()
     fig.savefig(out / "pr_curves.png", dpi=110)
-    fig, axes = plt.subplots(1, len(exp.bands), figsize=(5 * len(exp.bands), 4.2))
-    for ax, (name, bands) in zip(np.atleast_1d(axes), exp.bands.items()):
-        ConfidenceBandDisplay(bands, f"{name}, test half").plot(ax=ax)
+
+    names = list(dict.fromkeys(bands["detector"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.4 * len(names), 4.2))
+    for ax, name in zip(np.atleast_1d(axes), names):
+        b = bands[bands["detector"] == name]
+        ConfidenceBandDisplay(b, f"{name}, {b['kind'].iloc[0]}\nCar, score deciles").plot(ax=ax)
     fig.tight_layout()
     fig.savefig(out / "confidence_bands.png", dpi=110)
-    fig, ax = plt.subplots(figsize=(8, 4.8))
-    FPReductionDisplay.from_counts(exp.counts, baseline=LIDAR_ONLY, ax=ax)
-    fig.tight_layout()
-    fig.savefig(out / "fp_reduction.png", dpi=110)
     plt.close("all")
+
+
+def _pct(v: float) -> str:
+    return f"{100 * v:.1f}"
+
+
+def run_demo(
+    out: Path | str = "demo_out",
+    seeds: Sequence[int] = (0, 1, 2),
+    progress: bool | None = None,
+    overwrite: bool = False,
+    n_jobs: int | None = -1,
+) -> Bunch:
+    """The paper's tables on the embedded data: print them, write tidy CSVs and figures.
+
+    For each LiDAR detector (Point-GNN, PointRCNN), camera setting and class, over the
+    frame splits of ``seeds``: the devkit's TP/FP counts (Easy, Hard) and 3D AP R40
+    before and after VaLID (the paper's Table I), the false positives removed and true
+    positives lost (Table III) with the controls, and the figures. ``out`` is written as a
+    whole (aside, then renamed).
+
+    Parameters
+    ----------
+    out : path, default='demo_out'
+    seeds : sequence of int, default=(0, 1, 2)
+    progress : bool, default=None
+    overwrite : bool, default=False
+        Replace a non-empty ``out``.
+    n_jobs : int, default=-1
+        Splits in parallel (joblib).
+
+    Returns
+    -------
+    result : Bunch
+        :func:`run_experiment`'s result.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from ._atomic import atomic_folder
+
+    exp = run_experiment(seeds=seeds, progress=progress, n_jobs=n_jobs)
+    pd.set_option("display.width", 220, "display.max_rows", 400, "display.max_columns", 30)
+    n = len(seeds)
+    print(
+        f"VaLID on the embedded KITTI val data: {n} frame split(s) (seeds "
+        f"{', '.join(map(str, seeds))}), each training on half of the 3769 frames and "
+        "testing on the other half; means over the splits.\n"
+    )
+    table1 = paper_table(exp.rows, settings=MAIN_SETTINGS)
+    print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
+    print(table1.round(2).to_string(), "\n")
+    summary = exp.summary
+    view = pd.DataFrame(
+        {
+            "FP removed %": summary[("fp_reduction", "mean")].map(_pct),
+            "+-": summary[("fp_reduction", "std")].map(_pct),
+            "TP lost %": summary[("tp_loss", "mean")].map(lambda v: f"{100 * v:.2f}"),
+            "+- ": summary[("tp_loss", "std")].map(lambda v: f"{100 * v:.2f}"),
+            "AP mod gain": summary[("gain_moderate", "mean")].map("{:+.2f}".format),
+            "+-  ": summary[("gain_moderate", "std")].map("{:.2f}".format),
+        }
+    )
+    print("Table III and controls: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
+    print(view.to_string(), "\n")
+    bands = _bands(exp.data, seeds[0])
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        exp.rows.to_csv(tmp / "splits.csv", index=False)
+        _long_summary(summary).to_csv(tmp / "summary.csv", index=False)
+        table1.reset_index().to_csv(tmp / "table1.csv", index=False)
+        exp.curves.to_csv(tmp / "pr_curves.csv", index=False)
+        bands.to_csv(tmp / "confidence_bands.csv", index=False)
+        _figures(tmp, exp, bands, seeds[0])
     print(f"tables and figures written to {out}/")
     return exp
+
+
+def _load() -> Bunch:
+    from .datasets import load_kitti_val
+
+    return load_kitti_val()

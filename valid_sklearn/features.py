@@ -58,9 +58,11 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         Add a 0/1 ``<camera>_matched`` column per camera. Zero-fill alone cannot tell "no
         match" from a box at the origin; the flag says it explicitly, as CLOCs' sentinel does.
     class_feature : bool, default=True
-        Append a one-hot ``class_<name>`` column per class seen in ``fit``, so that one
-        verifier can tell a pedestrian from a car of the same 2D geometry. A class seen
-        only at ``transform`` is an error.
+        Append a one-hot ``class_<name>`` column per class, so that one verifier can tell a
+        pedestrian from a car of the same 2D geometry. A class not among them at
+        ``transform`` is an error.
+    classes : list of str, default=None
+        The classes of the one-hot block; ``None``: those of the table given to ``fit``.
     lidar_3d : bool, default=False
         Append LiDAR-side features the paper does not use: range ``sqrt(x^2 + z^2)``, the
         3D size ``h, w, l``, ``sin`` and ``cos`` of the yaw, and the largest 2D IoU with
@@ -114,6 +116,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         "matched_flag": ["boolean"],
         "class_feature": ["boolean"],
         "lidar_3d": ["boolean"],
+        "classes": [list, tuple, None],
     }
 
     def __init__(
@@ -124,6 +127,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         matched_flag=False,
         class_feature=True,
         lidar_3d=False,
+        classes=None,
     ):
         self.cameras = cameras
         self.image_sizes = image_sizes
@@ -131,6 +135,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         self.matched_flag = matched_flag
         self.class_feature = class_feature
         self.lidar_3d = lidar_3d
+        self.classes = classes
 
     def _thresholds(self) -> dict[str, float]:
         if not isinstance(self.iou_threshold, Mapping):
@@ -211,7 +216,8 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             for name, table in self.cameras.items()
         }
         self.camera_names_ = list(self.cameras)
-        self.classes_ = np.asarray(sorted(map(str, pd.unique(X["type"]))), dtype=object)
+        learned = pd.unique(X["type"]) if self.classes is None else self.classes
+        self.classes_ = np.asarray(sorted(map(str, learned)), dtype=object)
         self._check_cameras(X)
         self.n_features_out_ = len(self.get_feature_names_out())
         return self
@@ -234,9 +240,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
                 )
             cam_types = set(map(str, pd.unique(cam["type"])))
             by_case = {t.lower(): t for t in cam_types}
-            clash = sorted(
-                t for t in lidar_types - cam_types if t.lower() in by_case
-            )
+            clash = sorted(t for t in lidar_types - cam_types if t.lower() in by_case)
             if clash:
                 warnings.warn(
                     f"cameras[{name!r}] calls class {by_case[clash[0].lower()]!r} what the "

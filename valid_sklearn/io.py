@@ -8,12 +8,14 @@ so the cost does not grow with a Python loop per line.
 
 from __future__ import annotations
 
+import csv
 import gzip
 import io
 import os
 import re
 import tarfile
 import zipfile
+import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -58,15 +60,82 @@ PLACEHOLDERS: dict[str, float] = {
 }
 DEFAULT_CLASS_MAP: dict[int, str] = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
 _FRAME_FILE = re.compile(r"(?:^|/)(\d{6})\.txt$")
+#: Names that look like frame files but are not ``NNNNNN.txt``: refused, never skipped.
+_NEAR_FRAME_FILE = re.compile(r"(?:^|/)\d+\.txt$", re.IGNORECASE)
+#: What a broken archive or compressed file raises while it is read.
+_ARCHIVE_ERRORS = (
+    tarfile.TarError,
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    gzip.BadGzipFile,
+    KeyError,
+    NotImplementedError,
+)
 
 
 # --------------------------------------------------------------------------- sources
 def _frame_set(frames: Iterable[str] | PathLike | None) -> list[str] | None:
     if frames is None:
         return None
-    if isinstance(frames, (str, os.PathLike)) and Path(frames).is_file():
-        return read_frame_list(frames)
-    return sorted({str(f) for f in frames})
+    if isinstance(frames, (str, os.PathLike)):
+        if Path(frames).is_file():
+            return read_frame_list(frames)
+        raise KittiFormatError(
+            f"frames: got {str(frames)!r}, which is no file; expected a split file or a list "
+            "of six-digit frame ids"
+        )
+    return _check_frame_ids(frames, "frames")
+
+
+def _decompress(path: Path, data: bytes) -> bytes:
+    """gzip data in full, or a KittiFormatError naming the file (truncated, corrupt)."""
+    try:
+        return gzip.decompress(data)
+    except (OSError, EOFError, zlib.error) as exc:
+        raise KittiFormatError(
+            f"{path}: truncated or corrupt gzip data ({exc}); expected a complete .gz file"
+        ) from exc
+
+
+def _tar_members(path: Path) -> Iterable[tuple[str, Callable[[], bytes]]]:
+    """Every file member of a tar (plain or gzip), links resolved; the archive read in full."""
+    data = path.read_bytes()
+    if data[:2] == b"\x1f\x8b":
+        data = _decompress(path, data)
+    elif data[:3] == b"BZh" or data[:6] == b"\xfd7zXZ\x00":
+        data = tarfile.open(fileobj=io.BytesIO(data)).fileobj.read()  # bz2 / xz, in full
+    tf = tarfile.open(fileobj=io.BytesIO(data), mode="r:")
+    infos = tf.getmembers()
+    # a tar cut at a member boundary reads as a shorter archive: demand its end marker
+    end = max((m.offset_data + -(-m.size // 512) * 512 for m in infos), default=0)
+    if len(data) < end + 1024 or data[end : end + 1024].strip(b"\0"):
+        raise KittiFormatError(
+            f"{path}: the tar archive ends without its end-of-archive marker; expected a "
+            "complete archive (truncated?)"
+        )
+    for info in infos:
+        if info.isfile() or info.islnk() or info.issym():
+            yield info.name, lambda info=info: _tar_read(path, tf, info)
+        elif not info.isdir():
+            yield info.name, lambda info=info: _refuse_member(path, info.name)
+
+
+def _tar_read(path: Path, tf: tarfile.TarFile, info: tarfile.TarInfo) -> bytes:
+    try:
+        f = tf.extractfile(info)
+    except KeyError as exc:
+        raise KittiFormatError(
+            f"{path}:{info.name}: a link to {info.linkname!r}, which is not in the archive; "
+            "expected a file or a link to one"
+        ) from exc
+    if f is None:
+        _refuse_member(path, info.name)
+    return f.read()
+
+
+def _refuse_member(path: Path, name: str) -> bytes:
+    raise KittiFormatError(f"{path}:{name}: not a regular file; expected a NNNNNN.txt file")
 
 
 def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, tuple[str, bytes]]:
@@ -77,8 +146,12 @@ def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, t
     path = Path(path)
     found: dict[str, tuple[str, bytes]] = {}
 
+    misnamed: list[str] = []
+
     def add(member: str, read: Callable[[], bytes]) -> None:
         m = _FRAME_FILE.search(member)
+        if m is None and _NEAR_FRAME_FILE.search(member):
+            misnamed.append(member)
         if m is None or (wanted is not None and m.group(1) not in wanted):
             return
         frame = m.group(1)
@@ -90,29 +163,40 @@ def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, t
             )
         found[frame] = (where, read())
 
-    if path.is_dir():
-        for entry in sorted(os.scandir(path), key=lambda e: e.name):
-            if entry.is_file():
-                add(entry.name, Path(entry.path).read_bytes)
-    elif path.is_file() and zipfile.is_zipfile(path):
-        with zipfile.ZipFile(path) as zf:
-            for info in zf.infolist():
-                if not info.is_dir():
-                    add(info.filename, lambda info=info: zf.read(info))
-    elif path.is_file() and path.name.endswith((".tar.gz", ".tgz", ".tar")):
-        with tarfile.open(path, "r|*") as tf:  # streamed: gzip cannot seek back cheaply
-            for info in tf:
-                if info.isfile():
-                    add(info.name, lambda info=info: tf.extractfile(info).read())
-    elif not path.exists():
+    try:
+        if path.is_dir():
+            for entry in sorted(os.scandir(path), key=lambda e: e.name):
+                if entry.is_file():
+                    add(entry.name, Path(entry.path).read_bytes)
+        elif path.is_file() and zipfile.is_zipfile(path):
+            with zipfile.ZipFile(path) as zf:
+                for info in zf.infolist():
+                    if not info.is_dir():
+                        add(info.filename, lambda info=info: zf.read(info))
+        elif path.is_file() and path.name.endswith((".tar.gz", ".tgz", ".tar")):
+            for name, read in _tar_members(path):
+                add(name, read)
+        elif not path.exists():
+            raise KittiFormatError(
+                f"{path}: no such file or folder; expected a folder of "
+                "NNNNNN.txt files, a .zip or a .tar.gz (or, for 2D detections, a one-list "
+                "file: --camera NAME=list:PATH, --det-format list)"
+            )
+        else:
+            raise KittiFormatError(
+                f"{path}: not a folder, .zip or .tar.gz; expected one of "
+                "those holding NNNNNN.txt files (or, for 2D detections, a one-list "
+                "file: --camera NAME=list:PATH, --det-format list)"
+            )
+    except _ARCHIVE_ERRORS as exc:
         raise KittiFormatError(
-            f"{path}: no such file or folder; expected a folder of "
-            "NNNNNN.txt files, a .zip or a .tar.gz"
-        )
-    else:
+            f"{path}: truncated or corrupt archive ({type(exc).__name__}: {exc}); expected a "
+            "complete .zip or .tar.gz"
+        ) from exc
+    if misnamed:
         raise KittiFormatError(
-            f"{path}: not a folder, .zip or .tar.gz; expected one of "
-            "those holding NNNNNN.txt files"
+            f"{path}: {len(misnamed)} file(s) look like frames but are not named NNNNNN.txt "
+            f"(six digits, lower-case .txt): {', '.join(misnamed[:5])}; expected six-digit names"
         )
     if not found:
         raise KittiFormatError(f"{path}: no NNNNNN.txt file found; expected KITTI per-frame files")
@@ -129,6 +213,7 @@ class _Buffer:
         self.sources = list(sources)
         lines_per_blob = np.array([b.count(b"\n") for b in blobs], dtype=np.int64)
         buf = np.frombuffer(self.data, dtype=np.uint8)
+        self._check_bytes(buf, lines_per_blob)
         space = buf <= 32  # space, tab, CR, LF (and other control bytes)
         field_start = np.flatnonzero(~space[1:] & space[:-1]) + 1
         if buf.size and not space[0]:
@@ -145,6 +230,30 @@ class _Buffer:
 
     def where(self, row: int) -> str:
         return f"{self.sources[self.row_blob[row]]} line {self.row_line[row]}"
+
+    def _where_byte(self, pos: int, lines_per_blob: np.ndarray) -> str:
+        line = int(np.count_nonzero(np.frombuffer(self.data[:pos], dtype=np.uint8) == 10))
+        blob = int(np.searchsorted(np.cumsum(lines_per_blob), line, side="right"))
+        first = int(lines_per_blob[:blob].sum())
+        return f"{self.sources[min(blob, len(self.sources) - 1)]} line {line - first + 1}"
+
+    def _check_bytes(self, buf: np.ndarray, lines_per_blob: np.ndarray) -> None:
+        """Only text: control bytes other than tab, CR and LF, or bad UTF-8, name their line."""
+        control = ((buf < 32) & (buf != 9) & (buf != 10) & (buf != 13)) | (buf == 127)
+        if control.any():
+            pos = int(np.flatnonzero(control)[0])
+            raise KittiFormatError(
+                f"{self._where_byte(pos, lines_per_blob)}: got control byte 0x{buf[pos]:02x}; "
+                "expected text fields separated by spaces or tabs"
+            )
+        if (buf >= 128).any():
+            try:
+                self.data.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                raise KittiFormatError(
+                    f"{self._where_byte(exc.start, lines_per_blob)}: got byte "
+                    f"0x{self.data[exc.start]:02x}, which is not UTF-8; expected UTF-8 text"
+                ) from exc
 
     def check_fields(self, expected: Sequence[int], names: Sequence[str]) -> None:
         bad = (self.fields > 0) & ~np.isin(self.fields, expected)
@@ -170,6 +279,7 @@ class _Buffer:
             dtype={c: str for c in names if c not in numeric},
             keep_default_na=False,
             na_filter=False,
+            quoting=csv.QUOTE_NONE,
             engine="c",
         )
         if len(table) != n_rows:  # pragma: no cover - would be a parser bug
@@ -178,12 +288,15 @@ class _Buffer:
             if table[col].dtype.kind in "fiu":
                 table[col] = table[col].astype(np.float64)
                 continue
-            values = pd.to_numeric(table[col], errors="coerce")
-            bad = values.isna().to_numpy()
-            pos = int(np.flatnonzero(bad)[0])
-            raise KittiFormatError(
-                format_problem(self.where(pos), col, table[col].iloc[pos], "a number")
-            )
+            # text, or True/False that pandas read as booleans: neither is a number
+            values = pd.to_numeric(table[col].astype(str), errors="coerce")
+            bad = values.isna().to_numpy() & (table[col].astype(str).str.lower() != "nan")
+            if bad.any():
+                pos = int(np.flatnonzero(bad)[0])
+                raise KittiFormatError(
+                    format_problem(self.where(pos), col, table[col].iloc[pos], "a number")
+                )
+            table[col] = values.astype(np.float64)
         return table
 
 
@@ -195,10 +308,11 @@ def _finish(
     *,
     require_score: bool,
     name: str,
+    literal: Sequence[str] = (),
 ) -> pd.DataFrame:
     table.insert(0, "frame", pd.Categorical(row_frames, categories=sorted(frames)))
     for col, value in PLACEHOLDERS.items():
-        if col in table:
+        if col in table and col not in literal:
             table.loc[table[col] == value, col] = np.nan
     if "score" not in table:
         table["score"] = np.nan
@@ -206,7 +320,7 @@ def _finish(
 
 
 def _read_per_frame(
-    path: PathLike, frames, names: Sequence[str], *, require_score: bool
+    path: PathLike, frames, names: Sequence[str], *, require_score: bool, literal=()
 ) -> pd.DataFrame:
     wanted = _frame_set(frames)
     members = _read_members(path, None if wanted is None else set(wanted))
@@ -223,7 +337,15 @@ def _read_per_frame(
     buffer.check_fields([len(names)], names)
     table = buffer.parse(names, [c for c in names if c in NUMERIC_COLUMNS])
     row_frames = np.asarray(order, dtype=object)[buffer.row_blob]
-    return _finish(table, row_frames, order, buffer, require_score=require_score, name=str(path))
+    return _finish(
+        table,
+        row_frames,
+        order,
+        buffer,
+        require_score=require_score,
+        name=str(path),
+        literal=literal,
+    )
 
 
 # --------------------------------------------------------------------------- public readers
@@ -244,8 +366,8 @@ def read_kitti_labels(
     -------
     table : DataFrame
         The box-table schema, one row per label line in file order; ``DontCare``, ``Van``,
-        ``Person_sitting`` and the other classes are kept; placeholders become NaN and
-        ``score`` is NaN.
+        ``Person_sitting`` and the other classes are kept; placeholders become NaN, except
+        ``alpha``, which the devkit uses as written (-10 included), and ``score`` is NaN.
 
     Raises
     ------
@@ -268,7 +390,8 @@ def read_kitti_labels(
       frame type      x1     h     w     l
     0  000001  Car  387.63  1.67  1.87  3.69
     """
-    return _read_per_frame(path, frames, _LABEL_COLUMNS, require_score=False)
+    # the devkit compares ground-truth alpha as written, -10 included
+    return _read_per_frame(path, frames, _LABEL_COLUMNS, require_score=False, literal=("alpha",))
 
 
 def read_kitti_detections(
@@ -319,7 +442,7 @@ def _open_text(path: PathLike) -> bytes:
     if not path.is_file():
         raise KittiFormatError(f"{path}: no such file; expected a text file")
     data = path.read_bytes()
-    return gzip.decompress(data) if data[:2] == b"\x1f\x8b" else data
+    return _decompress(path, data) if data[:2] == b"\x1f\x8b" else data
 
 
 def read_frame_list_detections(
@@ -447,7 +570,7 @@ def read_image_sizes(path: PathLike) -> pd.DataFrame:
         )
     for col in names[1:]:
         v = table[col].to_numpy()
-        bad = ~((v > 0) & (v == np.round(v)))
+        bad = ~(np.isfinite(v) & (v > 0) & (v == np.round(v)))
         if bad.any():
             pos = int(np.flatnonzero(bad)[0])
             raise KittiFormatError(
@@ -476,8 +599,8 @@ def read_frame_list(path: PathLike) -> list[str]:
     >>> read_frame_list(f)
     ['000001', '000002']
     """
-    text = _open_text(path).decode()
-    frames = text.split()
+    buffer = _Buffer([_open_text(path)], [str(path)])  # text only, errors name the line
+    frames = buffer.data.decode().split()
     for i, f in enumerate(frames):
         if not (len(f) == 6 and f.isdigit()):
             raise KittiFormatError(
@@ -487,28 +610,55 @@ def read_frame_list(path: PathLike) -> list[str]:
 
 
 # --------------------------------------------------------------------------- writer
+def _check_frame_ids(frames: Iterable[str], name: str) -> list[str]:
+    frames = sorted({str(f) for f in frames})
+    bad = [f for f in frames if not (len(f) == 6 and f.isdigit())]
+    if bad:
+        raise KittiFormatError(
+            f"{name}: got frame id {bad[0]!r}; expected six-digit frame ids (they name the "
+            "files written)"
+        )
+    return frames
+
+
 def write_kitti_detections(
-    table: pd.DataFrame, folder: PathLike, frames: Iterable[str] | None = None
+    table: pd.DataFrame,
+    folder: PathLike,
+    frames: Iterable[str] | None = None,
+    overwrite: bool = False,
 ) -> list[Path]:
     """Write a box table as KITTI result files, one ``NNNNNN.txt`` per frame.
 
     NaN fields are written as KITTI's placeholders, floats with full precision, so
     ``read_kitti_detections(folder)`` gives the table back and the official devkit reads it.
+    The files are written into a temporary folder beside ``folder`` and renamed into place
+    when all are complete: interrupted, nothing changes.
 
     Parameters
     ----------
     table : DataFrame
-        Detections in the box-table schema (a finite ``score`` on every row).
+        Detections in the box-table schema (a finite ``score`` on every row, class names
+        without white space).
     folder : str or path-like
-        Created if needed.
+        A new or empty folder (created), or any folder with ``overwrite``.
     frames : iterable of str, default=None
         Frames to write; those without boxes get an empty file. ``None``: every frame the
         table knows (see :func:`~valid_sklearn.tables.known_frames`).
+    overwrite : bool, default=False
+        Replace a non-empty ``folder`` as a whole (stale files do not survive).
 
     Returns
     -------
     paths : list of Path
         The files written, in frame order.
+
+    Raises
+    ------
+    KittiFormatError
+        For a frame id that is not six digits, a class name with white space or a box of a
+        frame not among ``frames``; checked before anything is written.
+    FileExistsError
+        For a non-empty ``folder`` without ``overwrite``, or a symbolic link.
 
     Examples
     --------
@@ -524,8 +674,21 @@ def write_kitti_detections(
         frame   x1     x2  score
     0  000003  1.5  30.25    0.9
     """
+    from ._atomic import atomic_folder
+
     table = validate_table(table, require_score=True, name="detections")
-    frames = known_frames(table) if frames is None else sorted({str(f) for f in frames})
+    frames = _check_frame_ids(known_frames(table) if frames is None else frames, "frames")
+    spaced = table["type"].astype(str).str.contains(r"\s|^$", regex=True).to_numpy()
+    if spaced.any():
+        pos = int(np.flatnonzero(spaced)[0])
+        raise KittiFormatError(
+            format_problem(
+                f"detections row {pos} (index {table.index[pos]!r})",
+                "type",
+                table["type"].iloc[pos],
+                "a class name without white space (KITTI files are space-separated)",
+            )
+        )
     outside = set(map(str, pd.unique(table["frame"].astype(str)))) - set(frames)
     if outside:
         raise KittiFormatError(
@@ -538,14 +701,12 @@ def write_kitti_detections(
     text = body.to_csv(sep=" ", header=False, index=False, lineterminator="\n")
     lines = np.array(text.splitlines(keepends=True), dtype=object)
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     row_frames = table["frame"].astype(str).to_numpy()
     order = np.argsort(row_frames, kind="stable")
     starts = np.searchsorted(row_frames[order], frames, side="left")
     ends = np.searchsorted(row_frames[order], frames, side="right")
-    paths = []
-    for frame, a, b in zip(frames, starts, ends):
-        p = folder / f"{frame}.txt"
-        p.write_text("".join(lines[order[a:b]]))
-        paths.append(p)
-    return paths
+    with atomic_folder(folder, overwrite=overwrite) as tmp:
+        for frame, a, b in zip(frames, starts, ends):
+            with open(tmp / f"{frame}.txt", "x") as f:  # a fresh folder: nothing to follow
+                f.write("".join(lines[order[a:b]]))
+    return [folder / f"{frame}.txt" for frame in frames]

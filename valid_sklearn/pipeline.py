@@ -10,7 +10,11 @@ from sklearn.utils.validation import has_fit_parameter
 
 from .features import FeatureBuilder
 
-__all__ = ["VaLIDPipeline", "make_valid_pipeline"]
+__all__ = ["DEFAULT_MAX_TP_LOSS", "VaLIDPipeline", "make_valid_pipeline"]
+
+#: The operating point a VaLID pipeline gets by default: reject at most this share of the
+#: real boxes of each class (chosen by measurement, see ``benchmarks/measure_defaults.py``).
+DEFAULT_MAX_TP_LOSS = 0.005
 
 
 class VaLIDPipeline(Pipeline):
@@ -67,6 +71,7 @@ def make_valid_pipeline(
     *,
     class_feature: bool = True,
     lidar_3d: bool = False,
+    max_tp_loss: float | None = DEFAULT_MAX_TP_LOSS,
     **verifier_params,
 ) -> VaLIDPipeline:
     """``VaLIDPipeline([('features', FeatureBuilder(...)), ('verifier', VaLIDVerifier(...))])``.
@@ -78,7 +83,12 @@ def make_valid_pipeline(
     cameras, image_sizes, iou_threshold, matched_flag, class_feature, lidar_3d
         :class:`~valid_sklearn.FeatureBuilder` parameters.
     verifier : classifier, default=None
-        The final step; ``None`` builds ``VaLIDVerifier(**verifier_params)``.
+        The final step; ``None`` builds ``VaLIDVerifier(max_tp_loss=max_tp_loss,
+        **verifier_params)``.
+    max_tp_loss : float or None, default=DEFAULT_MAX_TP_LOSS
+        The verifier's operating point: reject at most this share of the real boxes of each
+        class, chosen from out-of-fold predictions on whole frames. ``None``: the fixed
+        ``threshold`` (``VaLIDVerifier``'s own default, as ``PAPER_RECIPE`` has it).
     **verifier_params
         :class:`~valid_sklearn.VaLIDVerifier` parameters.
 
@@ -88,11 +98,13 @@ def make_valid_pipeline(
     >>> pipe = make_valid_pipeline({}, max_tp_loss=0.01)
     >>> pipe.named_steps["verifier"].max_tp_loss
     0.01
+    >>> make_valid_pipeline({}).named_steps["verifier"].max_tp_loss  # the default
+    0.005
     """
     if verifier is None:
         from .verifier import VaLIDVerifier  # torch only when a verifier is built
 
-        verifier = VaLIDVerifier(**verifier_params)
+        verifier = VaLIDVerifier(max_tp_loss=max_tp_loss, **verifier_params)
     features = FeatureBuilder(
         dict(cameras),
         image_sizes=image_sizes,

@@ -401,7 +401,11 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         yt = torch.as_tensor(y, dtype=_DTYPE)
         valid = None
         n_groups = len(np.unique(groups))
-        on = len(y) >= _AUTO_EARLY_STOPPING if self.early_stopping == "auto" else self.early_stopping
+        on = (
+            len(y) >= _AUTO_EARLY_STOPPING
+            if self.early_stopping == "auto"
+            else self.early_stopping
+        )
         if on and n_groups >= 2:
             split = GroupShuffleSplit(
                 n_splits=1, test_size=self.validation_fraction, random_state=seed
@@ -562,7 +566,7 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         return np.array([self.class_thresholds_.get(c, self.threshold_) for c in names])
 
     def predict(self, X, classes=None) -> np.ndarray:
-        """``classes_[1]`` where ``p >= threshold`` (the row's class threshold), else ``classes_[0]``.
+        """``classes_[1]`` where ``p`` reaches the (row class) threshold, else ``classes_[0]``.
 
         Parameters
         ----------
@@ -577,6 +581,44 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         check_is_fitted(self)
         p = self.predict_proba(X)[:, 1]
         return self.classes_[(p >= self.row_thresholds(classes)).astype(int)]
+
+    def _to_arrays(self) -> dict:
+        """The fitted state as plain types and arrays (what a safe model file holds)."""
+        check_is_fitted(self)
+        state = {k: v.detach().cpu().numpy() for k, v in self.net_.module_.state_dict().items()}
+        fitted = {
+            name: getattr(self, name)
+            for name in (
+                "classes_",
+                "mean_",
+                "scale_",
+                "n_features_in_",
+                "n_epochs_",
+                "best_epoch_",
+                "threshold_",
+                "class_thresholds_",
+            )
+        }
+        if hasattr(self, "feature_names_in_"):
+            fitted["feature_names_in_"] = [str(n) for n in self.feature_names_in_]
+        return {"params": self.get_params(), "fitted": fitted, "weights": state}
+
+    @classmethod
+    def _from_arrays(cls, arrays: dict) -> VaLIDVerifier:
+        """Rebuild a fitted verifier from :meth:`_to_arrays`; the weights are checked."""
+        self = cls(**arrays["params"])
+        for name, value in arrays["fitted"].items():
+            setattr(self, name, value)
+        if "feature_names_in_" in arrays["fitted"]:
+            self.feature_names_in_ = np.asarray(
+                arrays["fitted"]["feature_names_in_"], dtype=object
+            )
+        self.class_thresholds_ = {str(k): float(v) for k, v in self.class_thresholds_.items()}
+        self.net_ = self._build_net(int(self.n_features_in_), 0, None)
+        self.net_.initialize()
+        weights = {k: torch.as_tensor(np.asarray(v)) for k, v in arrays["weights"].items()}
+        self.net_.module_.load_state_dict(weights, strict=True)
+        return self
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

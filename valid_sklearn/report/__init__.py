@@ -1,7 +1,14 @@
 """Reports (DataFrames) and figures (Display objects) of a verification experiment."""
 
 from ._plots import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
-from ._tables import ap_table, confidence_bands, difficulty_counts, tp_fp_counts
+from ._tables import (
+    ap_table,
+    confidence_bands,
+    difficulty_counts,
+    paper_table,
+    summarise_splits,
+    tp_fp_counts,
+)
 
 __all__ = [
     "ConfidenceBandDisplay",
@@ -10,5 +17,7 @@ __all__ = [
     "ap_table",
     "confidence_bands",
     "difficulty_counts",
+    "paper_table",
+    "summarise_splits",
     "tp_fp_counts",
 ]

@@ -75,7 +75,7 @@ class KittiPRCurveDisplay:
                 row = rows[rows["difficulty"] == d]
                 if len(row):
                     curves[f"{name} {d}"] = row["precision"].iloc[0]
-        title = f"{class_name} {_METRIC_NAMES.get(metric, metric)} precision-recall (KITTI val)"
+        title = f"{class_name} {_METRIC_NAMES.get(metric, metric)} precision-recall"
         return cls(curves, title).plot(ax=ax)
 
     def plot(self, ax=None):
@@ -86,11 +86,15 @@ class KittiPRCurveDisplay:
         for label, precision in self.curves.items():
             (line,) = ax.plot(recall, precision, drawstyle="steps-post", label=label)
             self.lines_.append(line)
+        # the y-axis spans what the curves show before they drop at their largest recall,
+        # so that differences of a few points stay visible
+        shown = [p[p > 0] for p in map(np.asarray, self.curves.values())]
+        low = min((float(p[: max(len(p) - 1, 1)].min()) for p in shown if p.size), default=0.0)
         ax.set(
             xlabel="Recall",
             ylabel="Interpolated precision",
             xlim=(0, 1),
-            ylim=(0, 1.02),
+            ylim=(max(0.0, low - 0.05), 1.01),
             title=self.title,
         )
         ax.grid(alpha=0.3)
@@ -148,69 +152,92 @@ class ConfidenceBandDisplay:
         labels = [f"{lo:.3g}-{hi:.3g}" for lo, hi in zip(self.bands["low"], self.bands["high"])]
         ax.set_xticks(x, labels, rotation=45, ha="right", fontsize="small")
         ax.set(xlabel="Confidence band", ylabel="Boxes", title=self.title)
-        ax.legend(fontsize="small")
+        ax.margins(y=0.15)  # room above the bars for the legend
+        ax.legend(fontsize="small", loc="upper center", ncols=2)
         self.ax_, self.figure_ = ax, ax.figure
         return self
 
 
 class FPReductionDisplay:
-    """False positives before and after verification, per setting (the paper's Fig. 6).
+    """False positives removed and true positives lost, side by side (the paper's Fig. 6).
+
+    Two panels share the settings: the share of false positives each setting removes and
+    the share of true positives it loses, per LiDAR detector and class, as means over frame
+    splits with their spread as error bars.
 
     Parameters
     ----------
-    counts : DataFrame
-        :func:`~valid_sklearn.report.tp_fp_counts` output; the row named ``baseline`` gives
-        the "before" bar.
+    summary : DataFrame
+        :func:`~valid_sklearn.report.summarise_splits` output (index ``lidar, class,
+        setting``).
+    settings : list of str, default=None
+        The settings to draw (default: every one but the ``baseline``).
     baseline : str, default='LiDAR only'
 
     Attributes
     ----------
-    ax_, figure_
+    axes_ : ndarray of two matplotlib Axes
+    figure_ : matplotlib Figure
 
     Examples
     --------
     >>> import matplotlib
     >>> matplotlib.use("Agg")
-    >>> import numpy as np
-    >>> from valid_sklearn.report import FPReductionDisplay, tp_fp_counts
-    >>> y = np.array([1, 0, 0, 0])
-    >>> counts = tp_fp_counts(y, {"LiDAR only": np.ones(4, bool),
-    ...                           "VaLID": np.array([1, 1, 0, 0], bool)})
-    >>> FPReductionDisplay(counts).plot().ax_.get_title()
-    'False positives before and after verification'
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import FPReductionDisplay, summarise_splits
+    >>> rows = pd.DataFrame({"lidar": "L", "seed": [1, 1, 2, 2], "class": "Car",
+    ...     "setting": ["LiDAR only", "VaLID"] * 2, "tp_loss": [0, 0.01, 0, 0.02],
+    ...     "fp_reduction": [0, 0.5, 0, 0.6], "ap3d_easy": 1.0, "ap3d_moderate": 1.0,
+    ...     "ap3d_hard": 1.0})
+    >>> disp = FPReductionDisplay(summarise_splits(rows)).plot()
+    >>> [ax.get_title() for ax in disp.axes_]
+    ['False positives removed', 'True positives lost']
     """
 
-    def __init__(self, counts: pd.DataFrame, baseline: str = "LiDAR only"):
-        self.counts = counts
+    def __init__(self, summary: pd.DataFrame, settings=None, baseline: str = "LiDAR only"):
+        self.summary = summary
+        self.settings = settings
         self.baseline = baseline
 
     @classmethod
-    def from_counts(cls, counts: pd.DataFrame, baseline: str = "LiDAR only", ax=None):
+    def from_summary(cls, summary: pd.DataFrame, settings=None, baseline="LiDAR only", axes=None):
         """Same as the constructor followed by :meth:`plot`."""
-        return cls(counts, baseline).plot(ax=ax)
+        return cls(summary, settings, baseline).plot(axes=axes)
 
-    def plot(self, ax=None):
-        """Draw on ``ax`` (a new figure when None); returns self."""
-        ax = _axes(ax)
-        after = self.counts.drop(index=self.baseline, errors="ignore")
-        before = int(self.counts.loc[self.baseline, "fp"])
-        x = np.arange(len(after))
-        ax.bar(x - 0.2, [before] * len(after), width=0.4, color="tab:gray", label="before")
-        bars = ax.bar(x + 0.2, after["fp"], width=0.4, color="tab:blue", label="after")
-        for bar, red in zip(bars, after["fp_reduction"]):
-            ax.annotate(
-                f"-{red:.0%}",
-                (bar.get_x() + bar.get_width() / 2, bar.get_height()),
-                ha="center",
-                va="bottom",
-                fontsize="small",
-            )
-        ax.set_xticks(x, after.index, rotation=30, ha="right", fontsize="small")
-        ax.set(
-            ylabel="False positives (3D IoU < 0.7)",
-            title="False positives before and after verification",
-            ylim=(0, 1.2 * max(before, 1)),
+    def plot(self, axes=None):
+        """Draw on two ``axes`` (a new figure when None); returns self."""
+        import matplotlib.pyplot as plt
+
+        if axes is None:
+            _, axes = plt.subplots(1, 2, figsize=(13, 4.8), sharey=False)
+        axes = np.asarray(axes).ravel()
+        table = self.summary
+        settings = self.settings or [
+            s for s in dict.fromkeys(table.index.get_level_values("setting")) if s != self.baseline
+        ]
+        groups = list(
+            dict.fromkeys(zip(*(table.index.get_level_values(k) for k in ("lidar", "class"))))
         )
-        ax.legend(fontsize="small", ncols=2, loc="upper right")
-        self.ax_, self.figure_ = ax, ax.figure
+        width = 0.8 / max(len(settings), 1)
+        x = np.arange(len(groups))
+        for ax, measure, title in zip(
+            axes, ("fp_reduction", "tp_loss"), ("False positives removed", "True positives lost")
+        ):
+            for k, setting in enumerate(settings):
+                rows = [
+                    table.loc[(lid, cls, setting)] if (lid, cls, setting) in table.index else None
+                    for lid, cls in groups
+                ]
+                mean = [100 * r[(measure, "mean")] if r is not None else np.nan for r in rows]
+                std = [
+                    100 * np.nan_to_num(r[(measure, "std")]) if r is not None else 0 for r in rows
+                ]
+                ax.bar(
+                    x - 0.4 + width * (k + 0.5), mean, width, yerr=std, capsize=2, label=setting
+                )
+            ax.set_xticks(x, [f"{lid}\n{cls}" for lid, cls in groups], fontsize="small")
+            ax.set(ylabel="% of the LiDAR detector's boxes of that kind", title=title)
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].legend(fontsize="x-small", loc="lower left")
+        self.axes_, self.figure_ = axes, axes[0].figure
         return self

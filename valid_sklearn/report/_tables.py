@@ -7,7 +7,16 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-__all__ = ["ap_table", "confidence_bands", "difficulty_counts", "tp_fp_counts"]
+__all__ = [
+    "ap_table",
+    "confidence_bands",
+    "difficulty_counts",
+    "paper_table",
+    "summarise_splits",
+    "tp_fp_counts",
+]
+
+_DIFFICULTIES = ("easy", "moderate", "hard")
 
 
 def tp_fp_counts(labels: np.ndarray, kept: Mapping[str, np.ndarray]) -> pd.DataFrame:
@@ -220,4 +229,106 @@ def difficulty_counts(
         diff = table.index.get_level_values("difficulty")
         table["tp_loss"] = 1 - table["tp"].to_numpy() / base.loc[diff, "tp"].to_numpy()
         table["fp_reduction"] = 1 - table["fp"].to_numpy() / base.loc[diff, "fp"].to_numpy()
+    return table
+
+
+def summarise_splits(rows: pd.DataFrame, baseline: str = "LiDAR only") -> pd.DataFrame:
+    """Mean and spread over frame splits, with 3D AP gains against ``baseline`` per split.
+
+    Parameters
+    ----------
+    rows : DataFrame
+        :func:`~valid_sklearn.experiment.run_split` rows of one or more seeds (and LiDAR
+        tables): columns ``lidar, seed, setting, class, tp_loss, fp_reduction, ap3d_easy,
+        ap3d_moderate, ap3d_hard``.
+    baseline : str, default='LiDAR only'
+
+    Returns
+    -------
+    summary : DataFrame
+        Index ``(lidar, class, setting)``; for each of ``tp_loss, fp_reduction, ap3d_easy,
+        ap3d_moderate, ap3d_hard, gain_easy, gain_moderate, gain_hard`` its ``mean`` and
+        ``std`` over the splits (two column levels), and ``n_splits``.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import summarise_splits
+    >>> rows = pd.DataFrame({"lidar": "L", "seed": [1, 1, 2, 2], "class": "Car",
+    ...     "setting": ["LiDAR only", "VaLID"] * 2, "tp_loss": [0, 0.01, 0, 0.02],
+    ...     "fp_reduction": [0, 0.5, 0, 0.6], "ap3d_easy": [90.0, 91, 89, 91],
+    ...     "ap3d_moderate": [80.0, 81, 80, 80.5], "ap3d_hard": [70.0, 70, 70, 70]})
+    >>> summarise_splits(rows).loc[("L", "Car", "VaLID"), "gain_easy"].tolist()
+    [1.5, 0.7071067811865476]
+    """
+    rows = rows.copy()
+    key = ["lidar", "seed", "class"]
+    base = rows[rows["setting"] == baseline].set_index(key)
+    for d in _DIFFICULTIES:
+        ref = base[f"ap3d_{d}"].reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
+        rows[f"gain_{d}"] = rows[f"ap3d_{d}"] - ref
+    values = ["tp_loss", "fp_reduction"] + [f"ap3d_{d}" for d in _DIFFICULTIES]
+    values += [f"gain_{d}" for d in _DIFFICULTIES]
+    g = rows.groupby(["lidar", "class", "setting"], sort=False)[values]
+    out = pd.concat({"mean": g.mean(), "std": g.std(ddof=1)}, axis=1).swaplevel(axis=1)
+    out = out[[(v, s) for v in values for s in ("mean", "std")]]
+    out[("n_splits", "")] = g.size()
+    return out
+
+
+def paper_table(rows: pd.DataFrame, settings=None, baseline: str = "LiDAR only") -> pd.DataFrame:
+    """The paper's Table I over frame splits: devkit TP/FP (Easy, Hard) and 3D AP R40.
+
+    Parameters
+    ----------
+    rows : DataFrame
+        :func:`~valid_sklearn.experiment.run_split` rows (several seeds averaged).
+    settings : list of str, default=None
+        The settings to show besides ``baseline``; ``None``: all.
+    baseline : str, default='LiDAR only'
+
+    Returns
+    -------
+    table : DataFrame
+        Index ``(lidar, class, setting)``; columns the means over splits of the devkit's
+        ``TP easy, FP easy, TP hard, FP hard``, ``AP easy, AP moderate, AP hard`` (3D, R40),
+        the gain in AP moderate against ``baseline`` and its spread (``+-``).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import paper_table
+    >>> rows = pd.DataFrame({"lidar": "L", "seed": [1, 1, 2, 2], "class": "Car",
+    ...     "setting": ["LiDAR only", "VaLID"] * 2, "devkit_tp_easy": [10, 9, 12, 12],
+    ...     "devkit_fp_easy": [8, 2, 6, 2], "devkit_tp_hard": [20, 19, 22, 22],
+    ...     "devkit_fp_hard": [9, 3, 7, 3], "ap3d_easy": [90.0, 91, 89, 91],
+    ...     "ap3d_moderate": [80.0, 81, 80, 80.5], "ap3d_hard": [70.0, 70, 70, 70]})
+    >>> paper_table(rows).loc[("L", "Car", "VaLID"), ["FP easy", "gain moderate", "+-"]]
+    FP easy          2.000000
+    gain moderate    0.750000
+    +-               0.353553
+    Name: (L, Car, VaLID), dtype: float64
+    """
+    names = {
+        "devkit_tp_easy": "TP easy",
+        "devkit_fp_easy": "FP easy",
+        "devkit_tp_hard": "TP hard",
+        "devkit_fp_hard": "FP hard",
+        "ap3d_easy": "AP easy",
+        "ap3d_moderate": "AP moderate",
+        "ap3d_hard": "AP hard",
+    }
+    if settings is not None:
+        rows = rows[rows["setting"].isin([baseline, *settings])]
+    g = rows.groupby(["lidar", "class", "setting"], sort=False)
+    table = g[list(names)].mean().rename(columns=names)
+    key = ["lidar", "seed", "class"]
+    base = rows[rows["setting"] == baseline].set_index(key)["ap3d_moderate"]
+    gain = (
+        rows["ap3d_moderate"].to_numpy()
+        - base.reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
+    )
+    gains = rows.assign(gain=gain).groupby(["lidar", "class", "setting"], sort=False)["gain"]
+    table["gain moderate"] = gains.mean()
+    table["+-"] = gains.std(ddof=1)
     return table

@@ -1,0 +1,91 @@
+"""Writes that are complete or absent: a temporary file or folder beside the target, renamed.
+
+Nothing is written outside the target, and symbolic links at the target are refused rather
+than followed.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+
+def _refuse_link(path: Path) -> None:
+    if path.is_symlink():
+        raise FileExistsError(f"{path}: is a symbolic link; expected a plain path to write to")
+
+
+@contextmanager
+def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
+    """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn._atomic import atomic_file
+    >>> p = pathlib.Path(tempfile.mkdtemp()) / "out.txt"
+    >>> with atomic_file(p, "w") as f:
+    ...     _ = f.write("done")
+    >>> p.read_text(), [q.name for q in p.parent.iterdir()]
+    ('done', ['out.txt'])
+    """
+    path = Path(path)
+    _refuse_link(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def atomic_folder(path: str | os.PathLike, overwrite: bool = False) -> Iterator[Path]:
+    """A fresh temporary folder beside ``path``, renamed to ``path`` when the block succeeds.
+
+    A non-empty ``path`` is refused unless ``overwrite``, which replaces the folder as a
+    whole (the old one is removed only after the new one is complete); an empty folder is
+    replaced. Killed half-way, the target is left as it was.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn._atomic import atomic_folder
+    >>> target = pathlib.Path(tempfile.mkdtemp()) / "results"
+    >>> with atomic_folder(target) as tmp:
+    ...     _ = (tmp / "000001.txt").write_text("")
+    >>> sorted(p.name for p in target.iterdir())
+    ['000001.txt']
+    """
+    path = Path(path)
+    _refuse_link(path)
+    if path.exists() and not path.is_dir():
+        raise FileExistsError(f"{path}: exists and is not a folder; expected a folder to write")
+    if path.is_dir() and any(path.iterdir()) and not overwrite:
+        raise FileExistsError(
+            f"{path}: folder is not empty; expected an empty or new folder (pass overwrite to "
+            "replace it as a whole)"
+        )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            os.replace(path, old / "folder")
+            os.replace(tmp, path)
+            shutil.rmtree(old)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise

@@ -1,0 +1,274 @@
+"""Saved models: a trained verifier and its feature layout in a file that cannot run code.
+
+Files are written with skops and hold only plain containers, numbers, strings and numpy
+arrays (the network's weights among them): loading one never unpickles an arbitrary object,
+so a crafted file cannot execute anything.
+"""
+
+from __future__ import annotations
+
+import platform
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from numbers import Integral
+from pathlib import Path
+
+import pandas as pd
+
+from . import __version__
+from ._atomic import atomic_file
+from .labels import label_detections
+from .pipeline import VaLIDPipeline, make_valid_pipeline
+from .rescoring import rescore_detections
+from .tables import ValidSklearnWarning
+
+__all__ = ["ModelVersionWarning", "SavedModel", "fit_model"]
+
+FORMAT = "valid_sklearn.SavedModel"
+FORMAT_VERSION = 2
+#: Libraries whose versions are recorded and compared on load.
+_CHECKED = ("valid_sklearn", "scikit-learn", "torch", "skorch")
+
+
+class ModelVersionWarning(ValidSklearnWarning):
+    """A model file written with other library versions than the ones loading it."""
+
+
+def _versions() -> dict[str, str]:
+    import numpy
+    import sklearn
+    import skorch
+    import torch
+
+    return {
+        "valid_sklearn": __version__,
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "pandas": pd.__version__,
+        "scikit-learn": sklearn.__version__,
+        "torch": torch.__version__,
+        "skorch": skorch.__version__,
+    }
+
+
+@dataclass
+class SavedModel:
+    """A trained verifier and the feature layout it expects, without the training data.
+
+    Attributes
+    ----------
+    verifier : fitted VaLIDVerifier
+    camera_names : list of str
+        The cameras, in feature-block order.
+    feature_names : list of str
+    features : dict
+        The :class:`~valid_sklearn.FeatureBuilder` settings: ``iou_threshold``,
+        ``matched_flag``, ``class_feature``, ``lidar_3d``, ``classes`` and ``normalised``
+        (whether image sizes are needed).
+    versions : dict of str to str
+        Library and dependency versions at training time.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.persistence import SavedModel, fit_model
+    >>> data = load_kitti_val()
+    >>> part = data.lidar["pointgnn"]
+    >>> part = part[part["frame"].isin(data.frames[:200])]
+    >>> model = fit_model(part, {"rgb": data.cameras["fpointnet"]}, data.ground_truth,
+    ...                   data.image_sizes, max_epochs=2, random_state=0)
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "model.skops"
+    >>> model.save(path)
+    >>> loaded = SavedModel.load(path)
+    >>> loaded.camera_names, loaded.feature_names[-2], round(loaded.threshold, 3)
+    (['rgb'], 'rgb_iou', 0.5)
+    >>> loaded.rescore(part, {"cascade": data.cameras["cascade_rcnn"]}, data.image_sizes)
+    Traceback (most recent call last):
+    ...
+    ValueError: the model was trained with cameras ['rgb'] (in that order); got ['cascade']
+    """
+
+    verifier: object
+    camera_names: list[str]
+    feature_names: list[str]
+    features: dict = field(default_factory=dict)
+    versions: dict[str, str] = field(default_factory=_versions)
+
+    @classmethod
+    def from_pipeline(cls, pipe: VaLIDPipeline) -> SavedModel:
+        """Keep what a fitted :func:`~valid_sklearn.pipeline.make_valid_pipeline` needs."""
+        fb = pipe.named_steps["features"]
+        return cls(
+            pipe.named_steps["verifier"],
+            list(fb.camera_names_),
+            [str(n) for n in fb.get_feature_names_out()],
+            {
+                "iou_threshold": fb.iou_threshold,
+                "matched_flag": bool(fb.matched_flag),
+                "class_feature": bool(fb.class_feature),
+                "lidar_3d": bool(fb.lidar_3d),
+                "classes": [str(c) for c in fb.classes_],
+                "normalised": fb.image_sizes is not None,
+            },
+        )
+
+    @property
+    def threshold(self) -> float:
+        """The verifier's threshold (the smallest class threshold when there are several)."""
+        return float(self.verifier.threshold_)
+
+    @property
+    def class_thresholds(self) -> dict[str, float]:
+        """Threshold per class chosen for a TP-loss target (empty otherwise)."""
+        return dict(self.verifier.class_thresholds_)
+
+    def pipeline(
+        self, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame], image_sizes=None
+    ) -> VaLIDPipeline:
+        """The fitted pipeline for new camera tables, after checking they fit the model."""
+        if list(cameras) != self.camera_names:
+            raise ValueError(
+                f"the model was trained with cameras {self.camera_names} (in that "
+                f"order); got {list(cameras)}"
+            )
+        f = self.features
+        if f["normalised"] and image_sizes is None:
+            raise ValueError(
+                "the model was trained on features normalised by image size; expected image sizes"
+            )
+        pipe = make_valid_pipeline(
+            cameras,
+            image_sizes,
+            f["iou_threshold"],
+            f["matched_flag"],
+            verifier=self.verifier,
+            class_feature=f["class_feature"],
+            lidar_3d=f["lidar_3d"],
+        )
+        pipe.named_steps["features"].set_params(classes=list(f["classes"])).fit(lidar)
+        return pipe
+
+    def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=True) -> pd.DataFrame:
+        """:func:`~valid_sklearn.rescore_detections` with this model."""
+        return rescore_detections(
+            self.pipeline(lidar, cameras, image_sizes), lidar, drop_rejected=drop_rejected
+        )
+
+    def _payload(self) -> dict:
+        arrays = self.verifier._to_arrays()
+        rs = arrays["params"].get("random_state")
+        if rs is not None and not isinstance(rs, Integral):
+            arrays["params"]["random_state"] = None  # a RandomState object is not plain data
+        return {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "versions": dict(self.versions),
+            "camera_names": list(self.camera_names),
+            "feature_names": list(self.feature_names),
+            "features": dict(self.features),
+            "verifier": arrays,
+        }
+
+    def save(self, path) -> None:
+        """Write the model (skops format, plain data only), atomically."""
+        from skops.io import dumps
+
+        data = dumps(self._payload())
+        with atomic_file(path, "wb") as f:
+            f.write(data)
+
+    @classmethod
+    def load(cls, path) -> SavedModel:
+        """Load a model written by :meth:`save`; nothing in the file is executed.
+
+        Only plain containers, numbers, strings and numpy arrays are accepted; any other
+        type in the file is refused by name. A model written with other versions of
+        valid_sklearn, scikit-learn, torch or skorch loads with a
+        :class:`ModelVersionWarning`.
+        """
+        from skops.io import get_untrusted_types, loads
+
+        from .verifier import VaLIDVerifier
+
+        path = Path(path)
+        try:
+            data = path.read_bytes()
+            untrusted = get_untrusted_types(data=data)
+            if untrusted:
+                raise ValueError(
+                    f"{path}: refused, the file holds types that could run code on load "
+                    f"({', '.join(untrusted[:3])}); expected a model written by "
+                    "'valid-sklearn fit'"
+                )
+            payload = loads(data, trusted=[])
+        except ValueError:
+            raise
+        except OSError:
+            raise
+        except Exception as exc:  # skops raises many kinds for a file that is not its own
+            raise ValueError(
+                f"{path}: not a valid_sklearn model ({type(exc).__name__}: {exc}); expected a "
+                "file written by 'valid-sklearn fit'"
+            ) from exc
+        if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+            raise ValueError(
+                f"{path}: not a valid_sklearn model; expected a file written by "
+                "'valid-sklearn fit'"
+            )
+        if payload.get("format_version") != FORMAT_VERSION:
+            raise ValueError(
+                f"{path}: model format {payload.get('format_version')!r}; expected "
+                f"{FORMAT_VERSION} (retrain with this version)"
+            )
+        now, then = _versions(), payload["versions"]
+        differ = [f"{k} {then.get(k)} (now {now[k]})" for k in _CHECKED if then.get(k) != now[k]]
+        if differ:
+            warnings.warn(
+                f"{path}: written with {', '.join(differ)}; results may differ",
+                ModelVersionWarning,
+                stacklevel=2,
+            )
+        try:
+            verifier = VaLIDVerifier._from_arrays(payload["verifier"])
+        except (KeyError, TypeError, RuntimeError) as exc:
+            raise ValueError(f"{path}: the model's verifier is incomplete ({exc})") from exc
+        return cls(
+            verifier,
+            list(payload["camera_names"]),
+            list(payload["feature_names"]),
+            dict(payload["features"]),
+            dict(then),
+        )
+
+
+def fit_model(
+    lidar, cameras, ground_truth, image_sizes, iou_threshold=0.5, **pipeline_params
+) -> SavedModel:
+    """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs.
+
+    Parameters
+    ----------
+    lidar : DataFrame
+        LiDAR box table of the training frames.
+    cameras : dict of str to DataFrame
+        Camera tables, in feature-block order (``{}``: the no-camera control).
+    ground_truth : DataFrame
+        KITTI labels of the same frames.
+    image_sizes : DataFrame or dict
+        See :class:`~valid_sklearn.FeatureBuilder`.
+    iou_threshold : float or dict, default=0.5
+        The camera-matching 2D IoU of :class:`~valid_sklearn.FeatureBuilder`.
+    **pipeline_params
+        :func:`~valid_sklearn.pipeline.make_valid_pipeline` (and so
+        :class:`~valid_sklearn.VaLIDVerifier`) parameters.
+
+    Returns
+    -------
+    model : SavedModel
+        See :class:`SavedModel` for an example.
+    """
+    y = label_detections(lidar, ground_truth)
+    pipe = make_valid_pipeline(cameras, image_sizes, iou_threshold, **pipeline_params)
+    return SavedModel.from_pipeline(pipe.fit(lidar, y))
