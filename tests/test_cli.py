@@ -78,7 +78,14 @@ def test_evaluate_list_format_with_classes(tmp_path, shared):
     [
         (["--gt", "/nope", "--det", "/nope"], "no such file or folder"),
         (
-            ["--gt", str(KITTI / "label_2.tar.gz"), "--det", str(KITTI / "image_sizes.txt")],
+            [
+                "--gt",
+                str(KITTI / "label_2.tar.gz"),
+                "--det",
+                str(KITTI / "image_sizes.txt"),
+                "--det-format",
+                "kitti",
+            ],
             "not a folder, .zip or .tar.gz",
         ),
         (
@@ -114,7 +121,7 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
         "--frames",
         str(frames),
     ]
-    model = tmp_path / "model.pkl"
+    model = tmp_path / "model.skops"
     assert (
         main(
             [
@@ -126,15 +133,23 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
                 str(model),
                 "--epochs",
                 "5",
-                "--lr",
-                "1e-3",
+                "--max-tp-loss",
+                "0.02",
             ]
         )
         == 0
     )
+    fitted = capsys.readouterr().out
+    from valid_sklearn.persistence import SavedModel
+
+    saved = SavedModel.load(model)
+    assert f"threshold {saved.threshold:.4f}" in fitted and "5 epochs" in fitted
     out = tmp_path / "rescored"
     assert main(["verify", "--model", str(model), *common, "--out", str(out)]) == 0
+    said = capsys.readouterr().out
     written = read_kitti_detections(out)
+    assert f"{len(written)} boxes; the verifier accepted {len(written)} of" in said
+    assert f"threshold {saved.threshold:.4f}" in said
     lidar = read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=frames)
     assert known_frames(written) == val_frames[:300]  # one file per frame, empty ones too
     assert 0 < len(written) < len(lidar)
@@ -145,5 +160,16 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
     bad = [a for a in common if not a.startswith("rgb=") and a != "--camera"] + other
     assert main(["verify", "--model", str(model), *bad, "--out", str(out)]) == 2
     assert "trained with cameras ['rgb']" in capsys.readouterr().err
-    assert main(["verify", "--model", str(frames), *common, "--out", str(out)]) == 2
+    assert main(["verify", "--model", str(frames), *common, "--out", str(tmp_path / "o")]) == 2
     assert "not a valid_sklearn model" in capsys.readouterr().err
+    # an existing result folder is not mixed with new files, unless replaced as a whole
+    assert main(["verify", "--model", str(model), *common, "--out", str(out)]) == 2
+    assert "folder is not empty" in capsys.readouterr().err
+    (out / "999999.txt").write_text("stale")
+    argv = ["verify", "--model", str(model), *common, "--out", str(out), "--keep-rejected"]
+    assert main([*argv, "--overwrite"]) == 0
+    said = capsys.readouterr().out
+    assert not (out / "999999.txt").exists()
+    every = read_kitti_detections(out)
+    assert len(every) == len(lidar) and f"{len(lidar)} boxes; the verifier accepted" in said
+    assert "rejected boxes written too" in said

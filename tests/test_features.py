@@ -55,11 +55,12 @@ def _reference_row(lidar_row, cameras, sizes, threshold=0.5):
 def test_matches_box_by_box_reference(builder, kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
     X = builder.fit(lidar).transform(lidar)
-    assert X.shape == (16057, 17)
+    assert X.shape == (16057, 18)  # LiDAR 5, two cameras 6 each, the class one-hot
+    assert (X[:, -1] == 1).all()  # Point-GNN: every box a Car
     sizes = kitti_val.image_sizes.set_index("frame")
     rows = np.random.default_rng(0).choice(len(lidar), 60, replace=False)
     expected = np.array([_reference_row(lidar.iloc[i], kitti_val.cameras, sizes) for i in rows])
-    np.testing.assert_allclose(X[rows], expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(X[rows, :-1], expected, rtol=1e-12, atol=1e-12)
     # both cameras see most Point-GNN boxes; misses are all-zero blocks
     matched = X[:, [10, 16]] > 0
     assert 0.5 < matched.mean() < 1
@@ -71,7 +72,8 @@ def test_names_and_pandas_output(builder, kitti_val):
     out = clone(builder).set_output(transform="pandas").fit_transform(lidar)
     assert isinstance(out, pd.DataFrame)
     assert list(out.columns) == list(builder.get_feature_names_out())
-    assert out.columns[5] == "fpointnet_cx" and out.columns[-1] == "cascade_rcnn_iou"
+    assert out.columns[5] == "fpointnet_cx" and out.columns[-2] == "cascade_rcnn_iou"
+    assert out.columns[-1] == "class_Car"
     np.testing.assert_array_equal(out.index, lidar.index)  # rows stay aligned
 
 
@@ -85,7 +87,7 @@ def test_matched_flag_and_per_camera_threshold(kitti_val):
     ).fit(lidar)
     X = fb.transform(lidar)
     names = list(fb.get_feature_names_out())
-    assert names[11] == "fpointnet_matched" and X.shape[1] == 19
+    assert names[11] == "fpointnet_matched" and X.shape[1] == 20
     np.testing.assert_array_equal(X[:, 11] == 1, X[:, 10] >= 0.5)
     iou = X[:, names.index("cascade_rcnn_iou")]
     assert ((iou == 0) | (iou >= 0.9)).all() and (iou >= 0.9).any()
@@ -122,7 +124,7 @@ def test_bad_parameters(kitti_val):
         FeatureBuilder(kitti_val.cameras, iou_threshold=1.5).fit(lidar)
     with pytest.raises(ValueError, match="no entry for camera 'cascade_rcnn'"):
         FeatureBuilder(kitti_val.cameras, iou_threshold={"fpointnet": 0.5}).fit(lidar)
-    assert FeatureBuilder({}).fit(lidar).transform(lidar).shape == (5, 5)  # LiDAR block only
+    assert FeatureBuilder({}).fit(lidar).transform(lidar).shape == (5, 6)  # LiDAR, class
     with pytest.raises(KittiFormatError, match="X: missing column"):
         FeatureBuilder(kitti_val.cameras).fit(lidar.drop(columns="score"))
 
@@ -140,3 +142,32 @@ def test_bad_parameters(kitti_val):
 )
 def test_applicable_sklearn_checks(check, kitti_val):
     check("FeatureBuilder", FeatureBuilder(kitti_val.cameras))
+
+
+def test_class_feature_tells_classes_apart_and_refuses_unseen_ones(kitti_val):
+    lidar = kitti_val.lidar["pointrcnn"]
+    fb = FeatureBuilder({}).set_output(transform="pandas").fit(lidar)
+    X = fb.transform(lidar)
+    assert list(X.columns[-3:]) == ["class_Car", "class_Cyclist", "class_Pedestrian"]
+    counts = X.iloc[:, -3:].sum().tolist()
+    assert counts == [22839, 4113, 10788] and (X.iloc[:, -3:].sum(axis=1) == 1).all()
+    cars = lidar[lidar["type"] == "Car"]
+    with pytest.raises(KittiFormatError, match="field 'type': got 'Pedestrian'; expected a class"):
+        FeatureBuilder({}).fit(cars).transform(lidar)
+    # the saved model's classes: the one-hot block keeps its layout whatever the new table
+    fixed = FeatureBuilder({}, classes=["Car", "Cyclist", "Pedestrian"]).fit(cars)
+    assert fixed.transform(cars).shape[1] == 5 + 3
+
+
+def test_lidar_3d_block(kitti_val):
+    lidar = kitti_val.lidar["pointgnn"]
+    fb = FeatureBuilder({}, lidar_3d=True).set_output(transform="pandas").fit(lidar)
+    X = fb.transform(lidar)
+    np.testing.assert_allclose(X["lidar_range"], np.hypot(lidar["x"], lidar["z"]))
+    np.testing.assert_allclose(X["lidar_l3d"], lidar["l"])
+    np.testing.assert_allclose(X["lidar_sin_ry"] ** 2 + X["lidar_cos_ry"] ** 2, 1)
+    crowd = X["lidar_max_iou_other"].to_numpy()
+    assert crowd.min() == 0 and 0 < crowd.max() <= 1
+    # a frame's only box has no neighbour
+    alone = lidar.groupby("frame", observed=True)["frame"].transform("size").to_numpy() == 1
+    assert (crowd[alone] == 0).all()

@@ -45,7 +45,10 @@ def test_placeholders_become_nan(pointgnn, cascade, gt_val):
     assert cascade[["h", "w", "l", "x", "y", "z", "ry", "alpha"]].isna().all().all()
     assert (pointgnn["alpha"] == 0).all() and pointgnn["truncated"].isna().all()
     dc = gt_val[gt_val["type"] == "DontCare"]
-    assert dc[["x", "y", "z", "h", "ry", "alpha"]].isna().all().all()
+    assert dc[["x", "y", "z", "h", "ry"]].isna().all().all()
+    assert (
+        dc["alpha"] == -10
+    ).all()  # ground-truth alpha stays as written, as the devkit reads it
     assert gt_val["score"].isna().all()
 
 

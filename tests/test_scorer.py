@@ -62,7 +62,9 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
     pipe = make_valid_pipeline(
         {"cascade_rcnn": kitti_val.cameras["cascade_rcnn"]},
         kitti_val.image_sizes,
-        max_epochs=3,
+        max_epochs=8,
+        batch_size=64,
+        max_tp_loss=None,
         random_state=0,
     )
     scoring = {"ap3d": KittiAPScorer(gt), "ap2d": KittiAPScorer(gt, metric="2d")}
@@ -77,7 +79,7 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
     scores = search.cv_results_["mean_test_ap3d"]
     assert np.all((scores > 50) & (scores <= 100))
     assert search.best_params_["verifier__lr"] in (1e-4, 1e-2)
-    # a stronger learning rate learns more in 3 epochs: the scorer sees the difference
+    # a stronger learning rate learns more in 8 epochs: the scorer sees the difference
     assert scores[1] != scores[0]
     cv = cross_validate(
         DummyClassifier(strategy="constant", constant=1),

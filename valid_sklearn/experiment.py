@@ -16,7 +16,7 @@ from .baselines import MatchVerifier
 from .labels import label_detections
 from .metrics import CLASSES, DIFFICULTIES, KittiAPScorer, kitti_evaluate
 from .metrics._kitti import N_SAMPLE_PTS
-from .pipeline import make_valid_pipeline
+from .pipeline import DEFAULT_MAX_TP_LOSS, make_valid_pipeline
 from .report import confidence_bands, paper_table, summarise_splits
 from .rescoring import rescore_detections
 from .tables import known_frames
@@ -270,7 +270,7 @@ def run_split(
         )
         search.fit(split.X_tr, split.y_tr, groups=split.X_tr["frame"].astype(str))
         split.add("MatchVerifier both cameras", search.predict(split.X_te) == 1)
-        _hgb_control(split, both, params["max_tp_loss"])
+        _hgb_control(split, both, params.get("max_tp_loss", DEFAULT_MAX_TP_LOSS))
         pipe = split.pipeline(both, lidar_3d=True, **params)
         r = rescore_detections(pipe, split.X_te, drop_rejected=False)
         split.add("VaLID both cameras + LiDAR 3D", r["accepted"].to_numpy(), r["score"].to_numpy())
@@ -373,9 +373,10 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
     from .report import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
 
     disp = FPReductionDisplay.from_summary(exp.summary, settings=MAIN_SETTINGS)
+    n = int(exp.summary[("n_splits", "")].max())
     disp.figure_.suptitle(
-        f"VaLID on KITTI val, test halves of {exp.summary[('n_splits', '')].max()} frame "
-        "splits (mean, bars: spread)"
+        f"VaLID on KITTI val, test halves of {n} frame split{'s' if n > 1 else ''} "
+        "(mean; error bars: standard deviation over the splits)"
     )
     disp.figure_.tight_layout()
     disp.figure_.savefig(out / "fp_reduction.png", dpi=110)

@@ -169,8 +169,8 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             sizes = pd.DataFrame(
                 {
                     "frame": [str(k) for k, _ in items],
-                    "width": [v[0] for v in items],
-                    "height": [v[1] for v in items],
+                    "width": [v[0] for _, v in items],
+                    "height": [v[1] for _, v in items],
                 }
             )
         else:

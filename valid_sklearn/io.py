@@ -27,6 +27,7 @@ from .tables import (
     NUMERIC_COLUMNS,
     KittiFormatError,
     check_rows,
+    empty_table,
     format_problem,
     known_frames,
     validate_table,
@@ -290,7 +291,7 @@ class _Buffer:
                 continue
             # text, or True/False that pandas read as booleans: neither is a number
             values = pd.to_numeric(table[col].astype(str), errors="coerce")
-            bad = values.isna().to_numpy() & (table[col].astype(str).str.lower() != "nan")
+            bad = values.isna().to_numpy()
             if bad.any():
                 pos = int(np.flatnonzero(bad)[0])
                 raise KittiFormatError(
@@ -491,6 +492,14 @@ def read_frame_list_detections(
     names = ("image", "cls", "score", "x1", "y1", "x2", "y2")
     buffer = _Buffer([_open_text(path)], [str(path)])
     buffer.check_fields([len(names)], names)
+    if len(buffer.row_blob) == 0:  # no detection: valid only when the frames are known
+        wanted = _frame_set(frames)
+        if wanted is None:
+            raise KittiFormatError(
+                f"{path}: holds no detection line; expected 'image_path class score x1 y1 x2 "
+                "y2' lines (or pass the frames it covers: it then reads as no detections)"
+            )
+        return empty_table(wanted)
     raw = buffer.parse(names, names[1:])
     image = raw.pop("image").to_numpy(dtype=str)
     frame = np.char.rpartition(np.char.rpartition(image, "/")[:, 2], ".")[:, 0]

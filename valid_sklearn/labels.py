@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping
 
 import numpy as np
@@ -10,7 +11,7 @@ import pandas as pd
 from ._pairs import table_pairs
 from .geometry import pair_overlap
 from .metrics._kitti import MIN_HEIGHT, NEIGHBOUR_CLASS
-from .tables import BOX_2D, BOX_3D, validate_table
+from .tables import BOX_2D, BOX_3D, ValidSklearnWarning, validate_table
 
 __all__ = ["label_detections", "DEFAULT_IOU_THRESHOLDS"]
 
@@ -29,6 +30,20 @@ def _best_overlap(
     best = np.zeros(len(det))
     np.maximum.at(best, i, ov)
     return best
+
+
+def _warn_case(det: pd.DataFrame, gt: pd.DataFrame, thresholds: Mapping[str, float]) -> None:
+    """Class names are matched exactly: say so when they differ only by case."""
+    known = {t.lower(): t for t in [*map(str, pd.unique(gt["type"])), *thresholds]}
+    for t in map(str, pd.unique(det["type"])):
+        other = known.get(t.lower())
+        if other is not None and other != t and t not in thresholds:
+            warnings.warn(
+                f"detections: class {t!r} differs only by case from {other!r}; class names "
+                f"are matched exactly, so its boxes are all labelled 0 (rename it {other!r})",
+                ValidSklearnWarning,
+                stacklevel=3,
+            )
 
 
 def label_detections(
@@ -82,6 +97,7 @@ def label_detections(
     det = validate_table(detections, require_score=False, name="detections")
     gt = validate_table(ground_truth, name="ground_truth")
     thresholds = dict(DEFAULT_IOU_THRESHOLDS if iou_thresholds is None else iou_thresholds)
+    _warn_case(det, gt, thresholds)
     need = det["type"].map(thresholds).to_numpy(dtype=float)  # NaN for unlisted classes
     best = _best_overlap(det, gt, metric, same_class=True)
     labels = (best >= need).astype(np.int64)

@@ -14,7 +14,7 @@ __all__ = ["DEFAULT_MAX_TP_LOSS", "VaLIDPipeline", "make_valid_pipeline"]
 
 #: The operating point a VaLID pipeline gets by default: reject at most this share of the
 #: real boxes of each class (chosen by measurement, see ``benchmarks/measure_defaults.py``).
-DEFAULT_MAX_TP_LOSS = 0.005
+DEFAULT_MAX_TP_LOSS = 0.0025
 
 
 class VaLIDPipeline(Pipeline):
@@ -99,7 +99,7 @@ def make_valid_pipeline(
     >>> pipe.named_steps["verifier"].max_tp_loss
     0.01
     >>> make_valid_pipeline({}).named_steps["verifier"].max_tp_loss  # the default
-    0.005
+    0.0025
     """
     if verifier is None:
         from .verifier import VaLIDVerifier  # torch only when a verifier is built

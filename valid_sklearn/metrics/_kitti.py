@@ -33,6 +33,8 @@ MAX_TRUNCATION: tuple[float, ...] = (0.15, 0.3, 0.5)
 MIN_OVERLAP: dict[str, float] = {"Car": 0.7, "Pedestrian": 0.5, "Cyclist": 0.5}
 #: Ground-truth classes that neither count nor penalise a detection of the key class.
 NEIGHBOUR_CLASS: dict[str, str] = {"Car": "Van", "Pedestrian": "Person_sitting"}
+#: Ground-truth columns the difficulties are read from.
+_GT_DIFFICULTY = ("truncated", "occluded")
 N_SAMPLE_PTS = 41
 R40 = slice(1, N_SAMPLE_PTS)
 R11 = slice(0, N_SAMPLE_PTS, 4)
@@ -305,8 +307,8 @@ def kitti_evaluate(
     Raises
     ------
     KittiFormatError
-        If a table breaks the schema, a requested frame has no ground truth, or an unknown
-        class or metric is asked for.
+        If a table breaks the schema, the ground truth lacks ``truncated`` or ``occluded``,
+        a requested frame has no ground truth, or an unknown class or metric is asked for.
 
     See Also
     --------
@@ -335,6 +337,12 @@ def kitti_evaluate(
     2   Car     3d       hard   77.38   77.72
     """
     det = validate_table(detections, require_score=True, name="detections")
+    missing = [c for c in _GT_DIFFICULTY if c not in getattr(ground_truth, "columns", ())]
+    if missing:  # without them every object would count as easy
+        raise KittiFormatError(
+            f"ground_truth: missing column(s) {', '.join(map(repr, missing))}; expected KITTI "
+            "labels with truncation and occlusion (they set the difficulty of each object)"
+        )
     gt = validate_table(ground_truth, name="ground_truth")
     gt_frames = known_frames(gt)
     if frames is None:

@@ -238,6 +238,6 @@ class FPReductionDisplay:
             ax.set_xticks(x, [f"{lid}\n{cls}" for lid, cls in groups], fontsize="small")
             ax.set(ylabel="% of the LiDAR detector's boxes of that kind", title=title)
             ax.grid(axis="y", alpha=0.3)
-        axes[0].legend(fontsize="x-small", loc="lower left")
+        axes[0].legend(fontsize="x-small", loc="upper left")
         self.axes_, self.figure_ = axes, axes[0].figure
         return self

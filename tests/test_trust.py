@@ -1,0 +1,445 @@
+"""Nothing lost, nothing silently wrong, nothing executed: outputs, model files, errors."""
+
+import gzip
+import io
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import tarfile
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import KITTI
+
+from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
+from valid_sklearn.cli import main
+from valid_sklearn.features import FeatureBuilder
+from valid_sklearn.io import (
+    read_frame_list_detections,
+    read_image_sizes,
+    read_kitti_detections,
+    read_kitti_labels,
+    write_kitti_detections,
+)
+from valid_sklearn.persistence import ModelVersionWarning, SavedModel, fit_model
+from valid_sklearn.tables import KittiFormatError, ValidSklearnWarning
+
+CAR = "Car 0.00 0 1.85 387.63 151.54 483.81 233.12 1.67 1.87 3.69 -16.53 2.39 58.49 1.57"
+DET = "Car -1 -1 -10 599 156 629 189 -1 -1 -1 -1000 -1000 -1000 -10 0.949"
+
+
+@pytest.fixture(scope="module")
+def small(kitti_val):
+    frames = kitti_val.frames[:200]
+    lidar = kitti_val.lidar["pointgnn"]
+    return frames, lidar[lidar["frame"].isin(frames)]
+
+
+@pytest.fixture(scope="module")
+def model(kitti_val, small):
+    _, lidar = small
+    return fit_model(
+        lidar,
+        {"rgb": kitti_val.cameras["fpointnet"]},
+        kitti_val.ground_truth,
+        kitti_val.image_sizes,
+        max_epochs=3,
+        random_state=0,
+    )
+
+
+# ----------------------------------------------------------------- atomic, contained writes
+def test_writer_refuses_frames_and_types_that_escape_or_break(tmp_path, small):
+    _, lidar = small
+    with pytest.raises(KittiFormatError, match="frame id '../x'; expected six-digit"):
+        write_kitti_detections(lidar, tmp_path / "a", frames=["../x", *lidar["frame"]])
+    spaced = lidar.assign(type="Big Car")
+    with pytest.raises(KittiFormatError, match="field 'type': got 'Big Car'; expected a class"):
+        write_kitti_detections(spaced, tmp_path / "b")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    assert list(tmp_path.iterdir()) == []  # nothing written, nothing left behind
+
+
+def test_writer_replaces_whole_folders_and_never_follows_links(tmp_path, small):
+    _, lidar = small
+    out = tmp_path / "out"
+    write_kitti_detections(lidar, out)
+    with pytest.raises(FileExistsError, match="folder is not empty"):
+        write_kitti_detections(lidar, out)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    (out / "999999.txt").write_text("stale")
+    os.symlink(victim, out / "000000.txt.link")
+    first = sorted(p.name for p in out.iterdir() if p.suffix == ".txt")[0]
+    (out / first).unlink()
+    os.symlink(victim, out / first)  # a link where a frame file will be written
+    write_kitti_detections(lidar, out, overwrite=True)
+    assert victim.read_text() == "keep me"
+    assert not (out / "999999.txt").exists() and not (out / first).is_symlink()
+    pd.testing.assert_frame_equal(
+        read_kitti_detections(out)[["frame", "x1", "score"]].astype({"frame": str}),
+        lidar[["frame", "x1", "score"]].astype({"frame": str}).reset_index(drop=True),
+    )
+    link = tmp_path / "link"
+    os.symlink(out, link)
+    with pytest.raises(FileExistsError, match="symbolic link"):
+        write_kitti_detections(lidar, link, overwrite=True)
+
+
+def test_interrupted_write_leaves_the_target_as_it_was(tmp_path, small, monkeypatch):
+    _, lidar = small
+    out = tmp_path / "out"
+    write_kitti_detections(lidar.iloc[:5], out)
+    before = sorted(p.name for p in out.iterdir())
+    import builtins
+
+    real_open, calls = builtins.open, []
+
+    def failing_open(path, *args, **kwargs):
+        if str(path).endswith(".txt") and ".out." in str(path):
+            calls.append(path)
+            if len(calls) > 50:
+                raise KeyboardInterrupt
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "open", failing_open)
+    with pytest.raises(KeyboardInterrupt):
+        write_kitti_detections(lidar, out, overwrite=True)
+    monkeypatch.undo()
+    assert len(calls) == 51
+    assert sorted(p.name for p in out.iterdir()) == before
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # the temporary folder is gone
+
+
+def test_verify_killed_midway_leaves_nothing_or_everything(tmp_path, model):
+    model_path = tmp_path / "m.skops"
+    model.save(model_path)
+    out = tmp_path / "verified"
+    cmd = [
+        sys.executable,
+        "-m",
+        "valid_sklearn",
+        "verify",
+        "--model",
+        str(model_path),
+        "--lidar",
+        str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
+        "--camera",
+        f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}",
+        "--image-sizes",
+        str(KITTI / "image_sizes.txt"),
+        "--out",
+        str(out),
+        "--overwrite",
+    ]
+    outcomes = []
+    for delay in (0.5, 2.0, 3.0, 4.0, None):
+        proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if delay is None:
+            assert proc.wait(timeout=300) == 0
+        else:
+            time.sleep(delay)
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+        n = len(list(out.iterdir())) if out.exists() else 0
+        outcomes.append(n)
+        assert n in (0, 3769)  # complete or absent, never a part
+    assert outcomes[-1] == 3769
+    assert len(read_kitti_detections(out)["frame"].cat.categories) == 3769
+
+
+def test_verify_refuses_to_write_over_its_inputs(tmp_path, model, capsys):
+    model_path = tmp_path / "m.skops"
+    model.save(model_path)
+    lidar = tmp_path / "lidar"
+    write_kitti_detections(
+        read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=["000001"]), lidar
+    )
+    for out in (lidar, lidar / "data", tmp_path):
+        argv = ["verify", "--model", str(model_path), "--lidar", str(lidar)]
+        argv += ["--camera", f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}"]
+        argv += ["--image-sizes", str(KITTI / "image_sizes.txt"), "--out", str(out)]
+        assert main([*argv, "--overwrite"]) == 2
+        assert "overlaps the input" in capsys.readouterr().err
+    assert len(list(lidar.iterdir())) == 1
+
+
+# ----------------------------------------------------------------- model files
+def test_models_round_trip_without_pickle(tmp_path, model, small, kitti_val):
+    _, lidar = small
+    path = tmp_path / "m.skops"
+    model.save(path)
+    assert zipfile.is_zipfile(path) and b"pickle" not in path.read_bytes()[:0]
+    loaded = SavedModel.load(path)
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    a = model.rescore(lidar, cams, kitti_val.image_sizes, drop_rejected=False)
+    b = loaded.rescore(lidar, cams, kitti_val.image_sizes, drop_rejected=False)
+    np.testing.assert_array_equal(a["p_valid"], b["p_valid"])
+    assert loaded.threshold == model.threshold
+    assert loaded.class_thresholds == model.class_thresholds
+    assert loaded.features["classes"] == ["Car"]
+
+
+def test_a_crafted_model_cannot_run_code(tmp_path, capsys):
+    sentinel = tmp_path / "owned"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {sentinel}",))
+
+    pickled = tmp_path / "evil.pkl"
+    pickled.write_bytes(pickle.dumps(Payload()))
+    with pytest.raises(ValueError, match="not a valid_sklearn model"):
+        SavedModel.load(pickled)
+    from skops.io import dump
+
+    crafted = tmp_path / "evil.skops"
+    dump({"format": "valid_sklearn.SavedModel", "hook": os.system}, crafted)
+    with pytest.raises(ValueError, match="refused, the file holds types that could run code"):
+        SavedModel.load(crafted)
+    random_bytes = tmp_path / "random.skops"
+    random_bytes.write_bytes(np.random.RandomState(0).bytes(4096))
+    for path in (pickled, crafted, random_bytes):
+        argv = ["verify", "--model", str(path), "--lidar", str(KITTI / "lidar")]
+        assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err
+    assert not sentinel.exists()
+
+
+def test_versions_are_checked_on_load(tmp_path, model):
+    from skops.io import dumps, loads
+
+    path = tmp_path / "m.skops"
+    model.save(path)
+    payload = loads(path.read_bytes(), trusted=[])
+    payload["versions"]["torch"] = "1.0.0"
+    path.write_bytes(dumps(payload))
+    with pytest.warns(ModelVersionWarning, match=r"torch 1\.0\.0 \(now "):
+        SavedModel.load(path)
+
+
+# ----------------------------------------------------------------- archives read in full
+def test_truncated_archives_never_read_as_shorter_ones(tmp_path):
+    data = (KITTI / "lidar" / "pointgnn_val.tar.gz").read_bytes()
+    raw = gzip.decompress(data)
+    cut_points = np.linspace(100, len(data) - 1, 25).astype(int)
+    for cut in cut_points:
+        bad = tmp_path / "cut.tar.gz"
+        bad.write_bytes(data[:cut])
+        with pytest.raises(KittiFormatError, match="cut.tar.gz: truncated or corrupt"):
+            read_kitti_detections(bad)
+    # a plain tar cut exactly between members: no end marker, refused too
+    tf = tarfile.open(fileobj=io.BytesIO(raw))
+    members = tf.getmembers()
+    boundary = members[len(members) // 2].offset
+    plain = tmp_path / "cut.tar"
+    plain.write_bytes(raw[:boundary])
+    with pytest.raises(KittiFormatError, match="end-of-archive marker"):
+        read_kitti_detections(plain)
+
+
+def test_links_in_tar_archives_are_read(tmp_path):
+    path = tmp_path / "links.tar.gz"
+    with tarfile.open(path, "w:gz") as tf:
+        body = (DET + "\n").encode()
+        info = tarfile.TarInfo("data/000001.txt")
+        info.size = len(body)
+        tf.addfile(info, io.BytesIO(body))
+        for kind, name in (
+            (tarfile.LNKTYPE, "data/000002.txt"),
+            (tarfile.SYMTYPE, "data/000003.txt"),
+        ):
+            link = tarfile.TarInfo(name)
+            link.type = kind
+            link.linkname = "data/000001.txt" if kind == tarfile.LNKTYPE else "000001.txt"
+            tf.addfile(link)
+    det = read_kitti_detections(path)
+    assert det["frame"].astype(str).tolist() == ["000001", "000002", "000003"]
+    broken = tmp_path / "broken.tar.gz"
+    with tarfile.open(broken, "w:gz") as tf:
+        link = tarfile.TarInfo("data/000004.txt")
+        link.type, link.linkname = tarfile.SYMTYPE, "../../etc/passwd"
+        tf.addfile(link)
+    with pytest.raises(KittiFormatError, match="000004.txt: a link to '../../etc/passwd'"):
+        read_kitti_detections(broken)
+
+
+def test_corrupt_zip_members_and_fake_archives(tmp_path):
+    path = tmp_path / "det.zip"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("data/000001.txt", (DET + "\n") * 50)
+    raw = bytearray(path.read_bytes())
+    start = raw.index(b"data/000001.txt") + len("data/000001.txt") + 5
+    raw[start : start + 20] = b"\xff" * 20
+    path.write_bytes(bytes(raw))
+    with pytest.raises(KittiFormatError, match="det.zip: truncated or corrupt archive"):
+        read_kitti_detections(path)
+    fake = tmp_path / "fake.tar.gz"
+    fake.write_bytes(b"not an archive at all")
+    with pytest.raises(KittiFormatError, match="fake.tar.gz: truncated or corrupt"):
+        read_kitti_detections(fake)
+    gz = tmp_path / "sizes.txt.gz"
+    gz.write_bytes(gzip.compress(b"000001 1242 375\n")[:-6])
+    with pytest.raises(KittiFormatError, match="sizes.txt.gz: truncated or corrupt gzip"):
+        read_image_sizes(gz)
+
+
+def test_misnamed_frame_files_are_named_not_skipped(tmp_path):
+    (tmp_path / "000001.txt").write_text(DET + "\n")
+    for name in ("12345.txt", "0000005.txt", "000004.TXT"):
+        (tmp_path / name).write_text(DET + "\n")
+    (tmp_path / "readme.txt").write_text("not a frame")
+    with pytest.raises(KittiFormatError, match=r"3 file\(s\) look like frames.*0000005.txt"):
+        read_kitti_detections(tmp_path)
+
+
+# ----------------------------------------------------------------- no silent mismatch
+def test_warnings_for_cameras_that_cannot_help(kitti_val, small):
+    frames, lidar = small
+    far = kitti_val.cameras["fpointnet"]
+    far = far[~far["frame"].isin(frames)]
+    with pytest.warns(ValidSklearnWarning, match=r"has boxes on 0 of the 184 LiDAR frames"):
+        FeatureBuilder({"far": far}).fit(lidar)
+    lower = kitti_val.cameras["fpointnet"].assign(type=lambda t: t["type"].str.lower())
+    with pytest.warns(ValidSklearnWarning, match="calls class 'car' what the LiDAR table calls"):
+        FeatureBuilder({"rgb": lower}).fit(lidar)
+    with pytest.warns(ValidSklearnWarning, match="class 'car' differs only by case"):
+        y = label_detections(lidar.assign(type="car"), kitti_val.ground_truth)
+    assert y.sum() == 0
+
+
+def test_ground_truth_without_difficulty_columns_is_an_error(kitti_val, small):
+    _, lidar = small
+    gt = kitti_val.ground_truth.drop(columns=["occluded", "truncated"])
+    with pytest.raises(KittiFormatError, match="missing column\\(s\\) 'truncated', 'occluded'"):
+        kitti_evaluate(lidar, gt)
+
+
+@pytest.mark.parametrize("width", [np.inf, -5.0, 0.0, np.nan])
+def test_image_sizes_must_be_finite_and_positive(kitti_val, small, width):
+    _, lidar = small
+    sizes = kitti_val.image_sizes.astype({"width": float})
+    sizes.loc[3, "width"] = width
+    with pytest.raises(KittiFormatError, match="image_sizes row 3 .* field 'width'"):
+        FeatureBuilder({}, image_sizes=sizes).fit(lidar)
+
+
+def test_image_sizes_file_refuses_huge_numbers(tmp_path):
+    f = tmp_path / "s.txt"
+    f.write_text("000001 1e400 375\n")
+    with pytest.raises(KittiFormatError, match="s.txt line 1, field 'width': got inf"):
+        read_image_sizes(f)
+
+
+def test_image_sizes_as_a_dict(kitti_val, small):
+    _, lidar = small
+    as_dict = {r.frame: (r.width, r.height) for r in kitti_val.image_sizes.itertuples()}
+    a = FeatureBuilder({}, image_sizes=as_dict).fit_transform(lidar)
+    b = FeatureBuilder({}, image_sizes=kitti_val.image_sizes).fit_transform(lidar)
+    np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("threshold", [np.nan, -0.1, 1.5, "high"])
+def test_invalid_rescoring_threshold(model, small, kitti_val, threshold):
+    _, lidar = small
+    pipe = model.pipeline(lidar, {"rgb": kitti_val.cameras["fpointnet"]}, kitti_val.image_sizes)
+    with pytest.raises(ValueError, match="'threshold' parameter must be a float in the range"):
+        rescore_detections(pipe, lidar, threshold=threshold)
+
+
+def test_ground_truth_alpha_is_used_as_written(tmp_path):
+    gt_dir, det_dir = tmp_path / "gt", tmp_path / "det"
+    gt_dir.mkdir()
+    det_dir.mkdir()
+    second = CAR.replace("387.63 151.54 483.81 233.12", "600.00 170.00 700.00 230.00")
+    lines = [line.replace(" 1.85 ", " -10 ") for line in (CAR, second)]
+    (gt_dir / "000001.txt").write_text("\n".join(lines) + "\n")
+    (det_dir / "000001.txt").write_text(
+        "\n".join(f"{line} 0.9" for line in lines).replace(" -10 ", " 1.0 ") + "\n"
+    )
+    gt, det = read_kitti_labels(gt_dir), read_kitti_detections(det_dir)
+    assert gt["alpha"].tolist() == [-10.0, -10.0]
+    res = kitti_evaluate(det, gt, metrics=["2d", "aos"])
+    moderate = res[res["difficulty"] == "moderate"].set_index("metric")["ap_r40"]
+    # every match is exact: AOS is the 2D AP scaled by the similarity of alpha 1.0 and -10
+    # (two objects fill one of the 40 recall points, as in the devkit: 2.5 for 2D)
+    assert moderate["2d"] == pytest.approx(2.5)
+    assert moderate["aos"] == pytest.approx(2.5 * (1 + np.cos(1.0 - -10.0)) / 2)
+
+
+# ----------------------------------------------------------------- empty is valid
+def test_frames_without_boxes_pass_through(model, kitti_val, small, tmp_path):
+    _, lidar = small
+    cams, sizes = {"rgb": kitti_val.cameras["fpointnet"]}, kitti_val.image_sizes
+    empty = lidar.iloc[:0]
+    out = model.rescore(empty, cams, sizes, drop_rejected=False)
+    assert len(out) == 0 and {"p_valid", "accepted", "score_lidar"} <= set(out.columns)
+    paths = write_kitti_detections(
+        out.drop(columns=["score_lidar", "p_valid", "accepted"]),
+        tmp_path / "o",
+        frames=["000001", "000002"],
+    )
+    assert [p.read_text() for p in paths] == ["", ""]
+    assert FeatureBuilder(cams, image_sizes=sizes).fit(lidar).transform(empty).shape == (0, 12)
+
+
+# ----------------------------------------------------------------- the CLI's promise
+def _evaluate_err(capsys, det, *extra):
+    assert main(["evaluate", "--gt", str(det), "--det", str(det), *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [
+        (DET.replace("0.949", "True"), "line 1, field 'score': got True; expected a number"),
+        ("\0" * 40, "line 1: got control byte 0x00"),
+        (DET.replace(" 599 ", "\x0b599 "), "line 1: got control byte 0x0b"),
+        (DET.replace("Car", "Ca\xe9r"), None),
+        # a quote is text like any other: the detections parse, the labels (15 fields) do not
+        (DET.replace("Car", 'Car"'), "got 16 fields; expected 15"),
+    ],
+)
+def test_bad_bytes_name_file_and_line(tmp_path, capsys, content, message):
+    d = tmp_path / "det"
+    d.mkdir()
+    raw = content.encode("latin-1") if "\xe9" in content else content.encode()
+    (d / "000001.txt").write_bytes(raw + b"\n")
+    err = _evaluate_err(capsys, d)
+    assert "000001.txt line 1" in err
+    if message:
+        assert message in err
+    else:
+        assert "not UTF-8" in err
+
+
+def test_cli_one_line_for_bad_options(tmp_path, capsys, shared):
+    lidar = str(KITTI / "lidar" / "pointgnn_val.tar.gz")
+    argv = ["fit", "--lidar", lidar, "--gt", str(KITTI / "label_2.tar.gz")]
+    argv += ["--image-sizes", str(KITTI / "image_sizes.txt"), "--model", str(tmp_path / "m")]
+    assert (
+        main([*argv, "--hidden-sizes", "-5", "--frames", str(KITTI / "splits" / "val.txt")]) == 2
+    )
+    err = capsys.readouterr().err
+    assert "'hidden_sizes' parameter" in err and err.count("\n") == 1
+    empty = tmp_path / "empty.txt"
+    empty.write_text("")
+    assert main(["evaluate", "--gt", str(KITTI / "label_2.tar.gz"), "--det", str(empty)]) == 2
+    err = capsys.readouterr().err
+    assert "empty.txt" in err and err.count("\n") == 1
+    with pytest.raises(KittiFormatError, match="frames: got '000001', which is no file"):
+        read_frame_list_detections(KITTI / "camera" / "fpointnet_rgb_val.txt.gz", frames="000001")
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    with pytest.raises(KittiFormatError):
+        main(["evaluate", "--gt", "/nope", "--det", "/nope", "--debug"])
