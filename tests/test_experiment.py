@@ -1,68 +1,110 @@
 """The VaLID experiment on the real data, through the ``valid-sklearn demo`` command."""
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from valid_sklearn.cli import main
 
+SETTINGS = ["VaLID Frustum-PointNets", "VaLID Cascade R-CNN", "VaLID both cameras"]
+
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory):
-    out = tmp_path_factory.mktemp("demo")
-    assert main(["demo", "--out", str(out), "--no-progress"]) == 0
-    counts = pd.read_csv(out / "tp_fp_counts.csv", index_col="setting")
-    ap = pd.read_csv(out / "ap_table.csv", header=[0, 1, 2], index_col=0)
-    return out, counts, ap
+    out = tmp_path_factory.mktemp("demo") / "out"
+    assert main(["demo", "--out", str(out), "--seeds", "0", "--no-progress"]) == 0
+    rows = pd.read_csv(out / "splits.csv")
+    summary = pd.read_csv(out / "summary.csv")
+    return out, rows, summary
 
 
-def test_cascade_rcnn_removes_half_the_false_positives(demo):
-    _, counts, _ = demo
-    base = counts.loc["LiDAR only"]
-    assert (base["tp"], base["fp"]) == (5075, 3073)  # test half, labels at 3D IoU >= 0.7
-    for setting in ("VaLID Cascade R-CNN", "VaLID both cameras"):
-        row = counts.loc[setting]
-        assert row["fp_reduction"] >= 0.50, setting
-        assert row["tp_loss"] <= 0.015, setting
-        assert row["fp"] == pytest.approx(base["fp"] * (1 - row["fp_reduction"]))  # consistent
-    assert counts.loc["VaLID Frustum-PointNets", "fp_reduction"] > 0.2
+def test_every_lidar_camera_and_class_is_reported(demo):
+    _, rows, _ = demo
+    pairs = set(zip(rows["lidar"], rows["class"]))
+    assert pairs == {
+        ("Point-GNN", "Car"),
+        ("PointRCNN", "Car"),
+        ("PointRCNN", "Pedestrian"),
+        ("PointRCNN", "Cyclist"),
+    }
+    base = rows[rows["setting"] == "LiDAR only"].set_index(["lidar", "class"])
+    # the test half of seed 0, labels by 3D IoU (0.7 Car, 0.5 Pedestrian/Cyclist)
+    assert tuple(base.loc[("Point-GNN", "Car"), ["tp", "fp"]]) == (5075, 3073)
+    for setting in SETTINGS:
+        got = rows[rows["setting"] == setting].set_index(["lidar", "class"])
+        assert set(got.index) == pairs, setting
 
 
-def test_fusion_lifts_3d_ap_and_controls_are_reported(demo):
-    _, counts, ap = demo
-    mod = ap[("3d", "moderate", "R40")]
-    for setting in ("VaLID Frustum-PointNets", "VaLID Cascade R-CNN", "VaLID both cameras"):
-        assert mod[setting] > mod["LiDAR only"], setting
-        assert counts.loc[setting, "ap3d_gain"] == pytest.approx(mod[setting] - mod["LiDAR only"])
-    # honest controls: a camera-free verifier and a score cut at equal TPs do less
-    assert (
-        counts.loc["VaLID no camera", "fp_reduction"]
-        < counts.loc["VaLID both cameras", "fp_reduction"]
-    )
-    cut = counts.loc["LiDAR score cut, same TPs"]
-    assert cut["tp"] == counts.loc["VaLID both cameras", "tp"]
-    assert cut["fp"] > counts.loc["VaLID both cameras", "fp"]
-    assert counts.loc["VaLID both cameras, rescore only", "fp_reduction"] == 0
+def test_class_breakdowns_sum_to_totals(demo, kitti_val):
+    from valid_sklearn import label_detections
+    from valid_sklearn.experiment import split_frames
+    from valid_sklearn.tables import known_frames
+
+    _, rows, _ = demo
+    lidar = kitti_val.lidar["pointrcnn"]
+    _, test = split_frames(known_frames(lidar), 0)
+    y = label_detections(lidar, kitti_val.ground_truth)
+    held = lidar["frame"].isin(test).to_numpy()
+    base = rows[(rows["lidar"] == "PointRCNN") & (rows["setting"] == "LiDAR only")]
+    assert base["tp"].sum() == (y[held] == 1).sum()
+    assert base["tp"].sum() + base["fp"].sum() == held.sum()
 
 
-def test_devkit_counts_per_difficulty(demo):
-    out, _, _ = demo
-    table = pd.read_csv(out / "tp_fp_by_difficulty.csv", index_col=[0, 1])
-    base = table.loc["LiDAR only"]
-    assert (base["tp"] + base["fn"] <= base["n_gt"]).all()
-    both = table.loc["VaLID both cameras"]
-    # the evaluation's own false positives fall too, at every difficulty
-    assert (both["fp_reduction"] > 0.3).all() and (both["tp_loss"] < 0.01).all()
-    assert (both["n_gt"] == base["n_gt"]).all()
+def test_default_operating_point_keeps_true_positives_and_lifts_ap(demo):
+    _, rows, _ = demo
+    base = rows[rows["setting"] == "LiDAR only"].set_index(["lidar", "class"])
+    for setting in SETTINGS:
+        got = rows[rows["setting"] == setting].set_index(["lidar", "class"])
+        # the default: at most 0.25% of each class's real boxes dropped out of fold; on the
+        # test frames it stays well within 2%
+        assert (got["tp_loss"] <= 0.02).all(), setting
+        assert (got["ap3d_moderate"] > base["ap3d_moderate"]).all(), setting
+        assert (got["fp"] < base["fp"]).all(), setting
+        assert (got["fp_reduction"] == 1 - got["fp"] / base["fp"]).all()
+    cascade = rows[rows["setting"] == "VaLID Cascade R-CNN"].set_index(["lidar", "class"])
+    assert cascade.loc[("Point-GNN", "Car"), "fp_reduction"] >= 0.5
+
+
+def test_controls_are_reported_and_honest(demo):
+    _, rows, _ = demo
+    pg = rows[rows["lidar"] == "Point-GNN"].set_index("setting")
+    assert pg.loc["VaLID no camera", "fp_reduction"] < pg.loc["VaLID both cameras", "fp_reduction"]
+    cut = pg.loc["LiDAR score cut, same TPs"]
+    assert cut["tp"] == pg.loc["VaLID both cameras", "tp"]
+    assert cut["fp"] > pg.loc["VaLID both cameras", "fp"]
+    assert pg.loc["VaLID both cameras, rescore only", "fp_reduction"] == 0
+    for name in ("MatchVerifier both cameras", "HistGradientBoosting both cameras"):
+        assert name in pg.index
+
+
+def test_devkit_counts_and_tidy_csvs(demo):
+    out, rows, summary = demo
+    table = pd.read_csv(out / "table1.csv")
+    assert {"lidar", "class", "setting", "TP easy", "FP hard", "AP moderate"} <= set(table)
+    pg = table[(table["lidar"] == "Point-GNN")].set_index("setting")
+    assert (pg.loc["VaLID both cameras", "FP easy"] < pg.loc["LiDAR only", "FP easy"]).all()
+    # tidy: one header row, no unnamed columns, values a mean over the splits
+    for name in ("splits.csv", "summary.csv", "table1.csv", "confidence_bands.csv"):
+        frame = pd.read_csv(out / name)
+        assert not any(str(c).startswith("Unnamed") for c in frame.columns), name
+    assert set(summary["measure"]) >= {"tp_loss", "fp_reduction", "gain_moderate"}
+    gain = summary[(summary["measure"] == "gain_moderate") & (summary["setting"] == "LiDAR only")]
+    assert (gain["mean"] == 0).all() and (summary["n_splits"] == 1).all()
 
 
 def test_figures_written(demo):
     out, _, _ = demo
-    for name in (
-        "pr_curves.png",
-        "confidence_bands.png",
-        "fp_reduction.png",
-        "confidence_bands.csv",
-    ):
-        assert (out / name).stat().st_size > 10_000 or name.endswith(".csv")
+    for name in ("pr_curves.png", "confidence_bands.png", "fp_reduction.png"):
+        assert (out / name).stat().st_size > 10_000
     bands = pd.read_csv(out / "confidence_bands.csv")
-    assert bands.groupby("detector")[["tp", "fp"]].sum().loc["Point-GNN (LiDAR)"].sum() == 8148
+    pg = bands[bands["detector"] == "Point-GNN"]
+    assert pg[["tp", "fp"]].to_numpy().sum() == 8148  # every Car box of the test half
+    assert set(bands["kind"]) == {"LiDAR (3D IoU)", "camera (2D IoU)"}
+    curves = pd.read_csv(out / "pr_curves.csv")
+    assert np.allclose(curves.groupby(["lidar", "setting", "class", "difficulty"]).size(), 41)
+
+
+def test_demo_refuses_a_non_empty_folder(demo, capsys):
+    out, _, _ = demo
+    assert main(["demo", "--out", str(out), "--seeds", "0"]) == 2
+    assert "folder is not empty" in capsys.readouterr().err

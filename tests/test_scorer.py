@@ -1,3 +1,5 @@
+import warnings
+
 import numpy as np
 import pytest
 from sklearn.dummy import DummyClassifier
@@ -91,3 +93,22 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
     )
     # keep-everything: each fold scores the LiDAR detector alone on that fold's frames
     assert np.all(cv["test_ap3d"] > 60)
+
+
+def test_scorer_warns_about_row_level_folds_and_absent_classes(kitti_val):
+    from sklearn.model_selection import KFold
+
+    from valid_sklearn.tables import ValidSklearnWarning
+
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:300])]
+    y = label_detections(part, gt)
+    pipe = make_valid_pipeline({}, kitti_val.image_sizes, max_epochs=2, max_tp_loss=None)
+    with pytest.warns(ValidSklearnWarning, match="scored frames were also in the training"):
+        cross_validate(pipe, part, y, cv=KFold(3), scoring=KittiAPScorer(gt))
+    fitted = pipe.fit(part, y)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # frames apart, or all shared (a train score): silent
+        KittiAPScorer(gt)(fitted, part)
+    with pytest.warns(ValidSklearnWarning, match="X holds no 'Pedestrian' box, so its AP is 0"):
+        assert KittiAPScorer(gt, class_name="Pedestrian")(fitted, part) == 0.0

@@ -10,7 +10,6 @@ import sys
 import tarfile
 import time
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pandas as pd

@@ -250,8 +250,7 @@ def _add_camera_options(p, required: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .pipeline import DEFAULT_MAX_TP_LOSS
-    from .verifier import PAPER_RECIPE
+    from ._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
 
     parser = argparse.ArgumentParser(
         prog="valid-sklearn",

@@ -74,6 +74,9 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         The cameras, in block order.
     classes_ : ndarray of str
         Classes seen in ``fit`` (the one-hot columns, with ``class_feature``).
+    fit_frames_ : ndarray of str
+        The frames of the table given to ``fit`` (scorers use them to warn about test
+        frames that were also trained on).
     n_features_out_ : int
         Width of the feature vector.
 
@@ -216,6 +219,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             for name, table in self.cameras.items()
         }
         self.camera_names_ = list(self.cameras)
+        self.fit_frames_ = np.asarray(sorted(map(str, pd.unique(X["frame"].astype(str)))))
         learned = pd.unique(X["type"]) if self.classes is None else self.classes
         self.classes_ = np.asarray(sorted(map(str, learned)), dtype=object)
         self._check_cameras(X)

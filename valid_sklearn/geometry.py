@@ -13,7 +13,15 @@ from typing import Literal
 
 import numpy as np
 
-__all__ = ["bev_corners", "bev_intersection", "iou_2d", "iou_3d", "iou_bev", "pair_overlap"]
+__all__ = [
+    "bev_corners",
+    "bev_intersection",
+    "iou_2d",
+    "iou_3d",
+    "iou_bev",
+    "pair_overlap",
+    "pair_overlaps",
+]
 
 Criterion = Literal["union", "a"]
 # Two convex quadrilaterals intersect in at most 8 vertices; the headroom only guards
@@ -277,9 +285,43 @@ def pair_overlap(
     """
     if metric == "2d":
         return np.nan_to_num(iou_2d(a, b, criterion), nan=0.0)
-    fn = {"bev": iou_bev, "3d": iou_3d}[metric]
+    return pair_overlaps(a, b, [metric], criterion)[metric]
+
+
+def pair_overlaps(
+    a: np.ndarray, b: np.ndarray, metrics, criterion: Criterion = "union"
+) -> dict[str, np.ndarray]:
+    """:func:`pair_overlap` for several of ``'bev'``, ``'3d'`` with one polygon clipping.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.geometry import pair_overlaps
+    >>> car = np.array([[1.5, 1.6, 4.0, 2.0, 1.7, 20.0, 0.3]])
+    >>> lifted = car - [0, 0, 0, 0, 0.75, 0, 0]
+    >>> {k: v.round(6).tolist() for k, v in pair_overlaps(car, lifted, ["bev", "3d"]).items()}
+    {'bev': [1.0], '3d': [0.333333]}
+    """
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 7)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 7)
     reach = 0.5 * (np.hypot(a[:, 1], a[:, 2]) + np.hypot(b[:, 1], b[:, 2]))
     near = np.hypot(a[:, 3] - b[:, 3], a[:, 5] - b[:, 5]) <= reach
-    out = np.zeros(len(a))
-    out[near] = np.nan_to_num(fn(a[near], b[near], criterion), nan=0.0)
+    an, bn = a[near], b[near]
+    area = bev_intersection(bev_corners(an), bev_corners(bn)) if near.any() else np.zeros(0)
+    out = {}
+    for metric in metrics:
+        if metric == "bev":
+            value = _ratio(area, an[:, 1] * an[:, 2], bn[:, 1] * bn[:, 2], criterion)
+        elif metric == "3d":
+            top = np.maximum(an[:, 4] - an[:, 0], bn[:, 4] - bn[:, 0])
+            height = np.maximum(np.minimum(an[:, 4], bn[:, 4]) - top, 0.0)
+            vol_a = an[:, 0] * an[:, 1] * an[:, 2]
+            vol_b = bn[:, 0] * bn[:, 1] * bn[:, 2]
+            value = _ratio(area * height, vol_a, vol_b, criterion)
+        else:
+            raise ValueError(f"metric: got {metric!r}; expected 'bev' or '3d'")
+        full = np.zeros(len(a))
+        with np.errstate(invalid="ignore"):
+            full[near] = np.nan_to_num(value, nan=0.0)
+        out[metric] = full
     return out

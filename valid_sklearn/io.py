@@ -99,6 +99,46 @@ def _decompress(path: Path, data: bytes) -> bytes:
         ) from exc
 
 
+def _ustar_index(data: bytes) -> list[tuple[str, int, int]] | None:
+    """(name, data offset, size) of every regular file of a plain ustar archive, or None.
+
+    The headers are walked in one cheap pass and their checksums verified at once with
+    numpy; any other member type (links, long names, pax headers) or a bad checksum returns
+    None, and :mod:`tarfile` reads the archive instead.
+    """
+    offsets, members, pos, end = [], [], 0, len(data) - 512
+    while pos <= end:
+        head = data[pos : pos + 512]
+        if head.count(0) == 512:  # the end-of-archive marker (checked by the caller)
+            break
+        kind = head[156:157]
+        if kind not in (b"0", b"\0", b"5") or head[257:262] != b"ustar":
+            return None
+        try:
+            size = int(head[124:136].rstrip(b" \0") or b"0", 8)
+        except ValueError:
+            return None
+        prefix = head[345:500].split(b"\0", 1)[0]
+        name = head[:100].split(b"\0", 1)[0]
+        name = (prefix + b"/" + name if prefix else name).decode("utf-8", "replace")
+        if kind != b"5":
+            members.append((name, pos + 512, size))
+        offsets.append(pos)
+        pos += 512 + -(-size // 512) * 512
+    else:
+        return None
+    if not offsets:
+        return members
+    heads = np.frombuffer(data, dtype=np.uint8)[np.asarray(offsets)[:, None] + np.arange(512)]
+    stored = [int(data[o + 148 : o + 156].strip(b" \0") or b"0", 8) for o in offsets]
+    computed = heads.sum(axis=1, dtype=np.int64) - heads[:, 148:156].sum(axis=1) + 8 * 32
+    if not np.array_equal(computed, np.asarray(stored)):
+        return None
+    if pos + 1024 > len(data) or data[pos : pos + 1024].strip(b"\0"):
+        return None
+    return members
+
+
 def _tar_members(path: Path) -> Iterable[tuple[str, Callable[[], bytes]]]:
     """Every file member of a tar (plain or gzip), links resolved; the archive read in full."""
     data = path.read_bytes()
@@ -106,6 +146,11 @@ def _tar_members(path: Path) -> Iterable[tuple[str, Callable[[], bytes]]]:
         data = _decompress(path, data)
     elif data[:3] == b"BZh" or data[:6] == b"\xfd7zXZ\x00":
         data = tarfile.open(fileobj=io.BytesIO(data)).fileobj.read()  # bz2 / xz, in full
+    fast = _ustar_index(data)
+    if fast is not None:
+        for name, start, size in fast:
+            yield name, lambda start=start, size=size: data[start : start + size]
+        return
     tf = tarfile.open(fileobj=io.BytesIO(data), mode="r:")
     infos = tf.getmembers()
     # a tar cut at a member boundary reads as a shorter archive: demand its end marker

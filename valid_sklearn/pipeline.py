@@ -8,13 +8,10 @@ import pandas as pd
 from sklearn.pipeline import Pipeline
 from sklearn.utils.validation import has_fit_parameter
 
+from ._defaults import DEFAULT_MAX_TP_LOSS
 from .features import FeatureBuilder
 
 __all__ = ["DEFAULT_MAX_TP_LOSS", "VaLIDPipeline", "make_valid_pipeline"]
-
-#: The operating point a VaLID pipeline gets by default: reject at most this share of the
-#: real boxes of each class (chosen by measurement, see ``benchmarks/measure_defaults.py``).
-DEFAULT_MAX_TP_LOSS = 0.0025
 
 
 class VaLIDPipeline(Pipeline):

@@ -19,20 +19,11 @@ from skorch.callbacks import Callback, EarlyStopping
 from skorch.dataset import Dataset
 from skorch.helper import predefined_split
 
+from ._defaults import PAPER_RECIPE
 from ._progress import progress_bar
 
 __all__ = ["PAPER_RECIPE", "VaLIDVerifier", "tp_loss_threshold"]
 
-#: The paper's fixed training recipe (Adam 1e-4, 50 epochs, threshold 0.5, no early
-#: stopping): ``VaLIDVerifier(**PAPER_RECIPE)`` reproduces it.
-PAPER_RECIPE: dict = {
-    "lr": 1e-4,
-    "max_epochs": 50,
-    "batch_size": 64,
-    "early_stopping": False,
-    "max_tp_loss": None,
-    "threshold": 0.5,
-}
 #: ``early_stopping='auto'`` holds out frames from this many rows on.
 _AUTO_EARLY_STOPPING = 1000
 #: Rows are cut into this many contiguous blocks when no frame groups are given.

@@ -17,7 +17,7 @@ import pandas as pd
 
 from .._pairs import codes, same_key_pairs
 from .._progress import progress_bar
-from ..geometry import pair_overlap
+from ..geometry import pair_overlap, pair_overlaps
 from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
 
 __all__ = ["kitti_evaluate", "METRICS", "CLASSES", "DIFFICULTIES"]
@@ -65,7 +65,11 @@ def _lower(values: pd.Series) -> np.ndarray:
 
 
 def _prepare(
-    det: pd.DataFrame, gt: pd.DataFrame, frames: Sequence[str], geometric: Iterable[str]
+    det: pd.DataFrame,
+    gt: pd.DataFrame,
+    frames: Sequence[str],
+    geometric: Iterable[str],
+    classes: Sequence[str] = CLASSES,
 ) -> _Frames:
     index = pd.Index(frames)
     gt_code, det_code = codes(gt["frame"], index), codes(det["frame"], index)
@@ -81,10 +85,17 @@ def _prepare(
     box_g = gt[list(BOX_2D)].to_numpy()[pair_gt]
     overlap = {"2d": pair_overlap(box_d, box_g, "2d")}
     dontcare = np.where(is_dc, pair_overlap(box_d, box_g, "2d", criterion="a"), 0.0)
-    b3_d = det[list(BOX_3D)].to_numpy()[pair_det]
-    b3_g = gt[list(BOX_3D)].to_numpy()[pair_gt]
-    for metric in geometric:
-        overlap[metric] = pair_overlap(b3_d, b3_g, metric)
+    # BEV and 3D matter only between a detection of an evaluated class and ground truth of
+    # that class or its neighbour (DontCare has no 3D extent): skip every other pair
+    det_type = _lower(det["type"])
+    own = {c.lower() for c in classes}
+    near = own | {NEIGHBOUR_CLASS[c].lower() for c in classes if c in NEIGHBOUR_CLASS}
+    geo = np.isin(det_type[pair_det], list(own)) & np.isin(gt_type[pair_gt], list(near))
+    b3_d = det[list(BOX_3D)].to_numpy()[pair_det[geo]]
+    b3_g = gt[list(BOX_3D)].to_numpy()[pair_gt[geo]]
+    for metric, values in pair_overlaps(b3_d, b3_g, geometric).items():
+        overlap[metric] = np.zeros(len(pair_gt))
+        overlap[metric][geo] = values
     return _Frames(
         gt_type=gt_type,
         gt_alpha=gt["alpha"].to_numpy(),
@@ -92,7 +103,7 @@ def _prepare(
         gt_occluded=gt["occluded"].to_numpy(),
         gt_truncated=gt["truncated"].to_numpy(),
         gt_frame=gt_code,
-        det_type=_lower(det["type"]),
+        det_type=det_type,
         det_alpha=det["alpha"].to_numpy(),
         det_height=np.trunc(np.abs(det["y2"] - det["y1"]).to_numpy()),  # devkit: int32 height
         det_score=det["score"].to_numpy(),
@@ -189,7 +200,20 @@ def _thresholds(scores: np.ndarray, n_gt: int) -> np.ndarray:
     return np.array(out)
 
 
-def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int):
+def _interpolated(values: np.ndarray, n_thresholds: int) -> np.ndarray:
+    curve = np.zeros(N_SAMPLE_PTS)
+    curve[:n_thresholds] = np.nan_to_num(values)
+    # interpolated precision: the running maximum from the right
+    curve[:n_thresholds] = np.maximum.accumulate(curve[::-1])[::-1][:n_thresholds]
+    return curve
+
+
+def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, with_aos=False):
+    """Precision curve (AOS similarity for 'aos'), n_gt and counts of one evaluation.
+
+    AOS matches exactly as 2D does: ``metric='2d', with_aos=True`` gives both curves from one
+    matching (``curves['2d']``, ``curves['aos']``).
+    """
     ignored_gt, ignored_det = _ignored(data, cls, difficulty)
     n_gt = int((ignored_gt == 0).sum())
     ov = data.overlap["2d" if metric == "aos" else metric]
@@ -233,18 +257,15 @@ def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int):
     found = (ok & (ignored_gt[group_gt][None, :] == 0)).sum(axis=1)
     counts = {"tp": int(tps[-1]), "fp": int(fps[-1]), "fn": n_gt - int(found[-1])}
     tps, fps = tps[:-1], fps[:-1]
+    curves = {}
     with np.errstate(invalid="ignore", divide="ignore"):
-        if metric == "aos":
+        if metric == "aos" or with_aos:
             delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of[:-1]]
             sim = np.where(is_tp[:-1], (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
-            values = sim / (tps + fps)
-        else:
-            values = tps / (tps + fps)
-    curve = np.zeros(N_SAMPLE_PTS)
-    curve[: len(thresholds)] = np.nan_to_num(values)
-    # interpolated precision: the running maximum from the right
-    curve[: len(thresholds)] = np.maximum.accumulate(curve[::-1])[::-1][: len(thresholds)]
-    return curve, n_gt, counts
+            curves["aos"] = _interpolated(sim / (tps + fps), len(thresholds))
+        if metric != "aos":
+            curves[metric] = _interpolated(tps / (tps + fps), len(thresholds))
+    return curves, n_gt, counts
 
 
 def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
@@ -376,10 +397,16 @@ def kitti_evaluate(
             if runs:
                 jobs.extend((cls, m, d) for d in range(len(DIFFICULTIES)))
     geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
-    data = _prepare(det, gt, frames, geometric)
-    rows = []
+    data = _prepare(det, gt, frames, geometric, classes)
+    rows, done = [], {}
+    both = {(c, d) for c, m, d in jobs if m == "aos"} & {(c, d) for c, m, d in jobs if m == "2d"}
     for cls, m, d in progress_bar(jobs, show=progress, desc="KITTI evaluation", leave=False):
-        curve, n_gt, counts = _evaluate_one(data, cls, m, d)
+        if (cls, m, d) not in done:  # AOS shares 2D's matching: one pass gives both
+            shared = m in ("2d", "aos") and (cls, d) in both
+            curves, n_gt, counts = _evaluate_one(data, cls, "2d" if shared else m, d, shared)
+            for metric, curve in curves.items():
+                done[(cls, metric, d)] = (curve, n_gt, counts)
+        curve, n_gt, counts = done[(cls, m, d)]
         rows.append(
             {
                 "class": cls,

@@ -1,8 +1,12 @@
 from __future__ import annotations
 
+import warnings
+
+import numpy as np
 import pandas as pd
 
 from ..rescoring import rescore_detections
+from ..tables import ValidSklearnWarning
 from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
 
 
@@ -33,7 +37,10 @@ class KittiAPScorer:
     with :class:`~sklearn.model_selection.GroupKFold` on ``X['frame']`` so that a frame's
     boxes stay together. Frames without any LiDAR box are in no fold; their ground truth is
     not counted by any fold. When the verifier rejects every box the class is not detected
-    and the AP is 0.
+    and the AP is 0. A :class:`~valid_sklearn.tables.ValidSklearnWarning` says when some of
+    the scored frames were also in the training table (a row-level split such as ``KFold``
+    or missing ``groups``: the score is optimistic) and when ``X`` holds no box of
+    ``class_name``.
 
     Examples
     --------
@@ -78,10 +85,39 @@ class KittiAPScorer:
                     f"{', '.join(map(repr, allowed))}. Got {value!r} instead."
                 )
 
+    @staticmethod
+    def _warn_shared_frames(estimator, frames: np.ndarray) -> None:
+        steps = getattr(estimator, "steps", [])
+        seen = next((getattr(s, "fit_frames_", None) for _, s in steps), None)
+        if seen is None or not len(frames):
+            return
+        shared = np.isin(frames, seen)
+        if shared.any() and not shared.all():  # all shared: a training score, on purpose
+            warnings.warn(
+                f"KittiAPScorer: {int(shared.sum())} of the {len(frames)} scored frames were "
+                "also in the training table, so the score is optimistic; split by frame "
+                "(GroupKFold with groups=X['frame'])",
+                ValidSklearnWarning,
+                stacklevel=3,
+            )
+
     def __call__(self, estimator, X: pd.DataFrame, y=None) -> float:
         self._check()
+        if (
+            isinstance(X, pd.DataFrame)
+            and "type" in X
+            and not (X["type"] == self.class_name).any()
+        ):
+            warnings.warn(
+                f"KittiAPScorer: X holds no {self.class_name!r} box, so its AP is 0; expected "
+                f"detections of the scored class (classes in X: "
+                f"{', '.join(sorted(map(str, pd.unique(X['type']))))})",
+                ValidSklearnWarning,
+                stacklevel=2,
+            )
         scored = rescore_detections(estimator, X, drop_rejected=False, threshold=self.threshold)
         frames = pd.unique(scored["frame"].astype(str))  # every frame of X, kept or not
+        self._warn_shared_frames(estimator, np.asarray(frames, dtype=str))
         rescored = scored[scored["accepted"].to_numpy()]
         res = kitti_evaluate(
             rescored,
