@@ -17,6 +17,7 @@ extensions = [
     "sphinx.ext.intersphinx",
     "numpydoc",
     "sphinx_gallery.gen_gallery",
+    "sphinxarg.ext",
 ]
 autosummary_generate = True
 autodoc_default_options = {"members": True, "inherited-members": False}
@@ -47,9 +48,10 @@ sphinx_gallery_conf = {
 
 
 def _skip_sklearn_plumbing(app, what, name, obj, skip, options):
-    """Leave out what scikit-learn's base classes add (metadata routing, get/set_params)."""
+    """The public surface only: no private or dunder members, nothing scikit-learn's base
+    classes add (metadata routing, get/set_params)."""
     owner = getattr(obj, "__module__", "") or ""
-    if name.startswith("set_") and name.endswith("_request"):
+    if name.startswith("_") or (name.startswith("set_") and name.endswith("_request")):
         return True
     return True if owner.startswith("sklearn") else skip
 

@@ -18,13 +18,13 @@ import numpy as np
 
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.experiment import make_valid_pipeline
 from valid_sklearn.io import (
     read_frame_list_detections,
     read_image_sizes,
     read_kitti_detections,
     write_kitti_detections,
 )
+from valid_sklearn.pipeline import make_valid_pipeline
 
 data = load_kitti_val()
 work = Path(tempfile.mkdtemp())

@@ -14,7 +14,8 @@ import pandas as pd
 
 from valid_sklearn import label_detections, rescore_detections
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.experiment import make_valid_pipeline, split_frames
+from valid_sklearn.experiment import split_frames
+from valid_sklearn.pipeline import make_valid_pipeline
 
 data = load_kitti_val()
 lidar, gt = data.lidar["pointgnn"], data.ground_truth

@@ -16,7 +16,8 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from valid_sklearn import KittiAPScorer, label_detections
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.experiment import make_valid_pipeline, split_frames
+from valid_sklearn.experiment import split_frames
+from valid_sklearn.pipeline import make_valid_pipeline
 
 data = load_kitti_val()
 lidar, gt = data.lidar["pointgnn"], data.ground_truth
@@ -24,7 +25,9 @@ y = label_detections(lidar, gt)
 train_frames, _ = split_frames(data.frames, seed=0)
 train = lidar["frame"].isin(train_frames).to_numpy()
 
-pipe = make_valid_pipeline(data.cameras, data.image_sizes, max_epochs=20, random_state=0)
+pipe = make_valid_pipeline(
+    data.cameras, data.image_sizes, max_epochs=20, max_tp_loss=None, random_state=0
+)
 grid = {
     "features__iou_threshold": [0.5, 0.7],
     "verifier__hidden_sizes": [(32, 16), (64, 32)],

@@ -10,9 +10,12 @@ detector alone, using the devkit-exact :func:`~valid_sklearn.kitti_evaluate`.
 # %%
 # The data: real KITTI ground truth, a LiDAR and two camera detectors
 # --------------------------------------------------------------------
+import pandas as pd
+
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.experiment import make_valid_pipeline, split_frames
+from valid_sklearn.experiment import split_frames
+from valid_sklearn.pipeline import make_valid_pipeline
 
 data = load_kitti_val()
 lidar, gt = data.lidar["pointgnn"], data.ground_truth
@@ -61,4 +64,32 @@ from valid_sklearn.report import KittiPRCurveDisplay  # noqa: E402
 
 KittiPRCurveDisplay.from_results(
     {"Point-GNN": before, "VaLID": after}, metric="3d", difficulties=("moderate",)
+)
+
+# %%
+# Three classes in one pipeline
+# -----------------------------
+# PointRCNN detects cars, pedestrians and cyclists. The same pipeline takes its table as
+# it is: the class reaches the verifier as a one-hot feature, the labels use each class's
+# KITTI overlap (0.7 Car, 0.5 Pedestrian and Cyclist), and the operating point is chosen
+# per class (at most 0.25% of each class's real boxes rejected, out of fold).
+multi = data.lidar["pointrcnn"]
+y_multi = label_detections(multi, gt)
+train_multi = multi["frame"].isin(train_frames).to_numpy()
+pipe3 = make_valid_pipeline(data.cameras, data.image_sizes, random_state=0)
+pipe3.fit(multi[train_multi], y_multi[train_multi])
+print("thresholds per class:", pipe3.named_steps["verifier"].class_thresholds_)
+scored = rescore_detections(pipe3, multi[~train_multi])
+res = pd.concat(
+    {
+        "PointRCNN": kitti_evaluate(multi[~train_multi], gt, frames=test_frames, metrics=["3d"]),
+        "VaLID": kitti_evaluate(scored, gt, frames=test_frames, metrics=["3d"]),
+    },
+    names=["setting"],
+)
+print(
+    res.reset_index()
+    .pivot_table(index=["class", "difficulty"], columns="setting", values="ap_r40", sort=False)
+    .round(2)
+    .to_string()
 )

@@ -44,6 +44,11 @@ def pointgnn(shared):
 
 
 @pytest.fixture(scope="session")
+def pointrcnn(shared):
+    return read_kitti_detections(KITTI / "lidar" / "pointrcnn_val.tar.gz")
+
+
+@pytest.fixture(scope="session")
 def fpointnet(shared, val_frames):
     return read_frame_list_detections(
         KITTI / "camera" / "fpointnet_rgb_val.txt.gz", frames=val_frames

@@ -196,3 +196,11 @@ def test_readers_accept_split_file(tmp_path):
     t = read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=split)
     assert known_frames(t) == ["000001", "000002"] and len(t) == 2 + (t["frame"] == "000002").sum()
     shutil.rmtree(tmp_path)
+
+
+def test_pointrcnn_reads_with_its_quirks(pointrcnn):
+    # 37,740 boxes on all 3769 val frames; alpha and rotation not wrapped to [-pi, pi]
+    assert len(pointrcnn) == 37740 and pointrcnn["frame"].nunique() == 3769
+    assert pointrcnn["alpha"].min() < -np.pi and pointrcnn["alpha"].max() > np.pi
+    assert pointrcnn["truncated"].isna().all() and pointrcnn["occluded"].isna().all()
+    assert 0.09 < pointrcnn["score"].min() and pointrcnn["score"].max() < 1

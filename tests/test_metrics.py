@@ -15,11 +15,18 @@ def summary(shared):
 
 
 @pytest.fixture(scope="module")
-def sets(pointgnn, fpointnet, cascade):
-    return {"pointgnn_val": pointgnn, "fpointnet_rgb_val": fpointnet, "cascade_rcnn_val": cascade}
+def sets(pointgnn, pointrcnn, fpointnet, cascade):
+    return {
+        "pointgnn_val": pointgnn,
+        "pointrcnn_val": pointrcnn,
+        "fpointnet_rgb_val": fpointnet,
+        "cascade_rcnn_val": cascade,
+    }
 
 
-@pytest.mark.parametrize("name", ["pointgnn_val", "fpointnet_rgb_val", "cascade_rcnn_val"])
+@pytest.mark.parametrize(
+    "name", ["pointgnn_val", "pointrcnn_val", "fpointnet_rgb_val", "cascade_rcnn_val"]
+)
 def test_reproduces_official_devkit(name, sets, gt_val, val_frames, summary):
     res = kitti_evaluate(sets[name], gt_val, frames=val_frames)
     ref = summary[summary["set"] == name]

@@ -6,7 +6,8 @@ from sklearn.dummy import DummyClassifier
 from sklearn.model_selection import GridSearchCV, GroupKFold, cross_validate
 
 from valid_sklearn import KittiAPScorer, kitti_evaluate, label_detections, rescore_detections
-from valid_sklearn.experiment import make_valid_pipeline, split_frames
+from valid_sklearn.experiment import split_frames
+from valid_sklearn.pipeline import make_valid_pipeline
 
 
 class _Fixed:
