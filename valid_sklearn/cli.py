@@ -91,6 +91,44 @@ def _check_out(out: Path, inputs: Sequence[Path]) -> None:
             )
 
 
+def _client(spec: str):
+    """A Dask client: ``local:N`` starts N local worker processes, anything else is an address."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as exc:
+        raise _Fail("--scheduler needs Dask: pip install 'valid_sklearn[dask]'") from exc
+    if spec.startswith("local:"):
+        n = spec.partition(":")[2]
+        if not n.isdigit() or int(n) < 1:
+            raise _Fail(f"--scheduler {spec!r}: expected local:N with N >= 1, or an address")
+        cluster = LocalCluster(
+            n_workers=int(n), threads_per_worker=1, dashboard_address=None, processes=True
+        )
+        return _OwnedClient(Client(cluster), cluster)
+    return _OwnedClient(Client(spec), None)
+
+
+class _OwnedClient:
+    """A client (and the local cluster it started) closed on leaving the block."""
+
+    def __init__(self, client, cluster):
+        self.client, self.cluster = client, cluster
+
+    def __enter__(self):
+        return self.client
+
+    def __exit__(self, *exc):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+
+
+def _as_partitions(table: pd.DataFrame, n: int):
+    import dask.dataframe as dd
+
+    return dd.from_pandas(table, npartitions=max(1, min(n, len(table) or 1)))
+
+
 # --------------------------------------------------------------------------- commands
 def cmd_evaluate(args) -> None:
     from .io import read_frame_list, read_kitti_labels
@@ -109,7 +147,14 @@ def cmd_evaluate(args) -> None:
             )
     gt = read_kitti_labels(args.gt, frames=frames)
     classes = args.classes.split(",") if args.classes else None
-    res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
+    if args.scheduler:
+        from .scale import kitti_evaluate_dask
+
+        with _client(args.scheduler) as client:
+            n = 4 * max(len(client.scheduler_info()["workers"]), 1)
+            res = kitti_evaluate_dask(det, gt, frames=frames, classes=classes, npartitions=n)
+    else:
+        res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
     table = res.drop(columns="precision")
     _print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
     if args.output:
@@ -181,7 +226,17 @@ def cmd_verify(args) -> None:
     lidar = read_kitti_detections(args.lidar, frames=frames)
     cameras = _parse_cameras(args.camera, frames, _parse_class_map(args.class_map))
     sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
-    rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
+    if args.scheduler:
+        from .scale import rescore_detections_dask
+
+        pipe = model.pipeline(lidar, cameras, sizes)
+        with _client(args.scheduler) as client:
+            n = 4 * max(len(client.scheduler_info()["workers"]), 1)
+            parts = _as_partitions(lidar, n)
+            rescored = rescore_detections_dask(pipe, parts, drop_rejected=False).compute()
+        rescored = rescored.sort_index().astype({"frame": lidar["frame"].dtype})
+    else:
+        rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
     accepted = rescored["accepted"].to_numpy()
     written = rescored if args.keep_rejected else rescored[accepted]
     paths = write_kitti_detections(
@@ -249,6 +304,15 @@ def _add_camera_options(p, required: bool) -> None:
     )
 
 
+def _add_scheduler(p) -> None:
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS|local:N",
+        help="run on Dask: a scheduler address (tcp://host:8786) or local:N for N local "
+        "worker processes (needs the [dask] extra; default: in memory, one process)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     from ._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
 
@@ -313,6 +377,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian (default: all)")
     p.add_argument("--output", help="CSV with class, metric, difficulty, AP and counts")
+    _add_scheduler(p)
     p.set_defaults(func=cmd_evaluate)
 
     p = _sub(
@@ -396,6 +461,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="write rejected boxes too (rescored), instead of dropping them",
     )
+    _add_scheduler(p)
     p.set_defaults(func=cmd_verify)
     return parser
 

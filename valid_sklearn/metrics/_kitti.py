@@ -9,7 +9,7 @@ once, so Python loops over ranks (a few dozen), never over boxes or frames.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +38,18 @@ _GT_DIFFICULTY = ("truncated", "occluded")
 N_SAMPLE_PTS = 41
 R40 = slice(1, N_SAMPLE_PTS)
 R11 = slice(0, N_SAMPLE_PTS, 4)
+RESULT_COLUMNS = [
+    "class",
+    "metric",
+    "difficulty",
+    "ap_r11",
+    "ap_r40",
+    "n_gt",
+    "tp",
+    "fp",
+    "fn",
+    "precision",
+]
 
 
 @dataclass
@@ -208,64 +220,211 @@ def _interpolated(values: np.ndarray, n_thresholds: int) -> np.ndarray:
     return curve
 
 
-def _evaluate_one(data: _Frames, cls: str, metric: str, difficulty: int, with_aos=False):
-    """Precision curve (AOS similarity for 'aos'), n_gt and counts of one evaluation.
+@dataclass
+class _Candidates:
+    """The pairs one (class, metric, difficulty) may match, and who counts."""
 
-    AOS matches exactly as 2D does: ``metric='2d', with_aos=True`` gives both curves from one
-    matching (``curves['2d']``, ``curves['aos']``).
-    """
+    ignored_gt: np.ndarray
+    ignored_det: np.ndarray
+    n_gt: int
+    overlap: np.ndarray
+    cand: np.ndarray
+    pg: np.ndarray
+    pd: np.ndarray
+
+
+def _candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _Candidates:
     ignored_gt, ignored_det = _ignored(data, cls, difficulty)
-    n_gt = int((ignored_gt == 0).sum())
     ov = data.overlap["2d" if metric == "aos" else metric]
     cand = (
         (ov > MIN_OVERLAP[cls])
         & (ignored_gt[data.pair_gt] != -1)
         & (ignored_det[data.pair_det] != -1)
     )
-    pg, pd_ = data.pair_gt[cand], data.pair_det[cand]
+    return _Candidates(
+        ignored_gt,
+        ignored_det,
+        int((ignored_gt == 0).sum()),
+        ov,
+        cand,
+        data.pair_gt[cand],
+        data.pair_det[cand],
+    )
+
+
+def _tp_scores(data: _Frames, cls: str, metric: str, difficulty: int) -> tuple[np.ndarray, int]:
+    """Pass 1: each ground truth keeps its highest-scoring candidate; the scores of the true
+    positives (they give the thresholds) and the evaluated ground-truth count."""
+    c = _candidates(data, cls, metric, difficulty)
+    score = data.det_score
+    chosen, group_gt, _ = _wavefront(
+        c.pg, c.pd, score[c.pd], np.ones((1, len(c.pg)), bool), data.gt_frame, len(score)
+    )
+    win = chosen[0]
+    ok = win >= 0
+    tp = ok.copy()
+    tp[ok] = (c.ignored_gt[group_gt[ok]] == 0) & (c.ignored_det[c.pd[win[ok]]] == 0)
+    return score[c.pd[win[tp]]], c.n_gt
+
+
+def _threshold_counts(
+    data: _Frames, cls: str, metric: str, difficulty: int, thresholds: np.ndarray, aos: bool
+) -> dict[str, np.ndarray]:
+    """Pass 2 at every threshold and once more with every detection (the counts reported).
+
+    Returns additive counts: ``tp``, ``fp``, ``found`` (length T + 1), ``sim`` (AOS
+    similarity sums, length T) and ``n_gt``: sums over frame chunks give the whole.
+    """
+    c = _candidates(data, cls, metric, difficulty)
     score = data.det_score
     n_det = len(score)
-
-    # pass 1: each ground truth keeps its highest-scoring candidate; TPs give the thresholds
-    chosen, group_gt, _ = _wavefront(
-        pg, pd_, score[pd_], np.ones((1, len(pg)), bool), data.gt_frame, n_det
-    )
-    c = chosen[0]
-    ok = c >= 0
-    tp = ok.copy()
-    tp[ok] = (ignored_gt[group_gt[ok]] == 0) & (ignored_det[pd_[c[ok]]] == 0)
-    thresholds = _thresholds(score[pd_[c[tp]]], n_gt)
-
-    # pass 2 at every threshold, and once more with every detection (the counts reported):
     # largest overlap among evaluated detections, else any too-small one (it absorbs the
     # ground truth without counting)
     levels = np.r_[thresholds, -np.inf]
-    key = np.where(ignored_det[pd_] == 0, ov[cand], -1.0)
-    avail = score[pd_][None, :] >= levels[:, None]
-    chosen, group_gt, assigned = _wavefront(pg, pd_, key, avail, data.gt_frame, n_det)
+    key = np.where(c.ignored_det[c.pd] == 0, c.overlap[c.cand], -1.0)
+    avail = score[c.pd][None, :] >= levels[:, None]
+    chosen, group_gt, assigned = _wavefront(c.pg, c.pd, key, avail, data.gt_frame, n_det)
     ok = chosen >= 0
-    det_of = pd_[np.where(ok, chosen, 0)]
-    is_tp = ok & (ignored_gt[group_gt][None, :] == 0) & (ignored_det[det_of] == 0)
-    tps = is_tp.sum(axis=1)
+    det_of = c.pd[np.where(ok, chosen, 0)]
+    is_tp = ok & (c.ignored_gt[group_gt][None, :] == 0) & (c.ignored_det[det_of] == 0)
     # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing in
     # BEV or 3D, so they rescue detections only on the image
     in_dontcare = np.zeros(n_det, dtype=bool)
     if metric in ("2d", "aos"):
         in_dontcare[data.pair_det[data.dontcare > MIN_OVERLAP[cls]]] = True
-    open_det = (ignored_det == 0) & ~in_dontcare
-    fps = ((score[None, :] >= levels[:, None]) & ~assigned & open_det[None, :]).sum(axis=1)
-    found = (ok & (ignored_gt[group_gt][None, :] == 0)).sum(axis=1)
-    counts = {"tp": int(tps[-1]), "fp": int(fps[-1]), "fn": n_gt - int(found[-1])}
-    tps, fps = tps[:-1], fps[:-1]
+    open_det = (c.ignored_det == 0) & ~in_dontcare
+    out = {
+        "tp": is_tp.sum(axis=1),
+        "fp": ((score[None, :] >= levels[:, None]) & ~assigned & open_det[None, :]).sum(axis=1),
+        "found": (ok & (c.ignored_gt[group_gt][None, :] == 0)).sum(axis=1),
+        "n_gt": np.int64(c.n_gt),
+    }
+    if aos:
+        with np.errstate(invalid="ignore"):
+            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of[:-1]]
+            out["sim"] = np.where(is_tp[:-1], (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
+    return out
+
+
+def _curves(totals: Mapping[str, np.ndarray], metric: str, n_thresholds: int) -> dict:
+    """Precision (and AOS) curves, and the devkit's counts, from summed pass-2 counts."""
+    tps, fps = totals["tp"][:-1], totals["fp"][:-1]
     curves = {}
     with np.errstate(invalid="ignore", divide="ignore"):
-        if metric == "aos" or with_aos:
-            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of[:-1]]
-            sim = np.where(is_tp[:-1], (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
-            curves["aos"] = _interpolated(sim / (tps + fps), len(thresholds))
+        if "sim" in totals:
+            curves["aos"] = _interpolated(totals["sim"] / (tps + fps), n_thresholds)
         if metric != "aos":
-            curves[metric] = _interpolated(tps / (tps + fps), len(thresholds))
-    return curves, n_gt, counts
+            curves[metric] = _interpolated(tps / (tps + fps), n_thresholds)
+    n_gt = int(totals["n_gt"])
+    counts = {
+        "tp": int(totals["tp"][-1]),
+        "fp": int(totals["fp"][-1]),
+        "fn": n_gt - int(totals["found"][-1]),
+    }
+    return {"curves": curves, "n_gt": n_gt, "counts": counts}
+
+
+@dataclass
+class _Plan:
+    """What one evaluation computes: the requested rows and the matchings behind them.
+
+    A unit ``(class, metric, difficulty, aos)`` is one matching; AOS matches exactly as 2D
+    does, so a 2D unit with ``aos`` gives both curves.
+    """
+
+    classes: list[str]
+    jobs: list[tuple[str, str, int]]
+    units: list[tuple[str, str, int, bool]]
+    geometric: list[str]
+
+
+def _detection_flags(det: pd.DataFrame, classes: Sequence[str]) -> dict:
+    """What the detections allow: per class and metric, and whether AOS is defined."""
+    return {
+        "wanted": _evaluated_classes(det, classes),
+        "alpha_finite": bool(np.isfinite(det["alpha"].to_numpy()).all()),
+        "n_det": len(det),
+    }
+
+
+def _merge_flags(parts: Sequence[dict]) -> dict:
+    """Flags of a whole table from those of its chunks."""
+    first = parts[0]["wanted"]
+    wanted = {
+        cls: {m: any(p["wanted"][cls][m] for p in parts) for m in first[cls]} for cls in first
+    }
+    return {
+        "wanted": wanted,
+        "alpha_finite": all(p["alpha_finite"] for p in parts),
+        "n_det": sum(p["n_det"] for p in parts),
+    }
+
+
+def _plan(flags: dict, classes: Sequence[str], metrics: Sequence[str]) -> _Plan:
+    compute_aos = flags["alpha_finite"] and flags["n_det"] > 0
+    jobs = []
+    for cls in classes:
+        for m in metrics:
+            wanted = flags["wanted"][cls]
+            if (wanted["2d"] and compute_aos) if m == "aos" else wanted[m]:
+                jobs.extend((cls, m, d) for d in range(len(DIFFICULTIES)))
+    asked = set(jobs)
+    units = []
+    for cls, m, d in jobs:
+        both = (cls, "2d", d) in asked and (cls, "aos", d) in asked
+        if m == "aos" and both:
+            continue  # computed with 2D
+        units.append((cls, m, d, m == "aos" or (m == "2d" and both)))
+    geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
+    return _Plan(list(classes), jobs, units, geometric)
+
+
+def _pass1(data: _Frames, plan: _Plan) -> list[tuple[np.ndarray, int]]:
+    return [_tp_scores(data, cls, m, d) for cls, m, d, _ in plan.units]
+
+
+def _pass2(data: _Frames, plan: _Plan, thresholds: Sequence[np.ndarray]) -> list[dict]:
+    return [
+        _threshold_counts(data, cls, m, d, t, aos)
+        for (cls, m, d, aos), t in zip(plan.units, thresholds)
+    ]
+
+
+def _add(a: list[dict], b: list[dict]) -> list[dict]:
+    return [{k: x[k] + y[k] for k in x} for x, y in zip(a, b)]
+
+
+def _thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.ndarray]:
+    """The 41 thresholds of every unit from the TP scores of all chunks (order-free)."""
+    out = []
+    for unit in zip(*parts):
+        scores = np.concatenate([s for s, _ in unit]) if unit else np.zeros(0)
+        out.append(_thresholds(scores, sum(n for _, n in unit)))
+    return out
+
+
+def _results(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dict]):
+    done = {}
+    for (cls, m, d, _), t, tot in zip(plan.units, thresholds, totals):
+        res = _curves(tot, m, len(t))
+        for metric, curve in res["curves"].items():
+            done[(cls, metric, d)] = (curve, res["n_gt"], res["counts"])
+    rows = []
+    for cls, m, d in plan.jobs:
+        curve, n_gt, counts = done[(cls, m, d)]
+        rows.append(
+            {
+                "class": cls,
+                "metric": m,
+                "difficulty": DIFFICULTIES[d],
+                "ap_r11": 100.0 * curve[R11].mean(),
+                "ap_r40": 100.0 * curve[R40].mean(),
+                "n_gt": n_gt,
+                **counts,
+                "precision": curve,
+            }
+        )
+    return pd.DataFrame(rows, columns=RESULT_COLUMNS)
 
 
 def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
@@ -294,6 +453,7 @@ def kitti_evaluate(
     metrics: Iterable[str] = METRICS,
     *,
     progress: bool | None = None,
+    max_boxes: int | None = 500_000,
 ) -> pd.DataFrame:
     """KITTI average precision of detections, as the official devkit computes it.
 
@@ -315,6 +475,12 @@ def kitti_evaluate(
     progress : bool, default=None
         Show a progress bar; ``None``: as ``$VALID_SKLEARN_PROGRESS`` says (``0`` or
         ``1``), else on a terminal only.
+    max_boxes : int or None, default=500_000
+        Bounded memory: frames are evaluated in chunks of about this many detections and
+        labels, in two passes (the true positives' scores give the 41 thresholds, then the
+        counts at those thresholds are summed). The result is the same as in one piece
+        (integer counts; AOS similarity sums may differ in the last bits). ``None``: one
+        piece.
 
     Returns
     -------
@@ -387,48 +553,47 @@ def kitti_evaluate(
     in_scope = set(frames)
     det = det[det["frame"].astype(str).isin(in_scope).to_numpy()]
     gt = gt[gt["frame"].astype(str).isin(in_scope).to_numpy()]
+    plan = _plan(_detection_flags(det, classes), classes, metrics)
+    chunks = _frame_chunks(det, gt, frames, max_boxes)
+    bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation", leave=False)
+    if len(chunks) == 1:  # the whole table at once: prepare the pairs once for both passes
+        data = _prepare(det, gt, frames, plan.geometric, classes)
+        thresholds = _thresholds_of([_pass1(data, plan)])
+        totals = _pass2(data, plan, thresholds)
+        bar.update(2)
+    else:  # bounded memory: every chunk's pairs are prepared again for pass 2
+        parts = []
+        for chunk in chunks:
+            parts.append(_pass1(_chunk_data(det, gt, chunk, plan, classes), plan))
+            bar.update()
+        thresholds = _thresholds_of(parts)
+        totals = None
+        for chunk in chunks:
+            counts = _pass2(_chunk_data(det, gt, chunk, plan, classes), plan, thresholds)
+            totals = counts if totals is None else _add(totals, counts)
+            bar.update()
+    bar.close()
+    return _results(plan, thresholds, totals)
 
-    wanted = _evaluated_classes(det, classes)
-    compute_aos = bool(np.isfinite(det["alpha"].to_numpy()).all()) and len(det) > 0
-    jobs = []
-    for cls in classes:
-        for m in metrics:
-            runs = wanted[cls]["2d"] and compute_aos if m == "aos" else wanted[cls][m]
-            if runs:
-                jobs.extend((cls, m, d) for d in range(len(DIFFICULTIES)))
-    geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
-    data = _prepare(det, gt, frames, geometric, classes)
-    rows, done = [], {}
-    both = {(c, d) for c, m, d in jobs if m == "aos"} & {(c, d) for c, m, d in jobs if m == "2d"}
-    for cls, m, d in progress_bar(jobs, show=progress, desc="KITTI evaluation", leave=False):
-        if (cls, m, d) not in done:  # AOS shares 2D's matching: one pass gives both
-            shared = m in ("2d", "aos") and (cls, d) in both
-            curves, n_gt, counts = _evaluate_one(data, cls, "2d" if shared else m, d, shared)
-            for metric, curve in curves.items():
-                done[(cls, metric, d)] = (curve, n_gt, counts)
-        curve, n_gt, counts = done[(cls, m, d)]
-        rows.append(
-            {
-                "class": cls,
-                "metric": m,
-                "difficulty": DIFFICULTIES[d],
-                "ap_r11": 100.0 * curve[R11].mean(),
-                "ap_r40": 100.0 * curve[R40].mean(),
-                "n_gt": n_gt,
-                **counts,
-                "precision": curve,
-            }
-        )
-    columns = [
-        "class",
-        "metric",
-        "difficulty",
-        "ap_r11",
-        "ap_r40",
-        "n_gt",
-        "tp",
-        "fp",
-        "fn",
-        "precision",
-    ]
-    return pd.DataFrame(rows, columns=columns)
+
+def _frame_chunks(det, gt, frames: Sequence[str], max_boxes: int | None) -> list[list[str]]:
+    """Consecutive frames holding about ``max_boxes`` detections and labels each."""
+    if max_boxes is None or len(det) + len(gt) <= max_boxes:
+        return [list(frames)]
+    index = pd.Index(frames)
+    per_frame = np.bincount(codes(det["frame"], index), minlength=len(frames)) + np.bincount(
+        codes(gt["frame"], index), minlength=len(frames)
+    )
+    cut = np.cumsum(per_frame) // max(int(max_boxes), 1)
+    return [list(index[cut == k]) for k in np.unique(cut)]
+
+
+def _chunk_data(det, gt, chunk: Sequence[str], plan: _Plan, classes) -> _Frames:
+    keep = set(chunk)
+    return _prepare(
+        det[det["frame"].astype(str).isin(keep).to_numpy()],
+        gt[gt["frame"].astype(str).isin(keep).to_numpy()],
+        chunk,
+        plan.geometric,
+        classes,
+    )

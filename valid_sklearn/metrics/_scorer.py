@@ -42,6 +42,11 @@ class KittiAPScorer:
     or missing ``groups``: the score is optimistic) and when ``X`` holds no box of
     ``class_name``.
 
+    On a cluster, run the search under ``joblib.parallel_config(backend="dask")``: the scorer
+    reports its ground truth in ``sys.getsizeof``, so joblib scatters it to the workers once
+    instead of sending it with every task (this holds for one scorer; a dict of scorers is
+    wrapped anew by scikit-learn and travels with the tasks).
+
     Examples
     --------
     >>> from sklearn.dummy import DummyClassifier
@@ -131,6 +136,11 @@ class KittiAPScorer:
         if row.empty:
             return 0.0
         return float(row[f"ap_r{self.recall_points}"].iloc[0])
+
+    def __sizeof__(self) -> int:
+        # counts the ground truth, so that joblib's Dask backend scatters the scorer to the
+        # workers once per search instead of sending it with every task
+        return object.__sizeof__(self) + int(self.ground_truth.memory_usage(deep=True).sum())
 
     def __repr__(self) -> str:
         return (

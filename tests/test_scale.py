@@ -1,0 +1,165 @@
+"""Dask: the same numbers as in memory, on a LocalCluster; chunked evaluation; lean import."""
+
+import subprocess
+import sys
+
+import dask.dataframe as dd  # noqa: E402  (the [dev] extra installs Dask)
+import distributed  # noqa: E402
+import numpy as np
+import pandas as pd
+import pytest
+
+from valid_sklearn import KittiAPScorer, kitti_evaluate, label_detections, rescore_detections
+from valid_sklearn.experiment import split_frames
+from valid_sklearn.pipeline import make_valid_pipeline
+from valid_sklearn.scale import by_frame, kitti_evaluate_dask, rescore_detections_dask
+
+# from_pandas tables and estimators holding camera tables make graphs of a few MB here:
+# distributed's advice about loading data with Dask is right for fleets, not for these tests
+pytestmark = pytest.mark.filterwarnings("ignore:Sending large graph:UserWarning")
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        memory_limit="3GiB",
+        dashboard_address=None,
+    )
+    with distributed.Client(cluster) as c:
+        yield c
+    cluster.close()
+
+
+def _same_results(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    key = ["class", "metric", "difficulty"]
+    a, b = a.sort_values(key).reset_index(drop=True), b.sort_values(key).reset_index(drop=True)
+    pd.testing.assert_frame_equal(
+        a[key + ["n_gt", "tp", "fp", "fn"]], b[key + ["n_gt", "tp", "fp", "fn"]]
+    )
+    exact = (a["metric"] != "aos").to_numpy()
+    pa, pb = np.stack(a["precision"]), np.stack(b["precision"])
+    np.testing.assert_array_equal(pa[exact], pb[exact])  # integer counts: the last digit
+    np.testing.assert_allclose(pa[~exact], pb[~exact], rtol=0, atol=1e-12)  # float sums
+    np.testing.assert_array_equal(a.loc[exact, "ap_r40"], b.loc[exact, "ap_r40"])
+
+
+@pytest.mark.parametrize("lidar", ["pointgnn", "pointrcnn"])
+def test_dask_evaluation_equals_in_memory(client, kitti_val, lidar):
+    det = dd.from_pandas(kitti_val.lidar[lidar], npartitions=7)
+    gt = dd.from_pandas(kitti_val.ground_truth, npartitions=3)
+    got = kitti_evaluate_dask(det, gt, npartitions=6)
+    want = kitti_evaluate(kitti_val.lidar[lidar], kitti_val.ground_truth)
+    assert len(want) == (12 if lidar == "pointgnn" else 36)
+    _same_results(got, want)
+
+
+def test_chunked_evaluation_equals_one_piece(kitti_val):
+    det, gt = kitti_val.lidar["pointrcnn"], kitti_val.ground_truth
+    _same_results(kitti_evaluate(det, gt, max_boxes=4000), kitti_evaluate(det, gt, max_boxes=None))
+
+
+def test_dask_evaluation_frames_and_errors(client, kitti_val):
+    frames = kitti_val.frames[:500]
+    det = kitti_val.lidar["pointgnn"]
+    _same_results(
+        kitti_evaluate_dask(det, kitti_val.ground_truth, frames=frames, npartitions=3),
+        kitti_evaluate(det, kitti_val.ground_truth, frames=frames),
+    )
+    from valid_sklearn.tables import KittiFormatError
+
+    with pytest.raises(KittiFormatError, match="frame 999999 .* has no ground truth"):
+        kitti_evaluate_dask(det, kitti_val.ground_truth, frames=["999999"])
+    with pytest.raises(KittiFormatError, match="missing column"):
+        kitti_evaluate_dask(det, kitti_val.ground_truth.drop(columns="occluded"))
+
+
+def test_dask_verification_equals_in_memory(client, kitti_val):
+    lidar = kitti_val.lidar["pointrcnn"]
+    train, _ = split_frames(kitti_val.frames, seed=0)
+    part = lidar[lidar["frame"].isin(train[:400])]
+    pipe = make_valid_pipeline(
+        kitti_val.cameras, kitti_val.image_sizes, lidar_3d=True, max_epochs=3, random_state=0
+    ).fit(part, label_detections(part, kitti_val.ground_truth))
+    want = rescore_detections(pipe, lidar, drop_rejected=False)
+    got = rescore_detections_dask(pipe, dd.from_pandas(lidar, npartitions=8), drop_rejected=False)
+    got = got.compute().sort_index()
+    assert list(got.columns) == list(want.columns) and got.index.equals(want.index)
+    pd.testing.assert_frame_equal(got, want.astype({"frame": object}), check_dtype=False)
+    kept = rescore_detections_dask(pipe, lidar).compute().sort_index()
+    assert kept.index.equals(want.index[want["accepted"].to_numpy()])
+
+
+def test_every_frame_in_one_partition(kitti_val):
+    parts = by_frame(dd.from_pandas(kitti_val.lidar["pointrcnn"], npartitions=5), 4)
+    frames = [set(p.compute()["frame"]) for p in parts.to_delayed()]
+    assert sum(map(len, frames)) == 3769 and len(set().union(*frames)) == 3769
+
+
+def test_grid_search_on_a_cluster_matches_one_process(client, kitti_val):
+    import joblib
+    from dask.sizeof import sizeof
+    from sklearn.model_selection import GridSearchCV, GroupKFold
+
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:500])]
+    y = label_detections(part, gt)
+    scorer = KittiAPScorer(gt)
+    # the scorer reports its ground truth, so joblib's Dask backend scatters it once
+    assert sizeof(scorer) > gt.memory_usage(deep=True).sum() > 1e6
+    pipe = make_valid_pipeline(
+        {"cascade": kitti_val.cameras["cascade_rcnn"]},
+        kitti_val.image_sizes,
+        max_epochs=4,
+        batch_size=64,
+        max_tp_loss=None,
+        random_state=0,
+    )
+    grid = {"verifier__lr": [1e-4, 1e-2], "features__iou_threshold": [0.5, 0.7]}
+    groups = part["frame"].astype(str)
+
+    def search(n_jobs):
+        s = GridSearchCV(pipe, grid, scoring=scorer, cv=GroupKFold(2), n_jobs=n_jobs)
+        return s.fit(part, y, groups=groups)
+
+    local = search(1)
+    with joblib.parallel_config(backend="dask"):
+        remote = search(-1)
+    assert remote.best_params_ == local.best_params_
+    np.testing.assert_allclose(
+        remote.cv_results_["mean_test_score"], local.cv_results_["mean_test_score"], atol=1e-9
+    )
+
+
+def test_import_and_evaluate_stay_lean():
+    code = (
+        "import sys, valid_sklearn, valid_sklearn.cli;"
+        "valid_sklearn.cli.build_parser();"
+        "from valid_sklearn import kitti_evaluate;"
+        "from valid_sklearn.io import read_kitti_labels;"
+        "print(sorted(m for m in ('torch', 'skorch', 'sklearn', 'dask') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+    code = "import sys, valid_sklearn; valid_sklearn.VaLIDVerifier; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "True"  # the verifier loads torch when it is first used
+
+
+def test_cli_scheduler(tmp_path, capsys, kitti_val):
+    from conftest import KITTI
+
+    from valid_sklearn.cli import main
+
+    argv = ["evaluate", "--gt", str(KITTI / "label_2.tar.gz")]
+    argv += ["--det", str(KITTI / "lidar" / "pointgnn_val.tar.gz")]
+    argv += ["--frames", str(KITTI / "splits" / "val.txt"), "--classes", "Car"]
+    assert main([*argv, "--output", str(tmp_path / "a.csv")]) == 0
+    assert main([*argv, "--output", str(tmp_path / "b.csv"), "--scheduler", "local:2"]) == 0
+    a, b = pd.read_csv(tmp_path / "a.csv"), pd.read_csv(tmp_path / "b.csv")
+    pd.testing.assert_frame_equal(a, b, check_exact=False, atol=1e-9)
+    capsys.readouterr()
+    assert main([*argv, "--scheduler", "local:x"]) == 2
+    assert "expected local:N" in capsys.readouterr().err

@@ -1,0 +1,293 @@
+"""Beyond one machine: verification and KITTI evaluation over Dask DataFrames.
+
+Both work partition by partition on any Dask scheduler (a ``distributed.Client`` to a
+cluster, a ``LocalCluster``, or the default threads): the fitted pipeline is shipped once,
+and the evaluation is a map-reduce in two passes that never gathers the boxes on one
+worker, only the true positives' scores (at most one per ground-truth object) and the
+per-threshold counts. Dask is an optional dependency: ``pip install valid_sklearn[dask]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import numpy as np
+import pandas as pd
+
+from .metrics._kitti import (
+    CLASSES,
+    METRICS,
+    _add,
+    _detection_flags,
+    _merge_flags,
+    _pass1,
+    _pass2,
+    _plan,
+    _prepare,
+    _results,
+    _thresholds_of,
+)
+from .rescoring import rescore_detections
+from .tables import KittiFormatError, known_frames, validate_table
+
+__all__ = ["by_frame", "kitti_evaluate_dask", "rescore_detections_dask"]
+
+
+def _dask():
+    try:
+        import dask
+        import dask.dataframe as dd
+    except ImportError as exc:  # pragma: no cover - the extra is installed in the tests
+        raise ImportError(
+            "valid_sklearn.scale needs Dask: pip install 'valid_sklearn[dask]'"
+        ) from exc
+    return dask, dd
+
+
+def _as_dask(table, npartitions: int = 1):
+    _, dd = _dask()
+    return table if isinstance(table, dd.DataFrame) else dd.from_pandas(table, npartitions)
+
+
+def _frame_key(part: pd.DataFrame) -> pd.DataFrame:
+    return part.assign(_frame_key=part["frame"].astype(str).astype(object))
+
+
+def by_frame(table, npartitions: int | None = None):
+    """The same rows, repartitioned so that every frame lies in one partition.
+
+    A hash shuffle on the frame id: two tables shuffled to the same ``npartitions`` put a
+    frame in the same partition number, so their partitions can be joined one to one.
+
+    Parameters
+    ----------
+    table : dask or pandas DataFrame
+        A box table.
+    npartitions : int, default=None
+        ``None`` keeps the number of partitions.
+
+    Returns
+    -------
+    table : dask DataFrame
+        Same rows and index, in another order.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.scale import by_frame
+    >>> t = pd.DataFrame({"frame": ["000001", "000002", "000001", "000003"] * 3,
+    ...                   "score": range(12)})
+    >>> parts = [p.compute() for p in by_frame(t, npartitions=3).to_delayed()]
+    >>> where = pd.concat([p.assign(part=i) for i, p in enumerate(parts)])
+    >>> where.groupby("frame")["part"].nunique().tolist()  # each frame in one partition
+    [1, 1, 1]
+    >>> sorted(where.index) == list(range(12))
+    True
+    """
+    table = _as_dask(table)
+    n = table.npartitions if npartitions is None else int(npartitions)
+    meta = _frame_key(table._meta)
+    keyed = table.map_partitions(_frame_key, meta=meta)
+    return keyed.shuffle(on="_frame_key", npartitions=n).drop(columns="_frame_key")
+
+
+def _ship(dask, obj):
+    """``obj`` on every worker once: scattered to a distributed cluster, else one graph key."""
+    try:
+        from distributed import get_client
+
+        return get_client().scatter([obj], broadcast=True, hash=False)[0]  # one object
+    except (ImportError, ValueError):  # no distributed client: local schedulers share memory
+        return dask.delayed(obj, pure=True)
+
+
+def _rescore_part(part: pd.DataFrame, estimator, drop_rejected: bool, threshold) -> pd.DataFrame:
+    out = rescore_detections(estimator, part, drop_rejected=drop_rejected, threshold=threshold)
+    out["frame"] = out["frame"].astype(str).astype(object)  # one dtype across partitions
+    return out
+
+
+def rescore_detections_dask(
+    estimator, detections, drop_rejected: bool = True, threshold: float | None = None
+):
+    """:func:`~valid_sklearn.rescore_detections` partition by partition.
+
+    The fitted estimator (with its camera tables) is put in the graph once and every worker
+    receives one copy; each partition is first regrouped by frame (:func:`by_frame`) so that
+    features that look at a frame's other boxes see all of them.
+
+    Parameters
+    ----------
+    estimator : fitted pipeline
+        As for :func:`~valid_sklearn.rescore_detections`.
+    detections : dask or pandas DataFrame
+        LiDAR box table.
+    drop_rejected, threshold
+        As for :func:`~valid_sklearn.rescore_detections`.
+
+    Returns
+    -------
+    rescored : dask DataFrame
+        The rows, index and columns of the in-memory result (``frame`` as plain strings),
+        in frame-partition order; ``.compute().sort_index()`` restores the input order.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import pandas as pd
+    >>> from valid_sklearn.scale import rescore_detections_dask
+    >>> class Half:  # any fitted classifier with predict_proba
+    ...     def predict_proba(self, X):
+    ...         p = np.where(X["score"].to_numpy() > 15, 0.9, 0.2)
+    ...         return np.column_stack([1 - p, p])
+    >>> det = pd.DataFrame({"frame": ["000001", "000002"], "type": "Car", "x1": [0.0, 5],
+    ...                     "y1": 0.0, "x2": [50.0, 60], "y2": 40.0, "score": [10.0, 20.0]})
+    >>> rescore_detections_dask(Half(), det).compute()[["frame", "p_valid", "score"]]
+        frame  p_valid  score
+    1  000002      0.9   18.0
+    """
+    dask, _ = _dask()
+    table = by_frame(detections)
+    est = _ship(dask, estimator)
+    meta = _rescore_part(
+        validate_table(table._meta, require_score=True, name="detections"),
+        _EmptyMeta(),
+        False,
+        0.5,
+    )
+    _, dd = _dask()
+    parts = [
+        dask.delayed(_rescore_part)(part, est, drop_rejected, threshold)
+        for part in table.to_delayed()
+    ]
+    return dd.from_delayed(parts, meta=meta, verify_meta=False)
+
+
+class _EmptyMeta:
+    """Stands in for the estimator while Dask builds the result's empty schema."""
+
+    def predict_proba(self, X):  # pragma: no cover - never called on rows
+        return np.zeros((len(X), 2))
+
+
+def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):
+    det = validate_table(det, require_score=True, name="detections")
+    gt = validate_table(gt, name="ground_truth")
+    if frames is not None:
+        det = det[det["frame"].astype(str).isin(frames).to_numpy()]
+        gt = gt[gt["frame"].astype(str).isin(frames).to_numpy()]
+    here = sorted(
+        set(map(str, pd.unique(det["frame"].astype(str))))
+        | set(map(str, pd.unique(gt["frame"].astype(str))))
+    )
+    return det, gt, here
+
+
+def _flags_part(det, gt, frames, classes):
+    det, _, _ = _scoped(det, gt, frames)
+    return _detection_flags(det, classes)
+
+
+def _pass1_part(det, gt, frames, plan):
+    det, gt, here = _scoped(det, gt, frames)
+    return _pass1(_prepare(det, gt, here, plan.geometric, plan.classes), plan)
+
+
+def _pass2_part(det, gt, frames, plan, thresholds):
+    det, gt, here = _scoped(det, gt, frames)
+    return _pass2(_prepare(det, gt, here, plan.geometric, plan.classes), plan, thresholds)
+
+
+def _known_frames_part(gt: pd.DataFrame) -> list[str]:
+    return known_frames(gt)
+
+
+def kitti_evaluate_dask(
+    detections,
+    ground_truth,
+    frames: Iterable[str] | None = None,
+    classes: Iterable[str] | None = None,
+    metrics: Iterable[str] = METRICS,
+    npartitions: int | None = None,
+) -> pd.DataFrame:
+    """:func:`~valid_sklearn.kitti_evaluate` as a two-pass map-reduce over partitions.
+
+    Detections and ground truth are regrouped by frame into the same partitions
+    (:func:`by_frame`); pass 1 returns, per partition, the scores of its true positives,
+    from which the client takes the 41 thresholds of every (class, metric, difficulty);
+    pass 2 counts true and false positives at those thresholds per partition, and the
+    counts are summed. The precisions equal the in-memory ones (integer counts; AOS
+    similarity sums may differ in the last bits).
+
+    Parameters
+    ----------
+    detections, ground_truth : dask or pandas DataFrame
+        Box tables; a pandas table is split into ``npartitions``.
+    frames, classes, metrics
+        As for :func:`~valid_sklearn.kitti_evaluate`. ``frames=None`` evaluates every frame
+        the ground truth knows (the categories of its ``frame`` column, or its rows).
+    npartitions : int, default=None
+        Partitions of the regrouped tables (default: the detections').
+
+    Returns
+    -------
+    results : DataFrame
+        As :func:`~valid_sklearn.kitti_evaluate` returns.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.scale import kitti_evaluate_dask
+    >>> data = load_kitti_val()
+    >>> res = kitti_evaluate_dask(data.lidar["pointgnn"], data.ground_truth, metrics=["3d"],
+    ...                           npartitions=4)
+    >>> res["ap_r40"].round(2).tolist()
+    [90.85, 82.29, 77.72]
+    """
+    dask, _ = _dask()
+    classes = list(CLASSES if classes is None else classes)
+    metrics = list(metrics)
+    for cls in classes:
+        if cls not in CLASSES:
+            raise KittiFormatError(f"classes: got {cls!r}; expected one of {', '.join(CLASSES)}")
+    for m in metrics:
+        if m not in METRICS:
+            raise KittiFormatError(f"metrics: got {m!r}; expected one of {', '.join(METRICS)}")
+    det = _as_dask(detections, npartitions or 1)
+    gt = _as_dask(ground_truth, npartitions or det.npartitions)
+    n = npartitions or det.npartitions
+    missing = [c for c in ("truncated", "occluded") if c not in gt.columns]
+    if missing:
+        raise KittiFormatError(
+            f"ground_truth: missing column(s) {', '.join(map(repr, missing))}; expected KITTI "
+            "labels with truncation and occlusion (they set the difficulty of each object)"
+        )
+    gt_frames = set().union(
+        *dask.compute(*[dask.delayed(_known_frames_part)(p) for p in gt.to_delayed()])
+    )
+    if frames is None:
+        scope = frozenset(gt_frames)
+    else:
+        scope = frozenset(str(f) for f in frames)
+        unknown = sorted(scope - gt_frames)
+        if unknown:
+            raise KittiFormatError(
+                f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
+                "expected frames the ground-truth table knows"
+            )
+    pairs = list(zip(by_frame(det, n).to_delayed(), by_frame(gt, n).to_delayed()))
+    scope_d = _ship(dask, scope)
+    flags = dask.compute(*[dask.delayed(_flags_part)(d, g, scope_d, classes) for d, g in pairs])
+    plan = _plan(_merge_flags(flags), classes, metrics)
+    plan_d = dask.delayed(plan, pure=True)
+    parts = dask.compute(*[dask.delayed(_pass1_part)(d, g, scope_d, plan_d) for d, g in pairs])
+    thresholds = _thresholds_of(parts)
+    t_d = dask.delayed(thresholds, pure=True)
+    counts = [dask.delayed(_pass2_part)(d, g, scope_d, plan_d, t_d) for d, g in pairs]
+    while len(counts) > 1:  # a tree of sums: no worker holds more than two partial counts
+        counts = [
+            dask.delayed(_add)(a, b) if b is not None else a
+            for a, b in zip(counts[::2], [*counts[1::2], None])
+        ]
+    (totals,) = dask.compute(counts[0])
+    return _results(plan, thresholds, totals)
