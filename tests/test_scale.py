@@ -90,6 +90,13 @@ def test_dask_verification_equals_in_memory(client, kitti_val):
     pd.testing.assert_frame_equal(got, want.astype({"frame": object}), check_dtype=False)
     kept = rescore_detections_dask(pipe, lidar).compute().sort_index()
     assert kept.index.equals(want.index[want["accepted"].to_numpy()])
+    # fleet-size cameras: each partition joined with the camera rows of its own frames
+    cams = {k: dd.from_pandas(v, npartitions=5) for k, v in kitti_val.cameras.items()}
+    joined = rescore_detections_dask(
+        pipe, dd.from_pandas(lidar, npartitions=8), drop_rejected=False, cameras=cams
+    )
+    got = joined.compute().sort_index()
+    pd.testing.assert_frame_equal(got, want.astype({"frame": object}), check_dtype=False)
 
 
 def test_every_frame_in_one_partition(kitti_val):
@@ -163,3 +170,14 @@ def test_cli_scheduler(tmp_path, capsys, kitti_val):
     capsys.readouterr()
     assert main([*argv, "--scheduler", "local:x"]) == 2
     assert "expected local:N" in capsys.readouterr().err
+
+
+def test_chunked_verification_equals_one_piece(kitti_val):
+    lidar = kitti_val.lidar["pointrcnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:300])]
+    pipe = make_valid_pipeline(
+        kitti_val.cameras, kitti_val.image_sizes, lidar_3d=True, max_epochs=2, random_state=0
+    ).fit(part, label_detections(part, kitti_val.ground_truth))
+    whole = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=None)
+    chunked = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=3000)
+    pd.testing.assert_frame_equal(whole, chunked)  # whole frames: the crowding feature agrees

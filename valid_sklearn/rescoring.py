@@ -26,6 +26,21 @@ def row_thresholds(estimator, classes: pd.Series) -> np.ndarray:
     return np.broadcast_to(np.asarray(t, dtype=np.float64), (len(classes),))
 
 
+def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes) -> np.ndarray:
+    """``predict_proba(...)[:, 1]`` over consecutive whole frames of about ``max_boxes`` rows."""
+    if max_boxes is None or len(detections) <= max_boxes:
+        return np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+    codes = frames.cat.codes.to_numpy() if hasattr(frames, "cat") else pd.factorize(frames)[0]
+    per_frame = np.bincount(codes)
+    chunk_of_frame = np.cumsum(per_frame) // max(int(max_boxes), 1)
+    chunk = chunk_of_frame[codes]
+    p = np.empty(len(detections))
+    for k in np.unique(chunk):
+        rows = np.flatnonzero(chunk == k)
+        p[rows] = np.asarray(estimator.predict_proba(detections.iloc[rows]))[:, 1]
+    return p
+
+
 def check_threshold(threshold, name: str = "threshold") -> float:
     """A probability threshold in [0, 1], or a ValueError in scikit-learn's wording."""
     try:
@@ -45,6 +60,7 @@ def rescore_detections(
     detections: pd.DataFrame,
     drop_rejected: bool = True,
     threshold: float | None = None,
+    max_boxes: int | None = 500_000,
 ) -> pd.DataFrame:
     """Apply a fitted verifier to LiDAR detections: drop rejected boxes, rescore the rest.
 
@@ -62,6 +78,10 @@ def rescore_detections(
     threshold : float, default=None
         ``None`` takes the estimator's fitted threshold (its last step's in a pipeline: the
         class thresholds chosen for ``max_tp_loss``, else ``threshold``), else 0.5.
+    max_boxes : int or None, default=500_000
+        Bounded memory: the estimator sees whole frames in chunks of about this many boxes
+        (its features join each chunk with the camera boxes of the same frames). ``None``:
+        one piece. The result does not depend on it.
 
     Returns
     -------
@@ -88,7 +108,7 @@ def rescore_detections(
     if threshold is not None:
         threshold = check_threshold(threshold)
     if len(table):
-        p = np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+        p = _proba_in_chunks(estimator, detections, table["frame"], max_boxes)
         cut = row_thresholds(estimator, table["type"]) if threshold is None else threshold
     else:  # nothing to verify: estimators refuse 0 samples
         p, cut = np.zeros(0), 0.0

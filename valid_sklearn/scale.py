@@ -101,14 +101,38 @@ def _ship(dask, obj):
         return dask.delayed(obj, pure=True)
 
 
-def _rescore_part(part: pd.DataFrame, estimator, drop_rejected: bool, threshold) -> pd.DataFrame:
+def _with_cameras(estimator, part: pd.DataFrame, cameras: dict[str, pd.DataFrame]):
+    """The fitted pipeline with its FeatureBuilder reading these camera rows instead."""
+    from .features import FeatureBuilder
+    from .pipeline import VaLIDPipeline
+
+    (name, fb), *rest = estimator.steps
+    params = {**fb.get_params(deep=False), "cameras": cameras, "classes": list(fb.classes_)}
+    if list(cameras) != list(fb.camera_names_):
+        raise ValueError(
+            f"cameras: got {list(cameras)}; expected the cameras the pipeline was trained "
+            f"with, {list(fb.camera_names_)} (in that order)"
+        )
+    return VaLIDPipeline([(name, FeatureBuilder(**params).fit(part)), *rest])
+
+
+def _rescore_part(
+    part: pd.DataFrame, estimator, drop_rejected: bool, threshold, *cams: pd.DataFrame
+) -> pd.DataFrame:
+    if cams:  # this partition's frames, joined with the camera rows of the same frames
+        names = estimator.steps[0][1].camera_names_
+        estimator = _with_cameras(estimator, part, dict(zip(names, cams)))
     out = rescore_detections(estimator, part, drop_rejected=drop_rejected, threshold=threshold)
     out["frame"] = out["frame"].astype(str).astype(object)  # one dtype across partitions
     return out
 
 
 def rescore_detections_dask(
-    estimator, detections, drop_rejected: bool = True, threshold: float | None = None
+    estimator,
+    detections,
+    drop_rejected: bool = True,
+    threshold: float | None = None,
+    cameras: dict | None = None,
 ):
     """:func:`~valid_sklearn.rescore_detections` partition by partition.
 
@@ -124,6 +148,11 @@ def rescore_detections_dask(
         LiDAR box table.
     drop_rejected, threshold
         As for :func:`~valid_sklearn.rescore_detections`.
+    cameras : dict of str to dask DataFrame, default=None
+        Fleet-size camera tables, in the pipeline's camera order: each partition of
+        ``detections`` is joined with the camera rows of the same frames (all three are
+        regrouped by frame into the same partitions), so no worker holds a whole camera
+        table. ``None``: the camera tables inside the fitted pipeline.
 
     Returns
     -------
@@ -148,6 +177,8 @@ def rescore_detections_dask(
     """
     dask, _ = _dask()
     table = by_frame(detections)
+    n = table.npartitions
+    cam_parts = [by_frame(c, n).to_delayed() for c in (cameras or {}).values()]
     est = _ship(dask, estimator)
     meta = _rescore_part(
         validate_table(table._meta, require_score=True, name="detections"),
@@ -157,8 +188,8 @@ def rescore_detections_dask(
     )
     _, dd = _dask()
     parts = [
-        dask.delayed(_rescore_part)(part, est, drop_rejected, threshold)
-        for part in table.to_delayed()
+        dask.delayed(_rescore_part)(part, est, drop_rejected, threshold, *cams)
+        for part, *cams in zip(table.to_delayed(), *cam_parts)
     ]
     return dd.from_delayed(parts, meta=meta, verify_meta=False)
 
@@ -275,7 +306,9 @@ def kitti_evaluate_dask(
                 f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
                 "expected frames the ground-truth table knows"
             )
-    pairs = list(zip(by_frame(det, n).to_delayed(), by_frame(gt, n).to_delayed()))
+    # regrouped once and kept on the workers for the three passes over them
+    det_n, gt_n = dask.persist(by_frame(det, n), by_frame(gt, n))
+    pairs = list(zip(det_n.to_delayed(), gt_n.to_delayed()))
     scope_d = _ship(dask, scope)
     flags = dask.compute(*[dask.delayed(_flags_part)(d, g, scope_d, classes) for d, g in pairs])
     plan = _plan(_merge_flags(flags), classes, metrics)
