@@ -15,7 +15,6 @@ import numpy as np
 import pandas as pd
 
 from .metrics._kitti import (
-    CLASSES,
     METRICS,
     _add,
     _detection_flags,
@@ -26,9 +25,12 @@ from .metrics._kitti import (
     _prepare,
     _results,
     _thresholds_of,
+    check_frames,
+    check_gt_columns,
+    check_request,
 )
 from .rescoring import rescore_detections
-from .tables import KittiFormatError, known_frames, validate_table
+from .tables import known_frames, validate_table
 
 __all__ = ["by_frame", "kitti_evaluate_dask", "rescore_detections_dask"]
 
@@ -276,36 +278,15 @@ def kitti_evaluate_dask(
     [90.85, 82.29, 77.72]
     """
     dask, _ = _dask()
-    classes = list(CLASSES if classes is None else classes)
-    metrics = list(metrics)
-    for cls in classes:
-        if cls not in CLASSES:
-            raise KittiFormatError(f"classes: got {cls!r}; expected one of {', '.join(CLASSES)}")
-    for m in metrics:
-        if m not in METRICS:
-            raise KittiFormatError(f"metrics: got {m!r}; expected one of {', '.join(METRICS)}")
+    classes, metrics = check_request(classes, metrics)
     det = _as_dask(detections, npartitions or 1)
     gt = _as_dask(ground_truth, npartitions or det.npartitions)
     n = npartitions or det.npartitions
-    missing = [c for c in ("truncated", "occluded") if c not in gt.columns]
-    if missing:
-        raise KittiFormatError(
-            f"ground_truth: missing column(s) {', '.join(map(repr, missing))}; expected KITTI "
-            "labels with truncation and occlusion (they set the difficulty of each object)"
-        )
+    check_gt_columns(gt.columns)
     gt_frames = set().union(
         *dask.compute(*[dask.delayed(_known_frames_part)(p) for p in gt.to_delayed()])
     )
-    if frames is None:
-        scope = frozenset(gt_frames)
-    else:
-        scope = frozenset(str(f) for f in frames)
-        unknown = sorted(scope - gt_frames)
-        if unknown:
-            raise KittiFormatError(
-                f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
-                "expected frames the ground-truth table knows"
-            )
+    scope = frozenset(check_frames(frames, gt_frames))
     # regrouped once and kept on the workers for the three passes over them
     det_n, gt_n = dask.persist(by_frame(det, n), by_frame(gt, n))
     pairs = list(zip(det_n.to_delayed(), gt_n.to_delayed()))

@@ -524,32 +524,11 @@ def kitti_evaluate(
     2   Car     3d       hard   77.38   77.72
     """
     det = validate_table(detections, require_score=True, name="detections")
-    missing = [c for c in _GT_DIFFICULTY if c not in getattr(ground_truth, "columns", ())]
-    if missing:  # without them every object would count as easy
-        raise KittiFormatError(
-            f"ground_truth: missing column(s) {', '.join(map(repr, missing))}; expected KITTI "
-            "labels with truncation and occlusion (they set the difficulty of each object)"
-        )
+    check_gt_columns(getattr(ground_truth, "columns", ()))
     gt = validate_table(ground_truth, name="ground_truth")
     gt_frames = known_frames(gt)
-    if frames is None:
-        frames = gt_frames
-    else:
-        frames = sorted({str(f) for f in frames})
-        unknown = sorted(set(frames) - set(gt_frames))
-        if unknown:
-            raise KittiFormatError(
-                f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
-                "expected frames the ground-truth table knows"
-            )
-    classes = list(CLASSES if classes is None else classes)
-    metrics = list(metrics)
-    for cls in classes:
-        if cls not in CLASSES:
-            raise KittiFormatError(f"classes: got {cls!r}; expected one of {', '.join(CLASSES)}")
-    for m in metrics:
-        if m not in METRICS:
-            raise KittiFormatError(f"metrics: got {m!r}; expected one of {', '.join(METRICS)}")
+    frames = sorted(check_frames(frames, gt_frames))
+    classes, metrics = check_request(classes, metrics)
     in_scope = set(frames)
     det = det[det["frame"].astype(str).isin(in_scope).to_numpy()]
     gt = gt[gt["frame"].astype(str).isin(in_scope).to_numpy()]
@@ -574,6 +553,44 @@ def kitti_evaluate(
             bar.update()
     bar.close()
     return _results(plan, thresholds, totals)
+
+
+def check_gt_columns(columns) -> None:
+    """Ground truth must say how truncated and occluded objects are."""
+    missing = [c for c in _GT_DIFFICULTY if c not in columns]
+    if missing:  # without them every object would count as easy
+        raise KittiFormatError(
+            f"ground_truth: missing column(s) {', '.join(map(repr, missing))}; expected KITTI "
+            "labels with truncation and occlusion (they set the difficulty of each object)"
+        )
+
+
+def check_frames(frames: Iterable[str] | None, gt_frames: Iterable[str]) -> set[str]:
+    """The evaluated frames: all the ground truth knows, or those asked for (all known)."""
+    known = set(gt_frames)
+    if frames is None:
+        return known
+    asked = {str(f) for f in frames}
+    unknown = sorted(asked - known)
+    if unknown:
+        raise KittiFormatError(
+            f"frames: frame {unknown[0]} ({len(unknown)} in all) has no ground truth; "
+            "expected frames the ground-truth table knows"
+        )
+    return asked
+
+
+def check_request(classes, metrics) -> tuple[list[str], list[str]]:
+    """Classes and metrics as lists, each among the devkit's."""
+    classes = list(CLASSES if classes is None else classes)
+    metrics = list(metrics)
+    for cls in classes:
+        if cls not in CLASSES:
+            raise KittiFormatError(f"classes: got {cls!r}; expected one of {', '.join(CLASSES)}")
+    for m in metrics:
+        if m not in METRICS:
+            raise KittiFormatError(f"metrics: got {m!r}; expected one of {', '.join(METRICS)}")
+    return classes, metrics
 
 
 def _frame_chunks(det, gt, frames: Sequence[str], max_boxes: int | None) -> list[list[str]]:

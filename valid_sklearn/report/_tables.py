@@ -232,6 +232,13 @@ def difficulty_counts(
     return table
 
 
+def _gain(rows: pd.DataFrame, column: str, baseline: str) -> np.ndarray:
+    """``column`` minus the baseline setting's value in the same split, LiDAR and class."""
+    key = ["lidar", "seed", "class"]
+    base = rows[rows["setting"] == baseline].set_index(key)[column]
+    return rows[column].to_numpy() - base.reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
+
+
 def summarise_splits(rows: pd.DataFrame, baseline: str = "LiDAR only") -> pd.DataFrame:
     """Mean and spread over frame splits, with 3D AP gains against ``baseline`` per split.
 
@@ -261,12 +268,7 @@ def summarise_splits(rows: pd.DataFrame, baseline: str = "LiDAR only") -> pd.Dat
     >>> summarise_splits(rows).loc[("L", "Car", "VaLID"), "gain_easy"].tolist()
     [1.5, 0.7071067811865476]
     """
-    rows = rows.copy()
-    key = ["lidar", "seed", "class"]
-    base = rows[rows["setting"] == baseline].set_index(key)
-    for d in _DIFFICULTIES:
-        ref = base[f"ap3d_{d}"].reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
-        rows[f"gain_{d}"] = rows[f"ap3d_{d}"] - ref
+    rows = rows.assign(**{f"gain_{d}": _gain(rows, f"ap3d_{d}", baseline) for d in _DIFFICULTIES})
     values = ["tp_loss", "fp_reduction"] + [f"ap3d_{d}" for d in _DIFFICULTIES]
     values += [f"gain_{d}" for d in _DIFFICULTIES]
     g = rows.groupby(["lidar", "class", "setting"], sort=False)[values]
@@ -322,12 +324,7 @@ def paper_table(rows: pd.DataFrame, settings=None, baseline: str = "LiDAR only")
         rows = rows[rows["setting"].isin([baseline, *settings])]
     g = rows.groupby(["lidar", "class", "setting"], sort=False)
     table = g[list(names)].mean().rename(columns=names)
-    key = ["lidar", "seed", "class"]
-    base = rows[rows["setting"] == baseline].set_index(key)["ap3d_moderate"]
-    gain = (
-        rows["ap3d_moderate"].to_numpy()
-        - base.reindex(pd.MultiIndex.from_frame(rows[key])).to_numpy()
-    )
+    gain = _gain(rows, "ap3d_moderate", baseline)
     gains = rows.assign(gain=gain).groupby(["lidar", "class", "setting"], sort=False)["gain"]
     table["gain moderate"] = gains.mean()
     table["+-"] = gains.std(ddof=1)
