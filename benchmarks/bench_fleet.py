@@ -85,22 +85,19 @@ def main() -> None:
     data = load_kitti_val()
     lidar = data.lidar["pointgnn"]
     train = lidar[lidar["frame"].isin(data.frames[: VAL_FRAMES // 2])]
+    n_max = max(args.frames)
+    copies = range(-(-n_max // VAL_FRAMES))
+    ids = [(data.image_sizes.index + c * VAL_FRAMES).map("{:06d}".format) for c in copies]
+    sizes = pd.concat([data.image_sizes.assign(frame=i) for i in ids], ignore_index=True)
+    # trained on half of the real frames; at verification it reads the fleet's cameras
     pipe = make_valid_pipeline(
-        {"fpointnet": data.cameras["fpointnet"].iloc[:0]}, data.image_sizes, random_state=0
+        {"fpointnet": data.cameras["fpointnet"].iloc[:0]}, sizes, random_state=0
     )
     pipe.fit(train, label_detections(train, data.ground_truth))
-    n_max = max(args.frames)
-    sizes = pd.concat(
-        [
-            data.image_sizes.assign(frame=lambda t, c=c: (t.index + c * VAL_FRAMES).map("{:06d}".format))
-            for c in range(-(-n_max // VAL_FRAMES))
-        ],
-        ignore_index=True,
+    print(
+        "| frames | LiDAR boxes | workers | verify s | verify frames/s | evaluate s | "
+        "evaluate frames/s | peak worker memory |"
     )
-    pipe.named_steps["features"].set_params(image_sizes=sizes)
-    pipe.named_steps["features"]._sizes_ = pipe.named_steps["features"]._sizes()
-    print("| frames | LiDAR boxes | workers | verify s | verify frames/s | evaluate s | "
-          "evaluate frames/s | peak worker memory |")
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
     for workers in args.workers:
         cluster = LocalCluster(

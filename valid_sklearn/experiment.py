@@ -376,7 +376,7 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
     n = int(exp.summary[("n_splits", "")].max())
     disp.figure_.suptitle(
         f"VaLID on KITTI val, test halves of {n} frame split{'s' if n > 1 else ''} "
-        "(mean; error bars: standard deviation over the splits)"
+        "(mean; error bars: lowest to highest split)"
     )
     disp.figure_.tight_layout()
     disp.figure_.savefig(out / "fp_reduction.png", dpi=110)

@@ -163,7 +163,7 @@ class FPReductionDisplay:
 
     Two panels share the settings: the share of false positives each setting removes and
     the share of true positives it loses, per LiDAR detector and class, as means over frame
-    splits with their spread as error bars.
+    splits with their range (lowest to highest split) as error bars.
 
     Parameters
     ----------
@@ -228,12 +228,23 @@ class FPReductionDisplay:
                     table.loc[(lid, cls, setting)] if (lid, cls, setting) in table.index else None
                     for lid, cls in groups
                 ]
-                mean = [100 * r[(measure, "mean")] if r is not None else np.nan for r in rows]
-                std = [
-                    100 * np.nan_to_num(r[(measure, "std")]) if r is not None else 0 for r in rows
-                ]
+                mean = np.array(
+                    [100 * r[(measure, "mean")] if r is not None else np.nan for r in rows]
+                )
+                # the range over the splits: honest for shares bounded by 0 and 100
+                low = np.array(
+                    [100 * r[(measure, "min")] if r is not None else np.nan for r in rows]
+                )
+                high = np.array(
+                    [100 * r[(measure, "max")] if r is not None else np.nan for r in rows]
+                )
                 ax.bar(
-                    x - 0.4 + width * (k + 0.5), mean, width, yerr=std, capsize=2, label=setting
+                    x - 0.4 + width * (k + 0.5),
+                    mean,
+                    width,
+                    yerr=np.nan_to_num([mean - low, high - mean]),
+                    capsize=2,
+                    label=setting,
                 )
             ax.set_xticks(x, [f"{lid}\n{cls}" for lid, cls in groups], fontsize="small")
             ax.set(ylabel="% of the LiDAR detector's boxes of that kind", title=title)

@@ -254,8 +254,8 @@ def summarise_splits(rows: pd.DataFrame, baseline: str = "LiDAR only") -> pd.Dat
     -------
     summary : DataFrame
         Index ``(lidar, class, setting)``; for each of ``tp_loss, fp_reduction, ap3d_easy,
-        ap3d_moderate, ap3d_hard, gain_easy, gain_moderate, gain_hard`` its ``mean`` and
-        ``std`` over the splits (two column levels), and ``n_splits``.
+        ap3d_moderate, ap3d_hard, gain_easy, gain_moderate, gain_hard`` its ``mean``,
+        ``std``, ``min`` and ``max`` over the splits (two column levels), and ``n_splits``.
 
     Examples
     --------
@@ -265,15 +265,16 @@ def summarise_splits(rows: pd.DataFrame, baseline: str = "LiDAR only") -> pd.Dat
     ...     "setting": ["LiDAR only", "VaLID"] * 2, "tp_loss": [0, 0.01, 0, 0.02],
     ...     "fp_reduction": [0, 0.5, 0, 0.6], "ap3d_easy": [90.0, 91, 89, 91],
     ...     "ap3d_moderate": [80.0, 81, 80, 80.5], "ap3d_hard": [70.0, 70, 70, 70]})
-    >>> summarise_splits(rows).loc[("L", "Car", "VaLID"), "gain_easy"].tolist()
-    [1.5, 0.7071067811865476]
+    >>> summarise_splits(rows).loc[("L", "Car", "VaLID"), "gain_easy"].round(4).tolist()
+    [1.5, 0.7071, 1.0, 2.0]
     """
     rows = rows.assign(**{f"gain_{d}": _gain(rows, f"ap3d_{d}", baseline) for d in _DIFFICULTIES})
     values = ["tp_loss", "fp_reduction"] + [f"ap3d_{d}" for d in _DIFFICULTIES]
     values += [f"gain_{d}" for d in _DIFFICULTIES]
     g = rows.groupby(["lidar", "class", "setting"], sort=False)[values]
-    out = pd.concat({"mean": g.mean(), "std": g.std(ddof=1)}, axis=1).swaplevel(axis=1)
-    out = out[[(v, s) for v in values for s in ("mean", "std")]]
+    stats = {"mean": g.mean(), "std": g.std(ddof=1), "min": g.min(), "max": g.max()}
+    out = pd.concat(stats, axis=1).swaplevel(axis=1)
+    out = out[[(v, s) for v in values for s in stats]]
     out[("n_splits", "")] = g.size()
     return out
 
