@@ -96,6 +96,8 @@ def test_figures_written(demo):
     out, _, _ = demo
     for name in ("pr_curves.png", "confidence_bands.png", "fp_reduction.png"):
         assert (out / name).stat().st_size > 10_000
+    views = sorted(out.glob("frame_*.png"))
+    assert len(views) == 4 and all(v.stat().st_size > 10_000 for v in views)
     bands = pd.read_csv(out / "confidence_bands.csv")
     pg = bands[bands["detector"] == "Point-GNN"]
     assert pg[["tp", "fp"]].to_numpy().sum() == 8148  # every Car box of the test half

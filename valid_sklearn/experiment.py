@@ -407,6 +407,34 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
     plt.close("all")
 
 
+def _frame_views(out: Path, data: Bunch, seed: int, n_fp_frames: int = 3) -> list[str]:
+    """Frames of the test half where VaLID (Point-GNN, both cameras) removed false positives,
+    and one where it removed a true positive: ``frame_<id>.png``."""
+    import matplotlib.pyplot as plt
+
+    from .report import FrameDisplay
+
+    split = _Split(data, "pointgnn", seed)
+    pipe = split.pipeline(SETTINGS["both cameras"])
+    r = rescore_detections(pipe, split.X_te, drop_rejected=False)
+    rejected = ~r["accepted"].to_numpy()
+    frame = r["frame"].astype(str).to_numpy()
+    fp = pd.Series(rejected & (split.y_te == 0)).groupby(frame).sum()
+    picks = list(fp.sort_values(ascending=False, kind="stable").index[:n_fp_frames])
+    lost = np.unique(frame[rejected & (split.y_te == 1)])
+    if len(lost):
+        picks.append(str(lost[0]))
+    cams = {c: data.cameras[c] for c in SETTINGS["both cameras"]}
+    for f in picks:
+        disp = FrameDisplay.from_detections(r, data.ground_truth, f, cams, data.image_sizes)
+        what = "a true positive removed" if f in lost else f"{int(fp[f])} false positives removed"
+        disp.figure_.suptitle(f"Point-GNN + both cameras, test half (seed {seed}): {what}")
+        disp.figure_.tight_layout()
+        disp.figure_.savefig(out / f"frame_{f}.png", dpi=100)
+        plt.close(disp.figure_)
+    return picks
+
+
 def _pct(v: float) -> str:
     return f"{100 * v:.1f}"
 
@@ -478,6 +506,8 @@ def run_demo(
         exp.curves.to_csv(tmp / "pr_curves.csv", index=False)
         bands.to_csv(tmp / "confidence_bands.csv", index=False)
         _figures(tmp, exp, bands, seeds[0])
+        frames = _frame_views(tmp, exp.data, seeds[0])
+    print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
     print(f"tables and figures written to {out}/")
     return exp
 

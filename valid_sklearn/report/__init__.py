@@ -1,5 +1,6 @@
 """Reports (DataFrames) and figures (Display objects) of a verification experiment."""
 
+from ._frame import FrameDisplay
 from ._plots import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
 from ._tables import (
     ap_table,
@@ -13,6 +14,7 @@ from ._tables import (
 __all__ = [
     "ConfidenceBandDisplay",
     "FPReductionDisplay",
+    "FrameDisplay",
     "KittiPRCurveDisplay",
     "ap_table",
     "confidence_bands",
