@@ -17,7 +17,7 @@ $(VENV)/.installed-%: setup.cfg pyproject.toml | $(BIN)/python
 	touch $@
 
 demo: $(VENV)/.installed-plot
-	$(BIN)/valid-sklearn demo --out $(OUT) --overwrite
+	$(BIN)/valid-sklearn demo --out $(OUT) --overwrite --seeds 0
 
 test: $(VENV)/.installed-dev
 	$(BIN)/python -m pytest
