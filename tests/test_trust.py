@@ -442,3 +442,12 @@ def test_cli_one_line_for_bad_options(tmp_path, capsys, shared):
 def test_debug_shows_the_traceback(tmp_path):
     with pytest.raises(KittiFormatError):
         main(["evaluate", "--gt", "/nope", "--det", "/nope", "--debug"])
+
+
+def test_a_lone_carriage_return_names_its_line(tmp_path):
+    # found by the fuzzer: pandas ends a line at a lone CR, the line count did not
+    (tmp_path / "000001.txt").write_bytes(f"{DET}\nCar \r{DET[4:]}\n".encode())
+    with pytest.raises(KittiFormatError, match="000001.txt line 2: got a carriage return"):
+        read_kitti_detections(tmp_path)
+    (tmp_path / "000001.txt").write_bytes(f"{DET}\r\n{DET}\r\n".encode())  # CRLF is fine
+    assert len(read_kitti_detections(tmp_path)) == 2

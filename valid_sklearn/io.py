@@ -292,6 +292,13 @@ class _Buffer:
                 f"{self._where_byte(pos, lines_per_blob)}: got control byte 0x{buf[pos]:02x}; "
                 "expected text fields separated by spaces or tabs"
             )
+        cr = np.flatnonzero(buf == 13)
+        lone = cr[(cr + 1 >= buf.size) | (buf[np.minimum(cr + 1, buf.size - 1)] != 10)]
+        if lone.size:  # pandas would end a line there, the line numbers would not
+            raise KittiFormatError(
+                f"{self._where_byte(int(lone[0]), lines_per_blob)}: got a carriage return "
+                "inside the line; expected lines ending in LF or CRLF"
+            )
         if (buf >= 128).any():
             try:
                 self.data.decode("utf-8")
