@@ -37,14 +37,41 @@ def _parse_class_map(spec: str | None) -> dict[int, str] | None:
     return out
 
 
-def _read_detections(path: str, fmt: str, frames, class_map=None):
-    from .io import read_frame_list_detections, read_kitti_detections
+def _read_detections(path: str, fmt: str, frames, class_map=None, image_sizes=None):
+    from .io import (
+        read_coco_detections,
+        read_frame_list_detections,
+        read_kitti_detections,
+        read_yolo_detections,
+    )
 
     if fmt == "auto":
         fmt = _detection_format(path)
     if fmt == "list":
         return read_frame_list_detections(path, class_map=class_map, frames=frames)
+    if fmt == "coco":  # category ids through --class-map, image ids are frame numbers
+        return read_coco_detections(path, categories=class_map, frames=frames)
+    if fmt == "yolo":
+        if class_map is None or image_sizes is None:
+            raise _Fail(f"{path}: YOLO results need --class-map ID=NAME,... and --image-sizes")
+        from .io import read_image_sizes
+
+        return read_yolo_detections(path, read_image_sizes(image_sizes), class_map, frames)
     return read_kitti_detections(path, frames=frames)
+
+
+def _read_lidar(spec: str, frames):
+    """``PATH`` (KITTI result files) or ``openpcdet:PATH`` (a result pickle)."""
+    from .io import read_kitti_detections, read_openpcdet_results
+
+    fmt, colon, rest = spec.partition(":")
+    if not (colon and fmt == "openpcdet"):
+        return read_kitti_detections(spec, frames=frames)
+    table = read_openpcdet_results(rest)
+    if frames is not None:
+        table = table[table["frame"].astype(str).isin(set(frames)).to_numpy()]
+        table["frame"] = table["frame"].cat.set_categories(sorted(frames))
+    return table
 
 
 def _detection_format(path: str) -> str:
@@ -53,7 +80,12 @@ def _detection_format(path: str) -> str:
     return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
 
 
-def _parse_cameras(specs: Sequence[str], frames, class_map=None) -> dict[str, pd.DataFrame]:
+_FORMATS = ("list", "kitti", "coco", "yolo")
+
+
+def _parse_cameras(
+    specs: Sequence[str], frames, class_map=None, image_sizes=None
+) -> dict[str, pd.DataFrame]:
     cameras = {}
     for spec in specs:
         name, sep, path = spec.partition("=")
@@ -62,8 +94,8 @@ def _parse_cameras(specs: Sequence[str], frames, class_map=None) -> dict[str, pd
         if name in cameras:
             raise _Fail(f"--camera {name!r} given twice")
         fmt, colon, rest = path.partition(":")
-        fmt, path = (fmt, rest) if colon and fmt in ("list", "kitti") else ("auto", path)
-        cameras[name] = _read_detections(path, fmt, frames, class_map)
+        fmt, path = (fmt, rest) if colon and fmt in _FORMATS else ("auto", path)
+        cameras[name] = _read_detections(path, fmt, frames, class_map, image_sizes)
     return cameras
 
 
@@ -177,12 +209,14 @@ def cmd_demo(args) -> None:
 
 
 def cmd_fit(args) -> None:
-    from .io import read_frame_list, read_image_sizes, read_kitti_detections, read_kitti_labels
+    from .io import read_frame_list, read_image_sizes, read_kitti_labels
     from .persistence import fit_model
 
     frames = read_frame_list(args.frames) if args.frames else None
-    lidar = read_kitti_detections(args.lidar, frames=frames)
-    cameras = _parse_cameras(args.camera, frames, _parse_class_map(args.class_map))
+    lidar = _read_lidar(args.lidar, frames)
+    cameras = _parse_cameras(
+        args.camera, frames, _parse_class_map(args.class_map), args.image_sizes
+    )
     gt = read_kitti_labels(args.gt, frames=frames)
     sizes = read_image_sizes(args.image_sizes)
     params = {
@@ -213,7 +247,6 @@ def cmd_verify(args) -> None:
     from .io import (
         read_frame_list,
         read_image_sizes,
-        read_kitti_detections,
         write_kitti_detections,
     )
     from .persistence import SavedModel
@@ -223,8 +256,10 @@ def cmd_verify(args) -> None:
     _check_out(out, _inputs(args, ("model", "lidar", "image_sizes", "frames")))
     frames = read_frame_list(args.frames) if args.frames else None
     model = SavedModel.load(args.model)
-    lidar = read_kitti_detections(args.lidar, frames=frames)
-    cameras = _parse_cameras(args.camera, frames, _parse_class_map(args.class_map))
+    lidar = _read_lidar(args.lidar, frames)
+    cameras = _parse_cameras(
+        args.camera, frames, _parse_class_map(args.class_map), args.image_sizes
+    )
     sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
     if args.scheduler:
         from .scale import rescore_detections_dask
@@ -293,14 +328,17 @@ def _add_camera_options(p, required: bool) -> None:
         default=[],
         metavar="NAME=PATH",
         help="a camera 2D detector, repeatable; the order is the feature-block order. "
-        "NAME=list:PATH or NAME=kitti:PATH forces the format (default: a single .txt/.txt.gz "
-        "file is a one-list file)" + ("" if required else ". None at all: the no-camera control"),
+        "NAME=list:PATH, NAME=kitti:PATH, NAME=coco:PATH (results JSON; image ids are frame "
+        "numbers, category ids go through --class-map) or NAME=yolo:PATH (per-frame text; "
+        "needs --class-map and --image-sizes) sets the format (default: a single "
+        ".txt/.txt.gz file is a one-list file)"
+        + ("" if required else ". None at all: the no-camera control"),
     )
     p.add_argument(
         "--class-map",
         metavar="ID=NAME,...",
-        help="class ids of one-list files (default: Frustum-PointNets', "
-        "1=Pedestrian,2=Car,3=Cyclist)",
+        help="class ids of one-list, COCO or YOLO files (default for one-list files: "
+        "Frustum-PointNets', 1=Pedestrian,2=Car,3=Cyclist)",
     )
 
 
@@ -394,7 +432,12 @@ def build_parser() -> argparse.ArgumentParser:
         "valid-sklearn fit --lidar lidar/data --camera rgb=rgb_detection_train.txt "
         "--gt label_2 --image-sizes image_sizes.txt --frames train.txt --model model.skops",
     )
-    p.add_argument("--lidar", required=True, help="LiDAR detections: result PATH")
+    p.add_argument(
+        "--lidar",
+        required=True,
+        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
+        "mmdetection3d result pickle",
+    )
     _add_camera_options(p, required=False)
     p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
     p.add_argument("--image-sizes", required=True, help="text file of 'frame width height' lines")
@@ -450,7 +493,12 @@ def build_parser() -> argparse.ArgumentParser:
         "rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out verified/data",
     )
     p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
-    p.add_argument("--lidar", required=True, help="LiDAR detections: result PATH")
+    p.add_argument(
+        "--lidar",
+        required=True,
+        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
+        "mmdetection3d result pickle",
+    )
     _add_camera_options(p, required=False)
     p.add_argument("--image-sizes", help="'frame width height' file (needed by most models)")
     p.add_argument("--frames", help="split file: the frames to verify (default: all found)")

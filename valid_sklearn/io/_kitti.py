@@ -1,4 +1,4 @@
-"""Files -> box tables: readers and the writer for KITTI label/result files.
+"""KITTI label and result files, one-list 2D detections, image sizes and split files.
 
 Each reader takes a folder of ``NNNNNN.txt`` files, a ``.zip`` or a ``.tar.gz`` holding one,
 and returns the schema of :mod:`valid_sklearn.tables`. Every file is read in one pass: the
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .tables import (
+from ..tables import (
     COLUMNS,
     NUMERIC_COLUMNS,
     KittiFormatError,
@@ -735,7 +735,7 @@ def write_kitti_detections(
         frame   x1     x2  score
     0  000003  1.5  30.25    0.9
     """
-    from ._atomic import atomic_folder
+    from .._atomic import atomic_folder
 
     table = validate_table(table, require_score=True, name="detections")
     frames = _check_frame_ids(known_frames(table) if frames is None else frames, "frames")

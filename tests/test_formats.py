@@ -1,0 +1,243 @@
+"""COCO results, YOLO text and OpenPCDet pickles: the real shared detections round-trip."""
+
+import json
+import os
+import pickle
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from valid_sklearn.io import (
+    read_coco_detections,
+    read_openpcdet_results,
+    read_yolo_detections,
+    write_coco_detections,
+)
+from valid_sklearn.tables import KittiFormatError
+
+COCO_IDS = {"Pedestrian": 1, "Cyclist": 2, "Car": 3}  # COCO's person, bicycle, car
+BOX = ["x1", "y1", "x2", "y2"]
+
+
+def _same(a: pd.DataFrame, b: pd.DataFrame, cols, atol=0.0) -> None:
+    a, b = a.reset_index(drop=True), b.reset_index(drop=True)
+    assert a["frame"].astype(str).tolist() == b["frame"].astype(str).tolist()
+    assert a["type"].tolist() == b["type"].tolist()
+    np.testing.assert_allclose(a[cols].to_numpy(), b[cols].to_numpy(), atol=atol, rtol=0)
+
+
+def test_coco_results_round_trip(tmp_path, fpointnet, val_frames):
+    records = [
+        {
+            "image_id": int(f),
+            "category_id": COCO_IDS[t],
+            "bbox": [x1, y1, x2 - x1, y2 - y1],
+            "score": s,
+        }
+        for f, t, x1, y1, x2, y2, s in fpointnet[["frame", "type", *BOX, "score"]].itertuples(
+            index=False
+        )
+    ]
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(records))
+    cats = [{"id": 1, "name": "person"}, {"id": 2, "name": "bicycle"}, {"id": 3, "name": "car"}]
+    names = {"person": "Pedestrian", "bicycle": "Cyclist", "car": "Car"}
+    got = read_coco_detections(path, categories=cats, class_map=names, frames=val_frames)
+    _same(got, fpointnet, [*BOX, "score"])
+    assert got["frame"].cat.categories.tolist() == val_frames  # empty frames still known
+    # the writer gives the same file back
+    out = tmp_path / "written.json"
+    write_coco_detections(got, out, categories=COCO_IDS)
+    again = read_coco_detections(out, categories=cats, class_map=names, frames=val_frames)
+    _same(again, fpointnet, [*BOX, "score"])
+    # an images list maps file names to frames
+    images = [{"id": i, "file_name": f"{f}.png"} for i, f in enumerate(val_frames)]
+    by_index = [dict(r, image_id=val_frames.index(f"{r['image_id']:06d}")) for r in records]
+    path.write_text(json.dumps(by_index))
+    got = read_coco_detections(path, images=images, categories=cats, class_map=names)
+    _same(got, fpointnet, [*BOX, "score"])
+
+
+@pytest.mark.parametrize(
+    ("record", "message"),
+    [
+        ({"image_id": 1, "category_id": 3, "score": 0.5}, "record 0, field 'bbox': missing"),
+        ({"image_id": 1, "category_id": 3, "bbox": [1, 2, 3], "score": 0.5}, "field 'bbox'"),
+        ({"image_id": 1, "category_id": 3, "bbox": [1, 2, -3, 4], "score": 0.5}, ">= 0"),
+        ({"image_id": 1, "category_id": 3, "bbox": [1, 2, 3, 4], "score": "hi"}, "'score'"),
+        ({"image_id": "a.png", "category_id": 3, "bbox": [1, 2, 3, 4], "score": 0.5}, "six-digit"),
+        ({"image_id": 1, "category_id": 3, "bbox": [1, 2, True, 4], "score": 0.5}, "'bbox'"),
+    ],
+)
+def test_coco_malformed_records(tmp_path, record, message):
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps([record]))
+    with pytest.raises(KittiFormatError, match=message):
+        read_coco_detections(path)
+    path.write_text('{"not": "a list"}')
+    with pytest.raises(KittiFormatError, match="got a JSON dict; expected a list"):
+        read_coco_detections(path)
+
+
+def test_yolo_round_trip(tmp_path, fpointnet, image_sizes, val_frames):
+    sizes = image_sizes.set_index("frame")
+    ids = {"Pedestrian": 0, "Cyclist": 1, "Car": 2}
+    # YOLO boxes are fractions of the image: clip to it, as YOLO writes them
+    clipped = fpointnet.copy()
+    w = sizes.loc[clipped["frame"].astype(str), "width"].to_numpy()
+    h = sizes.loc[clipped["frame"].astype(str), "height"].to_numpy()
+    clipped[["x1", "x2"]] = np.clip(clipped[["x1", "x2"]].to_numpy(), 0, w[:, None])
+    clipped[["y1", "y2"]] = np.clip(clipped[["y1", "y2"]].to_numpy(), 0, h[:, None])
+    lines = {f: [] for f in val_frames}
+    for f, t, x1, y1, x2, y2, s, wi, hi in zip(
+        clipped["frame"].astype(str),
+        clipped["type"],
+        *clipped[BOX].to_numpy().T,
+        clipped["score"],
+        w,
+        h,
+    ):
+        lines[f].append(
+            f"{ids[t]} {float((x1 + x2) / 2 / wi)!r} {float((y1 + y2) / 2 / hi)!r} "
+            f"{float((x2 - x1) / wi)!r} {float((y2 - y1) / hi)!r} {float(s)!r}"
+        )
+    folder = tmp_path / "labels"
+    folder.mkdir()
+    for f, rows in lines.items():
+        (folder / f"{f}.txt").write_text("".join(r + "\n" for r in rows))
+    got = read_yolo_detections(folder, image_sizes, {v: k for k, v in ids.items()})
+    _same(got, clipped, [*BOX, "score"], atol=1e-9)
+    folder = tmp_path / "bad"
+    folder.mkdir()
+    (folder / "000001.txt").write_text("2 0.5 0.5 1.5 0.1 0.9\n")
+    with pytest.raises(KittiFormatError, match="000001.txt line 1, field 'w': got 1.5"):
+        read_yolo_detections(folder, image_sizes, {2: "Car"})
+    (folder / "000001.txt").write_text("7 0.5 0.5 0.1 0.1 0.9\n")
+    with pytest.raises(KittiFormatError, match="field 'cls': got 7.0; expected a class id"):
+        read_yolo_detections(folder, image_sizes, {2: "Car"})
+    (folder / "000001.txt").write_text("2 0.5 0.5 0.1 0.1\n")
+    with pytest.raises(KittiFormatError, match="got 5 fields; expected 6"):
+        read_yolo_detections(folder, image_sizes, {2: "Car"})
+
+
+@pytest.mark.parametrize("lidar", ["pointgnn", "pointrcnn"])
+def test_openpcdet_pickles_round_trip(tmp_path, request, lidar, val_frames):
+    table = request.getfixturevalue(lidar)
+    entries = []
+    for f, rows in table.groupby("frame", observed=False):  # empty frames too
+        entries.append(
+            {
+                "frame_id": str(f),
+                "name": rows["type"].to_numpy(dtype=str),
+                "truncated": np.zeros(len(rows)),
+                "occluded": np.zeros(len(rows)),
+                "alpha": rows["alpha"].to_numpy(),
+                "bbox": rows[BOX].to_numpy(),
+                "dimensions": rows[["l", "h", "w"]].to_numpy(),  # OpenPCDet's order
+                "location": rows[["x", "y", "z"]].to_numpy(),
+                "rotation_y": rows["ry"].to_numpy(),
+                "score": rows["score"].to_numpy(),
+            }
+        )
+    path = tmp_path / "result.pkl"
+    path.write_bytes(pickle.dumps(entries))
+    got = read_openpcdet_results(path)
+    cols = [*BOX, "h", "w", "l", "x", "y", "z", "ry", "alpha", "score"]
+    _same(got, table, cols)
+    assert got["frame"].cat.categories.tolist() == val_frames  # empty frames kept
+
+
+def test_openpcdet_refuses_code_and_malformed_entries(tmp_path):
+    sentinel = tmp_path / "owned"
+
+    class Payload:
+        def __reduce__(self):
+            return (os.system, (f"touch {sentinel}",))
+
+    path = tmp_path / "evil.pkl"
+    path.write_bytes(pickle.dumps([{"frame_id": "000001", "name": Payload()}]))
+    with pytest.raises(KittiFormatError, match="refused global (posix|os).system"):
+        read_openpcdet_results(path)
+    assert not sentinel.exists()
+    good = {
+        "frame_id": "000001",
+        "name": np.array(["Car"]),
+        "bbox": np.array([[1.0, 2.0, 3.0, 4.0]]),
+        "dimensions": np.array([[3.9, 1.5, 1.6]]),
+        "location": np.array([[1.0, 1.7, 20.0]]),
+        "rotation_y": np.array([0.3]),
+        "score": np.array([0.9, 0.8]),
+    }
+    path.write_bytes(pickle.dumps([good]))
+    with pytest.raises(KittiFormatError, match=r"entry 0, field 'score': got shape \(2,\)"):
+        read_openpcdet_results(path)
+    path.write_bytes(pickle.dumps([{k: v for k, v in good.items() if k != "bbox"}]))
+    with pytest.raises(KittiFormatError, match="entry 0, field 'bbox': missing"):
+        read_openpcdet_results(path)
+    path.write_bytes(pickle.dumps([dict(good, frame_id="12", score=np.array([0.9]))]))
+    with pytest.raises(KittiFormatError, match="field 'frame_id': got '12'"):
+        read_openpcdet_results(path)
+
+
+def test_cli_reads_every_format(tmp_path, pointgnn, fpointnet, val_frames, capsys):
+    from conftest import KITTI
+
+    from valid_sklearn.cli import main
+    from valid_sklearn.io import read_kitti_detections
+
+    frames = val_frames[:300]
+    split = tmp_path / "part.txt"
+    split.write_text("\n".join(frames))
+    coco = tmp_path / "rgb.json"
+    cam = fpointnet[fpointnet["frame"].isin(frames)]
+    write_coco_detections(cam, coco, categories=COCO_IDS)
+    lidar = pointgnn[pointgnn["frame"].isin(frames)]
+    entries = [
+        {
+            "frame_id": str(f),
+            "name": rows["type"].to_numpy(dtype=str),
+            "alpha": rows["alpha"].to_numpy(),
+            "bbox": rows[BOX].to_numpy(),
+            "dimensions": rows[["l", "h", "w"]].to_numpy(),
+            "location": rows[["x", "y", "z"]].to_numpy(),
+            "rotation_y": rows["ry"].to_numpy(),
+            "score": rows["score"].to_numpy(),
+        }
+        for f, rows in lidar.groupby("frame", observed=True)
+    ]
+    pkl = tmp_path / "result.pkl"
+    pkl.write_bytes(pickle.dumps(entries))
+    common = ["--image-sizes", str(KITTI / "image_sizes.txt"), "--frames", str(split)]
+    outs = []
+    for lidar_spec, cam_spec in (
+        (
+            str(KITTI / "lidar" / "pointgnn_val.tar.gz"),
+            str(KITTI / "camera" / "fpointnet_rgb_val.txt.gz"),
+        ),
+        (f"openpcdet:{pkl}", f"coco:{coco}"),
+    ):
+        model, out = tmp_path / f"m{len(outs)}.skops", tmp_path / f"out{len(outs)}"
+        fmt = [] if cam_spec.startswith("/") else ["--class-map", "1=Pedestrian,2=Cyclist,3=Car"]
+        argv = ["--lidar", lidar_spec, "--camera", f"rgb={cam_spec}", *fmt, *common]
+        assert (
+            main(
+                [
+                    "fit",
+                    *argv,
+                    "--gt",
+                    str(KITTI / "label_2.tar.gz"),
+                    "--model",
+                    str(model),
+                    "--epochs",
+                    "3",
+                    "--max-tp-loss",
+                    "0",
+                ]
+            )
+            == 0
+        )
+        assert main(["verify", "--model", str(model), *argv, "--out", str(out)]) == 0
+        outs.append(read_kitti_detections(out))
+    capsys.readouterr()
+    pd.testing.assert_frame_equal(outs[0], outs[1])  # the same boxes, the same verdicts

@@ -1,0 +1,44 @@
+"""Files -> box tables: one module per format family, one box-table schema for all.
+
+* :mod:`valid_sklearn.io._kitti`: KITTI label and result files (folders, ``.zip``,
+  ``.tar.gz``), the one-list 2D format of Frustum-PointNets, image sizes, split files, and
+  the KITTI writer;
+* :mod:`valid_sklearn.io._coco`: COCO-style detection results JSON (reader and writer);
+* :mod:`valid_sklearn.io._yolo`: YOLO text results (normalised ``class cx cy w h conf``);
+* :mod:`valid_sklearn.io._openpcdet`: OpenPCDet / mmdetection3d KITTI result pickles,
+  read with a restricted unpickler that admits only numpy arrays and plain containers.
+
+Every reader returns the schema of :mod:`valid_sklearn.tables` and names the file, line or
+record, and field of the first problem in a :class:`~valid_sklearn.tables.KittiFormatError`.
+"""
+
+from ..tables import KittiFormatError
+from ._coco import read_coco_detections, write_coco_detections
+from ._kitti import (
+    DEFAULT_CLASS_MAP,
+    PLACEHOLDERS,
+    read_frame_list,
+    read_frame_list_detections,
+    read_image_sizes,
+    read_kitti_detections,
+    read_kitti_labels,
+    write_kitti_detections,
+)
+from ._openpcdet import read_openpcdet_results
+from ._yolo import read_yolo_detections
+
+__all__ = [
+    "DEFAULT_CLASS_MAP",
+    "KittiFormatError",
+    "PLACEHOLDERS",
+    "read_coco_detections",
+    "read_frame_list",
+    "read_frame_list_detections",
+    "read_image_sizes",
+    "read_kitti_detections",
+    "read_kitti_labels",
+    "read_openpcdet_results",
+    "read_yolo_detections",
+    "write_coco_detections",
+    "write_kitti_detections",
+]
