@@ -483,8 +483,9 @@ def run_demo(
         "testing on the other half; means over the splits.\n"
     )
     table1 = paper_table(exp.rows, settings=MAIN_SETTINGS)
+    shown = table1.drop(columns="+-") if n == 1 else table1  # one split: no spread
     print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
-    print(table1.round(2).to_string(), "\n")
+    print(shown.round(2).to_string(), "\n")
     summary = exp.summary
     view = pd.DataFrame(
         {
@@ -496,6 +497,8 @@ def run_demo(
             "+-  ": summary[("gain_moderate", "std")].map("{:.2f}".format),
         }
     )
+    if n == 1:
+        view = view.drop(columns=[c for c in view.columns if c.startswith("+-")])
     print("Table III and controls: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
     print(view.to_string(), "\n")
     bands = _bands(exp.data, seeds[0])
