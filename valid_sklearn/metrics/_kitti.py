@@ -10,7 +10,7 @@ once, so Python loops over ranks (a few dozen), never over boxes or frames.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
@@ -70,10 +70,14 @@ class _Frames:
     pair_det: np.ndarray
     overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
     dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
+    # candidates per (class, metric, difficulty): both passes over these frames share them
+    cache: dict = field(default_factory=dict)
 
 
 def _lower(values: pd.Series) -> np.ndarray:
-    return values.astype(str).str.lower().to_numpy(dtype=object)
+    """Lower-case class names; a table has few distinct ones, so lower those only."""
+    names, inverse = np.unique(values.astype(str).to_numpy(dtype=str), return_inverse=True)
+    return np.char.lower(names).astype(object)[inverse.ravel()]
 
 
 def _prepare(
@@ -234,6 +238,13 @@ class _Candidates:
 
 
 def _candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _Candidates:
+    key = (cls, "2d" if metric == "aos" else metric, difficulty)
+    if key not in data.cache:
+        data.cache[key] = _find_candidates(data, cls, metric, difficulty)
+    return data.cache[key]
+
+
+def _find_candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _Candidates:
     ignored_gt, ignored_det = _ignored(data, cls, difficulty)
     ov = data.overlap["2d" if metric == "aos" else metric]
     cand = (
