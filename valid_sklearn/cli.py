@@ -155,6 +155,11 @@ class _OwnedClient:
             self.cluster.close()
 
 
+def _partitions(client) -> int:
+    """Four partitions per worker: enough to balance, few enough to stay cheap."""
+    return 4 * max(len(client.scheduler_info()["workers"]), 1)
+
+
 def _as_partitions(table: pd.DataFrame, n: int):
     import dask.dataframe as dd
 
@@ -183,7 +188,7 @@ def cmd_evaluate(args) -> None:
         from .scale import kitti_evaluate_dask
 
         with _client(args.scheduler) as client:
-            n = 4 * max(len(client.scheduler_info()["workers"]), 1)
+            n = _partitions(client)
             res = kitti_evaluate_dask(det, gt, frames=frames, classes=classes, npartitions=n)
     else:
         res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
@@ -266,7 +271,7 @@ def cmd_verify(args) -> None:
 
         pipe = model.pipeline(lidar, cameras, sizes)
         with _client(args.scheduler) as client:
-            n = 4 * max(len(client.scheduler_info()["workers"]), 1)
+            n = _partitions(client)
             parts = _as_partitions(lidar, n)
             rescored = rescore_detections_dask(pipe, parts, drop_rejected=False).compute()
         rescored = rescored.sort_index().astype({"frame": lidar["frame"].dtype})
@@ -321,7 +326,14 @@ def _sub(sub, name: str, parents, help: str, description: str, example: str):
     )
 
 
-def _add_camera_options(p, required: bool) -> None:
+def _add_detection_options(p) -> None:
+    """--lidar, --camera and --class-map, as fit and verify read them."""
+    p.add_argument(
+        "--lidar",
+        required=True,
+        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
+        "mmdetection3d result pickle",
+    )
     p.add_argument(
         "--camera",
         action="append",
@@ -331,8 +343,7 @@ def _add_camera_options(p, required: bool) -> None:
         "NAME=list:PATH, NAME=kitti:PATH, NAME=coco:PATH (results JSON; image ids are frame "
         "numbers, category ids go through --class-map) or NAME=yolo:PATH (per-frame text; "
         "needs --class-map and --image-sizes) sets the format (default: a single "
-        ".txt/.txt.gz file is a one-list file)"
-        + ("" if required else ". None at all: the no-camera control"),
+        ".txt/.txt.gz file is a one-list file)" + ". None at all: the no-camera control",
     )
     p.add_argument(
         "--class-map",
@@ -432,13 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
         "valid-sklearn fit --lidar lidar/data --camera rgb=rgb_detection_train.txt "
         "--gt label_2 --image-sizes image_sizes.txt --frames train.txt --model model.skops",
     )
-    p.add_argument(
-        "--lidar",
-        required=True,
-        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
-        "mmdetection3d result pickle",
-    )
-    _add_camera_options(p, required=False)
+    _add_detection_options(p)
     p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
     p.add_argument("--image-sizes", required=True, help="text file of 'frame width height' lines")
     p.add_argument("--frames", help="split file: the training frames (default: all found)")
@@ -493,13 +498,7 @@ def build_parser() -> argparse.ArgumentParser:
         "rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out verified/data",
     )
     p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
-    p.add_argument(
-        "--lidar",
-        required=True,
-        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
-        "mmdetection3d result pickle",
-    )
-    _add_camera_options(p, required=False)
+    _add_detection_options(p)
     p.add_argument("--image-sizes", help="'frame width height' file (needed by most models)")
     p.add_argument("--frames", help="split file: the frames to verify (default: all found)")
     p.add_argument("--out", required=True, help="output folder (new or empty)")

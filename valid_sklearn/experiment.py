@@ -71,15 +71,10 @@ def _score_cut_same_tp(scores: np.ndarray, y: np.ndarray, n_tp: int) -> np.ndarr
     return scores >= tp_scores[min(n_tp, len(tp_scores)) - 1]
 
 
-def _class_cut(p: np.ndarray, y: np.ndarray, types: np.ndarray, max_tp_loss: float):
-    """Per-class thresholds for a TP-loss target from out-of-fold ``p`` (as the verifier)."""
-    from .verifier import tp_loss_threshold
+def _class_cut(p, y, types, max_tp_loss) -> dict[str, float]:
+    from .verifier import class_tp_loss_thresholds  # torch only when the experiment runs
 
-    return {
-        c: tp_loss_threshold(p[types == c], y[types == c], max_tp_loss)
-        for c in np.unique(types)
-        if (y[types == c] == 1).any()
-    }
+    return class_tp_loss_thresholds(p, y, types, max_tp_loss)
 
 
 def _apply_cut(p: np.ndarray, types: np.ndarray, cuts: Mapping[str, float]) -> np.ndarray:

@@ -158,6 +158,28 @@ def _silent(_text: str) -> None:
     """Sink of EarlyStopping's messages: the fitted attributes say when it stopped."""
 
 
+def class_tp_loss_thresholds(
+    p: np.ndarray, y: np.ndarray, classes: np.ndarray, max_tp_loss: float
+) -> dict[str, float]:
+    """:func:`tp_loss_threshold` for every class that has a positive.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.verifier import class_tp_loss_thresholds
+    >>> p = np.array([0.1, 0.2, 0.3, 0.9])
+    >>> y = np.array([1, 1, 1, 0])
+    >>> class_tp_loss_thresholds(p, y, np.array(["Car", "Car", "Van", "Van"]), 0.5)
+    {'Car': 0.2, 'Van': 0.3}
+    """
+    classes = np.asarray(classes)
+    return {
+        str(c): tp_loss_threshold(p[classes == c], y[classes == c], max_tp_loss)
+        for c in np.unique(classes)
+        if (y[classes == c] == 1).any()
+    }
+
+
 class _EpochBar(Callback):
     """A tqdm bar over epochs; quiet when stderr is not a terminal."""
 
@@ -436,14 +458,9 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
             net, _, _ = self._train(X[tr], y[tr], sw[tr], weighted, groups[tr], seed + 1 + k)
             oof[te] = self._proba(net, X[te])
         self.oof_proba_ = oof
-        self.class_thresholds_ = {}
-        if classes is not None:
-            for name in np.unique(classes):
-                rows = classes == name
-                if (y[rows] == 1).any():
-                    self.class_thresholds_[str(name)] = tp_loss_threshold(
-                        oof[rows], y[rows], self.max_tp_loss
-                    )
+        self.class_thresholds_ = (
+            {} if classes is None else class_tp_loss_thresholds(oof, y, classes, self.max_tp_loss)
+        )
         overall = tp_loss_threshold(oof, y, self.max_tp_loss)
         self.threshold_ = min([overall, *self.class_thresholds_.values()])
 

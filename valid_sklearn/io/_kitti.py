@@ -372,9 +372,8 @@ def _finish(
     return check_rows(table, require_score=require_score, name=name, where=buffer.where)
 
 
-def _read_per_frame(
-    path: PathLike, frames, names: Sequence[str], *, require_score: bool, literal=()
-) -> pd.DataFrame:
+def _frame_files(path: PathLike, frames) -> tuple[list[str], _Buffer]:
+    """The sorted frames and one buffer of their files; every requested frame needs one."""
     wanted = _frame_set(frames)
     members = _read_members(path, None if wanted is None else set(wanted))
     if wanted is not None:
@@ -384,9 +383,14 @@ def _read_per_frame(
                 f"{path}: no file for frame {missing[0]} ({len(missing)} requested frame(s) "
                 f"missing); expected {missing[0]}.txt"
             )
-        members = {f: members[f] for f in wanted}
     order = sorted(members)
-    buffer = _Buffer([members[f][1] for f in order], [members[f][0] for f in order])
+    return order, _Buffer([members[f][1] for f in order], [members[f][0] for f in order])
+
+
+def _read_per_frame(
+    path: PathLike, frames, names: Sequence[str], *, require_score: bool, literal=()
+) -> pd.DataFrame:
+    order, buffer = _frame_files(path, frames)
     buffer.check_fields([len(names)], names)
     table = buffer.parse(names, [c for c in names if c in NUMERIC_COLUMNS])
     row_frames = np.asarray(order, dtype=object)[buffer.row_blob]

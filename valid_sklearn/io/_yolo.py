@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from ..tables import COLUMNS, KittiFormatError, format_problem
-from ._kitti import _Buffer, _finish, _frame_set, _read_members
+from ._kitti import _finish, _frame_files
 
 __all__ = ["read_yolo_detections"]
 
@@ -49,17 +49,7 @@ def read_yolo_detections(
         frame type     x1     y1     x2     y2
     0  000001  Car  450.0  160.0  550.0  240.0
     """
-    wanted = _frame_set(frames)
-    members = _read_members(path, None if wanted is None else set(wanted))
-    if wanted is not None:
-        missing = [f for f in wanted if f not in members]
-        if missing:
-            raise KittiFormatError(
-                f"{path}: no file for frame {missing[0]} ({len(missing)} requested frame(s) "
-                f"missing); expected {missing[0]}.txt"
-            )
-    order = sorted(members)
-    buffer = _Buffer([members[f][1] for f in order], [members[f][0] for f in order])
+    order, buffer = _frame_files(path, frames)
     buffer.check_fields([6], _NAMES)
     raw = buffer.parse(_NAMES, _NAMES)
     row_frames = np.asarray(order, dtype=object)[buffer.row_blob]
