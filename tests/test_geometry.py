@@ -38,6 +38,41 @@ def test_bev_and_3d_match_shapely():
     assert (iou_bev(a, b) > 0).mean() > 0.3  # the sample exercises real overlaps
 
 
+def test_boxes_sharing_edge_lines():
+    # a box and one shifted along its heading by a quarter of its size steps, of sizes from a
+    # short list, turned by quarter turns: edges lie on one line, touch or nest, where float
+    # noise decides inside or outside (shapely returns 0 for some of these). In the first
+    # box's frame both are axis-aligned, so the overlap is a product of interval overlaps.
+    n = 4000
+    a = np.column_stack(
+        [
+            np.ones(n),
+            RNG.choice([0.5, 1.0, 2.0], (n, 2)),
+            RNG.choice([-1.0, 0.0, 10.25], n),
+            np.ones(n),
+            RNG.choice([0.0, 20.75], n),
+            RNG.choice([0.0, 0.3, np.pi / 2, -2.5], n),
+        ]
+    )
+    b = a.copy()
+    b[:, 1:3] = RNG.choice([0.5, 1.0, 2.0], (n, 2))
+    step = RNG.choice([0.0, 0.25, 0.5, 1.0, 1.5], n)
+    b[:, 3] += step * np.cos(a[:, 6])  # along the length axis of bev_corners
+    b[:, 5] -= step * np.sin(a[:, 6])
+    quarter = RNG.integers(0, 4, n)
+    b[:, 6] += quarter * np.pi / 2
+    odd = quarter % 2 == 1
+    b_len = np.where(odd, b[:, 1], b[:, 2])  # b's extent along a's length axis
+    b_wid = np.where(odd, b[:, 2], b[:, 1])
+    along = np.minimum(a[:, 2] / 2, step + b_len / 2) - np.maximum(-a[:, 2] / 2, step - b_len / 2)
+    across = np.minimum(a[:, 1], b_wid) / 2 * 2
+    expected = np.clip(along, 0, None) * across
+    ca, cb = bev_corners(a), bev_corners(b)
+    np.testing.assert_allclose(bev_intersection(ca, cb), expected, atol=1e-12)
+    np.testing.assert_allclose(bev_intersection(cb, ca), expected, atol=1e-12)
+    assert 0.05 < (expected == 0).mean() < 0.3  # touching and apart, but mostly overlapping
+
+
 def test_identical_boxes_are_exactly_one():
     a = _boxes(5000, spread=80)
     assert np.abs(iou_bev(a, a) - 1).max() < 1e-12

@@ -89,6 +89,24 @@ def test_frames_restrict_the_evaluation(pointgnn, gt_val, val_frames):
     assert (none["ap_r40"] < res["ap_r40"]).all()
 
 
+def test_one_class_is_its_rows_of_the_full_evaluation(pointrcnn, gt_val):
+    # the devkit counts a detection too small for a difficulty as neutral whatever its class:
+    # a 20 px high Pedestrian box on a car's 3D box absorbs that car in BEV and 3D
+    easy = (gt_val["occluded"] == 0) & (gt_val["truncated"] <= 0.15)
+    car = gt_val[(gt_val["type"] == "Car") & easy & (gt_val["y2"] - gt_val["y1"] > 40)].iloc[[0]]
+    small = car.assign(type="Pedestrian", score=0.9, y2=car["y1"] + 20.0)
+    det = pd.concat([pointrcnn[pointrcnn["frame"] != car["frame"].iloc[0]], small])
+    metrics = ["bev", "3d"]
+    full = kitti_evaluate(det, gt_val, metrics=metrics)
+    car_only = kitti_evaluate(det, gt_val, classes=["Car"], metrics=metrics)
+    pd.testing.assert_frame_equal(
+        full[full["class"] == "Car"].reset_index(drop=True).drop(columns="precision"),
+        car_only.drop(columns="precision"),
+    )
+    without = kitti_evaluate(det.iloc[:-1], gt_val, classes=["Car"], metrics=metrics)
+    assert (without["fn"] - car_only["fn"]).tolist() == [1, 1, 1] * 2
+
+
 def test_empty_and_undetected_classes(pointgnn, gt_val):
     empty = pointgnn.iloc[:0]
     assert kitti_evaluate(empty, gt_val).empty

@@ -9,14 +9,16 @@ def test_bars_follow_the_switch(monkeypatch, capsys, kitti_val):
     X = np.random.RandomState(0).normal(size=(50, 2))
     y = (X[:, 0] > 0).astype(int)
     monkeypatch.setenv(ENV, "1")
-    kitti_evaluate(lidar, gt, metrics=["2d"])
+    kitti_evaluate(lidar, gt, metrics=["2d"], max_boxes=10_000)  # several chunks: a bar
     VaLIDVerifier(max_epochs=2).fit(X, y)
     err = capsys.readouterr().err
     assert "KITTI evaluation" in err and "VaLID training" in err
+    kitti_evaluate(lidar, gt, metrics=["2d"])  # one chunk, a fraction of a second: no bar
+    assert capsys.readouterr().err == ""
     monkeypatch.setenv(ENV, "0")
-    kitti_evaluate(lidar, gt, metrics=["2d"])
+    kitti_evaluate(lidar, gt, metrics=["2d"], max_boxes=10_000)
     VaLIDVerifier(max_epochs=2).fit(X, y)
     assert capsys.readouterr().err == ""
     # an explicit argument wins over the switch
-    kitti_evaluate(lidar, gt, metrics=["2d"], progress=True)
+    kitti_evaluate(lidar, gt, metrics=["2d"], progress=True, max_boxes=10_000)
     assert "KITTI evaluation" in capsys.readouterr().err

@@ -61,6 +61,18 @@ def test_chunked_evaluation_equals_one_piece(kitti_val):
     _same_results(kitti_evaluate(det, gt, max_boxes=4000), kitti_evaluate(det, gt, max_boxes=None))
 
 
+def test_one_huge_frame_in_blocks_equals_one_piece(kitti_val):
+    # 200 real frames made one: 2.6 million box pairs, formed 20,000 at a time
+    frames = kitti_val.frames[:200]
+    det, gt = kitti_val.lidar["pointrcnn"], kitti_val.ground_truth
+    det = det[det["frame"].isin(frames)].assign(frame="000000")
+    gt = gt[gt["frame"].isin(frames)].assign(frame="000000")
+    assert len(det) * len(gt) > 2_500_000
+    blocks = kitti_evaluate(det, gt, max_boxes=20_000)
+    _same_results(blocks, kitti_evaluate(det, gt, max_boxes=None))
+    assert blocks["tp"].sum() > 0
+
+
 def test_dask_evaluation_frames_and_errors(client, kitti_val):
     frames = kitti_val.frames[:500]
     det = kitti_val.lidar["pointgnn"]

@@ -21,15 +21,38 @@ def same_key_pairs(key_a: np.ndarray, key_b: np.ndarray) -> tuple[np.ndarray, np
     Pairs come ``a``-major in ``a``'s order, and in ``b``'s order within each ``i``: the
     order of the devkit's nested loops.
     """
+    blocks = list(same_key_pair_blocks(key_a, key_b, None))
+    if not blocks:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    return blocks[0]
+
+
+def same_key_pair_blocks(key_a: np.ndarray, key_b: np.ndarray, max_pairs: int | None):
+    """:func:`same_key_pairs` in consecutive blocks of at most ``max_pairs`` pairs.
+
+    The pairs of a frame with millions of boxes never exist all at once; joined, the blocks
+    are the pairs of :func:`same_key_pairs`, in the same order. ``None``: one block.
+    """
     key_a = np.asarray(key_a)
     key_b = np.asarray(key_b)
     order_b = np.argsort(key_b, kind="stable")
     sorted_b = key_b[order_b]
     lo = np.searchsorted(sorted_b, key_a, side="left")
     count = np.searchsorted(sorted_b, key_a, side="right") - lo
-    ia = np.repeat(np.arange(len(key_a)), count)
-    within = np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
-    return ia, order_b[np.repeat(lo, count) + within]
+    ends = np.cumsum(count)
+    total = int(ends[-1]) if len(ends) else 0
+    step = max(total, 1) if max_pairs is None else max(int(max_pairs), 1)
+    for start in range(0, total, step):
+        stop = min(start + step, total)
+        # the rows of a the block touches, and the part of each row's pairs inside it
+        top = np.searchsorted(ends, stop - 1, side="right") + 1
+        rows = np.arange(np.searchsorted(ends, start, side="right"), top)
+        first = ends[rows] - count[rows]
+        begin = np.maximum(first, start)
+        n = np.minimum(ends[rows], stop) - begin
+        row = np.repeat(rows, n)
+        within = np.arange(stop - start) - np.repeat(np.cumsum(n) - n - (begin - first), n)
+        yield row, order_b[lo[row] + within]
 
 
 def table_pairs(

@@ -24,9 +24,6 @@ __all__ = [
 ]
 
 Criterion = Literal["union", "a"]
-# Two convex quadrilaterals intersect in at most 8 vertices; the headroom only guards
-# against float noise making a polygon slightly non-convex.
-_MAX_VERTICES = 10
 
 
 def _ratio(
@@ -117,18 +114,15 @@ def bev_corners(boxes: np.ndarray) -> np.ndarray:
     return np.stack([cx, cz], axis=-1)
 
 
-def _cross(o: np.ndarray, a: np.ndarray, p: np.ndarray) -> np.ndarray:
-    return (a[..., 0] - o[..., 0]) * (p[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
-        p[..., 0] - o[..., 0]
-    )
-
-
 def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     """Area of the intersection of convex quadrilaterals, pair by pair.
 
-    Sutherland-Hodgman clipping of ``ca`` by the four edges of ``cb``, vectorised over pairs
-    with a fixed number of vertex slots. A vertex on an edge counts as inside, so identical
-    boxes give back exactly their own polygon.
+    The boundary of the intersection is the part of each polygon's edges inside the other;
+    Green's theorem sums ``x dy - y dx`` along those pieces. Each edge is clipped to the
+    other polygon as a parameter interval, so every pair costs the same fixed-shape array
+    work, with no vertex lists to compact. An edge lying on an edge of the other polygon
+    counts once where both run the same way (identical boxes give back exactly their own
+    area) and not at all where they touch from outside.
 
     Parameters
     ----------
@@ -147,48 +141,57 @@ def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     >>> diamond = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=float) * 1.5
     >>> float(bev_intersection(square, diamond))  # octagon: 4 - 4 * 0.5 * 0.5**2
     3.5
+    >>> float(bev_intersection(square, square + [2, 0]))  # touching along an edge
+    0.0
     """
     ca, cb = np.broadcast_arrays(np.asarray(ca, np.float64), np.asarray(cb, np.float64))
     shape = ca.shape[:-2]
     ca = ca.reshape(-1, 4, 2)
-    origin = ca.mean(axis=1, keepdims=True)  # shoelace on local coordinates keeps precision
-    cb = cb.reshape(-1, 4, 2) - origin
-    pts = np.zeros((ca.shape[0], _MAX_VERTICES, 2))
-    pts[:, :4] = ca - origin
-    count = np.full(ca.shape[0], 4)
-    with np.errstate(invalid="ignore", divide="ignore"):  # empty slots may hold NaN
-        for k in range(4):
-            pts, count = _clip(pts, count, cb[:, k, None], cb[:, (k + 1) % 4, None])
-        valid, nxt = _ring(pts, count)
-        cross = pts[..., 0] * nxt[..., 1] - pts[..., 1] * nxt[..., 0]
-        area = np.maximum(0.5 * np.where(valid, cross, 0.0).sum(axis=1), 0.0)
-    undefined = np.isnan(ca).any(axis=(1, 2)) | np.isnan(cb).any(axis=(1, 2))
+    origin = ca.mean(axis=1, keepdims=True)  # local coordinates keep the precision
+    a = ca - origin
+    b = cb.reshape(-1, 4, 2) - origin
+    a_next, b_next = np.roll(a, -1, axis=1), np.roll(b, -1, axis=1)
+    # corners carry rounding errors of their absolute coordinates: a point closer than
+    # this to an edge line lies on it, so edges that meet on one line are seen as such
+    tol = 64 * np.finfo(np.float64).eps * np.maximum(np.abs(ca).max(axis=(1, 2)), 1e-300)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        twice = _inside_part(a, a_next, b, b_next, tol, shared=True) + _inside_part(
+            b, b_next, a, a_next, tol, shared=False
+        )
+    area = np.maximum(0.5 * twice, 0.0)
+    undefined = np.isnan(ca).any(axis=(1, 2)) | np.isnan(b).any(axis=(1, 2))
     return np.where(undefined, np.nan, area).reshape(shape)
 
 
-def _ring(pts: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Which vertex slots are used, and each vertex's successor around the polygon."""
-    slots = np.arange(pts.shape[1])[None]
-    after = np.where(slots + 1 < count[:, None], slots + 1, 0)
-    return slots < count[:, None], pts[np.arange(len(pts))[:, None], after]
+def _inside_part(p0, p1, q0, q1, tol: np.ndarray, shared: bool) -> np.ndarray:
+    """Twice the signed area swept from the origin by the parts of edges ``p0 -> p1``
+    inside the convex polygon with edges ``q0 -> q1`` (inside on their left).
 
-
-def _clip(pts: np.ndarray, count: np.ndarray, e0: np.ndarray, e1: np.ndarray):
-    """One Sutherland-Hodgman step: keep the part left of the edge ``e0 -> e1``."""
-    valid, nxt = _ring(pts, count)
-    d_cur = _cross(e0, e1, pts)
-    d_nxt = _cross(e0, e1, nxt)
-    keep = valid & (d_cur >= 0)
-    crossing = valid & (((d_cur > 0) & (d_nxt < 0)) | ((d_cur < 0) & (d_nxt > 0)))
-    cut = pts + (nxt - pts) * (d_cur / (d_cur - d_nxt))[..., None]
-    n, k = valid.shape
-    cand = np.stack([pts, cut], axis=2).reshape(n, 2 * k, 2)
-    mask = np.stack([keep, crossing], axis=2).reshape(n, 2 * k)
-    count = mask.sum(axis=1)
-    if count.max(initial=0) > k:  # pragma: no cover - needs non-convex input
-        raise FloatingPointError("polygon clipping exceeded its vertex budget")
-    order = np.argsort(~mask, axis=1, kind="stable")[:, :k]
-    return cand[np.arange(n)[:, None], order], count
+    ``tol``: per pair, the distance below which a point lies on a line. ``shared``: whether
+    an edge on one of the polygon's edge lines, running the same way, counts (one of the
+    two polygons must say yes, the other no).
+    """
+    ex = (q1[..., 0] - q0[..., 0])[:, None, :]
+    ey = (q1[..., 1] - q0[..., 1])[:, None, :]
+    qx, qy = q0[..., 0][:, None, :], q0[..., 1][:, None, :]
+    # signed distance (times the edge length) of both ends to every edge line: (n, 4, 4)
+    d0 = ex * (p0[..., 1][..., None] - qy) - ey * (p0[..., 0][..., None] - qx)
+    d1 = ex * (p1[..., 1][..., None] - qy) - ey * (p1[..., 0][..., None] - qx)
+    near = tol[:, None, None] * np.hypot(ex, ey)
+    d0 = np.where(np.abs(d0) <= near, 0.0, d0)
+    d1 = np.where(np.abs(d1) <= near, 0.0, d1)
+    dd = d1 - d0
+    t = -d0 / dd  # where the edge crosses the line
+    t_in = np.maximum(np.where(dd > 0, t, 0.0).max(axis=2), 0.0)
+    t_out = np.minimum(np.where(dd < 0, t, 1.0).min(axis=2), 1.0)
+    vx, vy = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
+    on_line = (dd == 0) & (d0 == 0)
+    if shared:
+        on_line &= vx[..., None] * ex + vy[..., None] * ey <= 0
+    outside = (((dd == 0) & (d0 < 0)) | on_line).any(axis=2)
+    ax, ay = p0[..., 0] + t_in * vx, p0[..., 1] + t_in * vy
+    bx, by = p0[..., 0] + t_out * vx, p0[..., 1] + t_out * vy
+    return np.where((t_in < t_out) & ~outside, ax * by - ay * bx, 0.0).sum(axis=1)
 
 
 def iou_bev(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:

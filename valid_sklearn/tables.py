@@ -207,6 +207,8 @@ def check_rows(
         if col not in out.columns:
             out[col] = np.nan
             continue
+        if out[col].dtype == np.float64:
+            continue  # already numbers
         values = pd.to_numeric(out[col], errors="coerce")
         bad = values.isna().to_numpy() & out[col].notna().to_numpy()
         if bad.any():

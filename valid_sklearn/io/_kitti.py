@@ -129,7 +129,9 @@ def _ustar_index(data: bytes) -> list[tuple[str, int, int]] | None:
         return None
     if not offsets:
         return members
-    heads = np.frombuffer(data, dtype=np.uint8)[np.asarray(offsets)[:, None] + np.arange(512)]
+    # headers start on 512-byte blocks: gather them as rows of the block view
+    blocks = np.frombuffer(data, dtype=np.uint8, count=len(data) // 512 * 512).reshape(-1, 512)
+    heads = blocks[np.asarray(offsets) // 512]
     stored = [int(data[o + 148 : o + 156].strip(b" \0") or b"0", 8) for o in offsets]
     computed = heads.sum(axis=1, dtype=np.int64) - heads[:, 148:156].sum(axis=1) + 8 * 32
     if not np.array_equal(computed, np.asarray(stored)):
@@ -191,8 +193,9 @@ def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, t
     """
     path = Path(path)
     found: dict[str, tuple[str, bytes]] = {}
-
     misnamed: list[str] = []
+    is_dir = path.is_dir()
+    prefix = f"{path}{os.sep}" if is_dir else f"{path}:"
 
     def add(member: str, read: Callable[[], bytes]) -> None:
         m = _FRAME_FILE.search(member)
@@ -201,7 +204,7 @@ def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, t
         if m is None or (wanted is not None and m.group(1) not in wanted):
             return
         frame = m.group(1)
-        where = f"{path}:{member}" if not path.is_dir() else str(path / member)
+        where = prefix + member
         if frame in found:
             raise KittiFormatError(
                 f"{where}: frame {frame} appears twice (also {found[frame][0]}); expected one "
@@ -210,7 +213,7 @@ def _read_members(path: PathLike, wanted: set[str] | None = None) -> dict[str, t
         found[frame] = (where, read())
 
     try:
-        if path.is_dir():
+        if is_dir:
             for entry in sorted(os.scandir(path), key=lambda e: e.name):
                 if entry.is_file():
                     add(entry.name, Path(entry.path).read_bytes)
@@ -355,7 +358,7 @@ class _Buffer:
 
 def _finish(
     table: pd.DataFrame,
-    row_frames: np.ndarray,
+    row_frames: np.ndarray | pd.Categorical,
     frames: Sequence[str],
     buffer: _Buffer,
     *,
@@ -363,10 +366,13 @@ def _finish(
     name: str,
     literal: Sequence[str] = (),
 ) -> pd.DataFrame:
-    table.insert(0, "frame", pd.Categorical(row_frames, categories=sorted(frames)))
+    if not isinstance(row_frames, pd.Categorical):
+        row_frames = pd.Categorical(row_frames, categories=sorted(frames))
+    table.insert(0, "frame", row_frames)
     for col, value in PLACEHOLDERS.items():
         if col in table and col not in literal:
-            table.loc[table[col] == value, col] = np.nan
+            values = table[col].to_numpy()
+            table[col] = np.where(values == value, np.nan, values)
     if "score" not in table:
         table["score"] = np.nan
     return check_rows(table, require_score=require_score, name=name, where=buffer.where)
@@ -393,7 +399,8 @@ def _read_per_frame(
     order, buffer = _frame_files(path, frames)
     buffer.check_fields([len(names)], names)
     table = buffer.parse(names, [c for c in names if c in NUMERIC_COLUMNS])
-    row_frames = np.asarray(order, dtype=object)[buffer.row_blob]
+    # the files come sorted by frame: a row's file number is its frame's code
+    row_frames = pd.Categorical.from_codes(buffer.row_blob, categories=order)
     return _finish(
         table,
         row_frames,

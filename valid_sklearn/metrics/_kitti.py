@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .._pairs import codes, same_key_pairs
+from .._pairs import codes, same_key_pair_blocks
 from .._progress import progress_bar
 from ..geometry import pair_overlap, pair_overlaps
 from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
@@ -56,7 +56,7 @@ RESULT_COLUMNS = [
 class _Frames:
     """Ground truth and detections sorted by frame (file order kept), with their pairs."""
 
-    gt_type: np.ndarray
+    gt_type: np.ndarray  # class codes, see ``names``
     gt_alpha: np.ndarray
     gt_height: np.ndarray
     gt_occluded: np.ndarray
@@ -70,14 +70,32 @@ class _Frames:
     pair_det: np.ndarray
     overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
     dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
+    names: dict[str, int]  # lower-case class name -> code in gt_type and det_type
     # candidates per (class, metric, difficulty): both passes over these frames share them
     cache: dict = field(default_factory=dict)
 
+    def code(self, name: str) -> int:
+        """The code of a class name (any case); -1, which no box has, when absent."""
+        return self.names.get(name.lower(), -1)
 
-def _lower(values: pd.Series) -> np.ndarray:
-    """Lower-case class names; a table has few distinct ones, so lower those only."""
-    names, inverse = np.unique(values.astype(str).to_numpy(dtype=str), return_inverse=True)
-    return np.char.lower(names).astype(object)[inverse.ravel()]
+
+def _type_codes(*columns: pd.Series) -> tuple[list[np.ndarray], dict[str, int]]:
+    """Integer codes of lower-cased class names, shared by the columns.
+
+    A table has few distinct names: they are factorised first and only those lowered.
+    """
+    names: dict[str, int] = {}
+    out = []
+    for column in columns:
+        code, uniques = pd.factorize(column)
+        lowered = [names.setdefault(str(n).lower(), len(names)) for n in uniques]
+        out.append(np.asarray(lowered, dtype=np.int64)[code] if len(code) else code)
+    return out, names
+
+
+def _in_scope(table: pd.DataFrame, frames: pd.Index) -> pd.DataFrame:
+    """The rows of the given frames."""
+    return table[codes(table["frame"], frames) >= 0]
 
 
 def _prepare(
@@ -86,54 +104,81 @@ def _prepare(
     frames: Sequence[str],
     geometric: Iterable[str],
     classes: Sequence[str] = CLASSES,
+    max_pairs: int | None = None,
 ) -> _Frames:
     index = pd.Index(frames)
     gt_code, det_code = codes(gt["frame"], index), codes(det["frame"], index)
-    gt = gt.iloc[np.argsort(gt_code, kind="stable")]
-    det = det.iloc[np.argsort(det_code, kind="stable")]
-    gt_code, det_code = np.sort(gt_code, kind="stable"), np.sort(det_code, kind="stable")
-    # ground truth by ground truth, detections in file order inside each: the devkit's loops
-    pair_gt, pair_det = same_key_pairs(gt_code, det_code)
+    gt_order = np.argsort(gt_code, kind="stable")
+    det_order = np.argsort(det_code, kind="stable")
+    gt_code, det_code = gt_code[gt_order], det_code[det_order]
+    (gt_type, det_type), names = _type_codes(gt["type"], det["type"])
+    gt_type, det_type = gt_type[gt_order], det_type[det_order]
 
-    gt_type = _lower(gt["type"])
-    is_dc = gt_type[pair_gt] == "dontcare"
-    box_d = det[list(BOX_2D)].to_numpy()[pair_det]
-    box_g = gt[list(BOX_2D)].to_numpy()[pair_gt]
-    overlap = {"2d": pair_overlap(box_d, box_g, "2d")}
-    dontcare = np.where(is_dc, pair_overlap(box_d, box_g, "2d", criterion="a"), 0.0)
-    # BEV and 3D matter only between a detection of an evaluated class and ground truth of
-    # that class or its neighbour (DontCare has no 3D extent): skip every other pair
-    det_type = _lower(det["type"])
-    own = {c.lower() for c in classes}
-    near = own | {NEIGHBOUR_CLASS[c].lower() for c in classes if c in NEIGHBOUR_CLASS}
-    geo = np.isin(det_type[pair_det], list(own)) & np.isin(gt_type[pair_gt], list(near))
-    b3_d = det[list(BOX_3D)].to_numpy()[pair_det[geo]]
-    b3_g = gt[list(BOX_3D)].to_numpy()[pair_gt[geo]]
-    for metric, values in pair_overlaps(b3_d, b3_g, geometric).items():
-        overlap[metric] = np.zeros(len(pair_gt))
-        overlap[metric][geo] = values
+    def columns(table, order, cols):
+        return table[list(cols)].to_numpy(dtype=np.float64)[order]
+
+    box_d, box_g = columns(det, det_order, BOX_2D), columns(gt, gt_order, BOX_2D)
+    geometric = list(geometric)
+    if geometric:
+        b3_d, b3_g = columns(det, det_order, BOX_3D), columns(gt, gt_order, BOX_3D)
+    det_height = np.trunc(np.abs(box_d[:, 3] - box_d[:, 1]))  # the devkit's int32 height
+    # BEV and 3D matter only between ground truth of an evaluated class (or its neighbour;
+    # DontCare has no 3D extent) and a detection that can match it: one of that class, or
+    # one too small for every difficulty, which is neutral whatever its class
+    by_code = np.zeros(len(names) + 1, dtype=bool)  # the last slot for absent (-1)
+    own = by_code.copy()
+    own[[names[c.lower()] for c in classes if c.lower() in names]] = True
+    can_match = own[det_type] | (det_height < max(MIN_HEIGHT))
+    near = list(classes) + [NEIGHBOUR_CLASS[c] for c in classes if c in NEIGHBOUR_CLASS]
+    gt_near = by_code.copy()
+    gt_near[[names[c.lower()] for c in near if c.lower() in names]] = True
+    dontcare_code = names.get("dontcare", -1)
+    # a pair matters only where some overlap exceeds the lowest class threshold: the pairs
+    # are formed in blocks and only those kept, so no frame's full pair list is ever held
+    lowest = min((MIN_OVERLAP[c] for c in classes), default=1.0)
+    kept: dict[str, list[np.ndarray]] = {k: [] for k in ["gt", "det", "2d", "dc", *geometric]}
+    # ground truth by ground truth, detections in file order inside each: the devkit's loops
+    for pg, pd_ in same_key_pair_blocks(gt_code, det_code, max_pairs):
+        ov = {"2d": pair_overlap(box_d[pd_], box_g[pg], "2d")}
+        dc = np.zeros(len(pg))
+        is_dc = gt_type[pg] == dontcare_code
+        dc[is_dc] = pair_overlap(box_d[pd_[is_dc]], box_g[pg[is_dc]], "2d", criterion="a")
+        keep = (ov["2d"] > lowest) | (dc > lowest)
+        if geometric:
+            geo = np.flatnonzero(can_match[pd_] & gt_near[gt_type[pg]])
+            for metric, values in pair_overlaps(b3_d[pd_[geo]], b3_g[pg[geo]], geometric).items():
+                ov[metric] = np.zeros(len(pg))
+                ov[metric][geo] = values
+                keep |= ov[metric] > lowest
+        for name, values in (("gt", pg), ("det", pd_), ("dc", dc), *ov.items()):
+            kept[name].append(values[keep])
+    joined = {
+        k: np.concatenate(v) if v else np.zeros(0, dtype=np.int64 if k in ("gt", "det") else float)
+        for k, v in kept.items()
+    }
     return _Frames(
         gt_type=gt_type,
-        gt_alpha=gt["alpha"].to_numpy(),
-        gt_height=(gt["y2"] - gt["y1"]).to_numpy(),
-        gt_occluded=gt["occluded"].to_numpy(),
-        gt_truncated=gt["truncated"].to_numpy(),
+        gt_alpha=columns(gt, gt_order, ["alpha"])[:, 0],
+        gt_height=box_g[:, 3] - box_g[:, 1],
+        gt_occluded=columns(gt, gt_order, ["occluded"])[:, 0],
+        gt_truncated=columns(gt, gt_order, ["truncated"])[:, 0],
         gt_frame=gt_code,
         det_type=det_type,
-        det_alpha=det["alpha"].to_numpy(),
-        det_height=np.trunc(np.abs(det["y2"] - det["y1"]).to_numpy()),  # devkit: int32 height
-        det_score=det["score"].to_numpy(),
-        pair_gt=pair_gt,
-        pair_det=pair_det,
-        overlap=overlap,
-        dontcare=dontcare,
+        det_alpha=columns(det, det_order, ["alpha"])[:, 0],
+        det_height=det_height,
+        det_score=columns(det, det_order, ["score"])[:, 0],
+        pair_gt=joined["gt"],
+        pair_det=joined["det"],
+        overlap={m: joined[m] for m in ["2d", *geometric]},
+        dontcare=joined["dc"],
+        names=names,
     )
 
 
 def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray]:
     """The devkit's ``cleanData``: -1 other class, 1 neutral, 0 evaluated."""
-    own = data.gt_type == cls.lower()
-    neighbour = data.gt_type == NEIGHBOUR_CLASS.get(cls, "\0").lower()
+    own = data.gt_type == data.code(cls)
+    neighbour = data.gt_type == data.code(NEIGHBOUR_CLASS.get(cls, "\0"))
     hard = (
         (data.gt_occluded > MAX_OCCLUSION[difficulty])
         | (data.gt_truncated > MAX_TRUNCATION[difficulty])
@@ -141,9 +186,8 @@ def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.n
     )
     ignored_gt = np.where(own & ~hard, 0, np.where(neighbour | own, 1, -1))
     # a too-small box is neutral whatever its class, as in the devkit
-    ignored_det = np.where(
-        data.det_height < MIN_HEIGHT[difficulty], 1, np.where(data.det_type == cls.lower(), 0, -1)
-    )
+    own_det = np.where(data.det_type == data.code(cls), 0, -1)
+    ignored_det = np.where(data.det_height < MIN_HEIGHT[difficulty], 1, own_det)
     return ignored_gt, ignored_det
 
 
@@ -263,19 +307,64 @@ def _find_candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _
     )
 
 
+def _matches(c: _Candidates, key: np.ndarray, score: np.ndarray, levels: np.ndarray, gt_frame):
+    """Greedy matching of one candidate set at every score level, as sparse records.
+
+    At level ``j`` only detections scoring ``>= levels[j]`` (non-increasing) take part.
+    Returns ``lo, hi, gt, det``: ground truth ``gt`` holds detection ``det`` at the levels
+    ``lo <= j < hi``.
+
+    A ground truth whose candidates no other ground truth shares (nearly all) takes the first
+    of them in (key, file order) that is available, so it changes hands only where the
+    running maximum of the scores in that order rises: each such candidate is one record
+    with its range of levels. Ground truth sharing a candidate runs the wavefront.
+    """
+    pg, pd_ = c.pg, c.pd
+    shared = np.bincount(pd_, minlength=len(score))[pd_] > 1
+    contested = np.zeros(len(gt_frame), dtype=bool)
+    contested[pg[shared]] = True
+    mine = ~contested[pg]
+    # the exclusive part: candidates by gt, best key first, file order on ties (the pairs
+    # come in file order and lexsort is stable)
+    sub = np.flatnonzero(mine)
+    order = sub[np.lexsort((-key[sub], pg[sub]))]
+    g, s = pg[order], score[pd_[order]]
+    first = np.r_[True, g[1:] != g[:-1]] if len(g) else np.zeros(0, dtype=bool)
+    values, rank = np.unique(s, return_inverse=True)
+    # running maximum of the score rank inside each gt: gt-major offsets keep gts apart
+    tagged = np.cumsum(first) * (len(values) + 1) + rank.ravel()
+    best = np.maximum.accumulate(tagged) if len(tagged) else tagged
+    before = np.r_[-1, best[:-1]]
+    record = first | (tagged > before)
+    falling = -np.asarray(levels, dtype=np.float64)  # ascending, for searchsorted
+    lo = np.searchsorted(falling, -s[record], side="left")
+    prev = values[(before[record] % (len(values) + 1)).clip(0, len(values) - 1)]
+    hi = np.where(first[record], len(levels), np.searchsorted(falling, -prev, side="left"))
+    parts = [(lo, hi, g[record], pd_[order[record]])]
+    if contested.any():
+        p = np.flatnonzero(~mine)
+        avail = score[pd_[p]][None, :] >= np.asarray(levels)[:, None]
+        dets, local = np.unique(pd_[p], return_inverse=True)
+        chosen, group_gt, _ = _wavefront(pg[p], local.ravel(), key[p], avail, gt_frame, len(dets))
+        j, k = np.nonzero(chosen >= 0)
+        parts.append((j, j + 1, group_gt[k], pd_[p[chosen[j, k]]]))
+    return tuple(np.concatenate(x) for x in zip(*parts))
+
+
+def _at_levels(lo: np.ndarray, hi: np.ndarray, n_levels: int) -> np.ndarray:
+    """Which records hold at each level: a (levels, records) mask."""
+    j = np.arange(n_levels)[:, None]
+    return (lo[None, :] <= j) & (j < hi[None, :])
+
+
 def _tp_scores(data: _Frames, cls: str, metric: str, difficulty: int) -> tuple[np.ndarray, int]:
     """Pass 1: each ground truth keeps its highest-scoring candidate; the scores of the true
     positives (they give the thresholds) and the evaluated ground-truth count."""
     c = _candidates(data, cls, metric, difficulty)
     score = data.det_score
-    chosen, group_gt, _ = _wavefront(
-        c.pg, c.pd, score[c.pd], np.ones((1, len(c.pg)), bool), data.gt_frame, len(score)
-    )
-    win = chosen[0]
-    ok = win >= 0
-    tp = ok.copy()
-    tp[ok] = (c.ignored_gt[group_gt[ok]] == 0) & (c.ignored_det[c.pd[win[ok]]] == 0)
-    return score[c.pd[win[tp]]], c.n_gt
+    _, _, gt, det = _matches(c, score[c.pd], score, np.array([-np.inf]), data.gt_frame)
+    tp = (c.ignored_gt[gt] == 0) & (c.ignored_det[det] == 0)
+    return score[det[tp]], c.n_gt
 
 
 def _threshold_counts(
@@ -288,32 +377,33 @@ def _threshold_counts(
     """
     c = _candidates(data, cls, metric, difficulty)
     score = data.det_score
-    n_det = len(score)
+    levels = np.r_[thresholds, -np.inf]
     # largest overlap among evaluated detections, else any too-small one (it absorbs the
     # ground truth without counting)
-    levels = np.r_[thresholds, -np.inf]
     key = np.where(c.ignored_det[c.pd] == 0, c.overlap[c.cand], -1.0)
-    avail = score[c.pd][None, :] >= levels[:, None]
-    chosen, group_gt, assigned = _wavefront(c.pg, c.pd, key, avail, data.gt_frame, n_det)
-    ok = chosen >= 0
-    det_of = c.pd[np.where(ok, chosen, 0)]
-    is_tp = ok & (c.ignored_gt[group_gt][None, :] == 0) & (c.ignored_det[det_of] == 0)
+    lo, hi, gt, det = _matches(c, key, score, levels, data.gt_frame)
+    held = _at_levels(lo, hi, len(levels))
+    evaluated = c.ignored_gt[gt] == 0
+    is_tp = evaluated & (c.ignored_det[det] == 0)
     # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing in
     # BEV or 3D, so they rescue detections only on the image
-    in_dontcare = np.zeros(n_det, dtype=bool)
+    in_dontcare = np.zeros(len(score), dtype=bool)
     if metric in ("2d", "aos"):
         in_dontcare[data.pair_det[data.dontcare > MIN_OVERLAP[cls]]] = True
     open_det = (c.ignored_det == 0) & ~in_dontcare
+    # a detection goes to one ground truth at most per level: open ones not held are FPs
+    falling = np.sort(-score[open_det])
+    n_open = np.searchsorted(falling, -levels, side="right")
     out = {
-        "tp": is_tp.sum(axis=1),
-        "fp": ((score[None, :] >= levels[:, None]) & ~assigned & open_det[None, :]).sum(axis=1),
-        "found": (ok & (c.ignored_gt[group_gt][None, :] == 0)).sum(axis=1),
+        "tp": (held & is_tp).sum(axis=1),
+        "fp": n_open - (held & open_det[det]).sum(axis=1),
+        "found": (held & evaluated).sum(axis=1),
         "n_gt": np.int64(c.n_gt),
     }
     if aos:
         with np.errstate(invalid="ignore"):
-            delta = data.gt_alpha[group_gt][None, :] - data.det_alpha[det_of[:-1]]
-            out["sim"] = np.where(is_tp[:-1], (1.0 + np.cos(delta)) / 2.0, 0.0).sum(axis=1)
+            sim = (1.0 + np.cos(data.gt_alpha[gt] - data.det_alpha[det])) / 2.0
+        out["sim"] = np.where(held[:-1] & is_tp, sim, 0.0).sum(axis=1)
     return out
 
 
@@ -440,14 +530,14 @@ def _results(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dic
 
 def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
     """Which metrics each class gets: the devkit evaluates only what was detected."""
-    typ = _lower(det["type"])
+    (typ,), names = _type_codes(det["type"])
     x, y, z = (det[c].to_numpy() for c in ("x", "y", "z"))
     h, w, l = (det[c].to_numpy() for c in ("h", "w", "l"))
     ground = np.isfinite(x) & np.isfinite(z) & (w > 0) & (l > 0)
     box3d = ground & np.isfinite(y) & (h > 0)
     out = {}
     for cls in classes:
-        mine = typ == cls.lower()
+        mine = typ == names.get(cls.lower(), -1)
         out[cls] = {
             "2d": bool((mine & (det["x1"].to_numpy() >= 0)).any()),
             "bev": bool((mine & ground).any()),
@@ -484,14 +574,16 @@ def kitti_evaluate(
     metrics : iterable of str, default=('2d', 'bev', '3d', 'aos')
         AOS is reported only when every detection carries an orientation (``alpha``).
     progress : bool, default=None
-        Show a progress bar; ``None``: as ``$VALID_SKLEARN_PROGRESS`` says (``0`` or
-        ``1``), else on a terminal only.
+        Show a progress bar over the chunks (when there are several); ``None``: as
+        ``$VALID_SKLEARN_PROGRESS`` says (``0`` or ``1``), else on a terminal only.
     max_boxes : int or None, default=500_000
         Bounded memory: frames are evaluated in chunks of about this many detections and
         labels, in two passes (the true positives' scores give the 41 thresholds, then the
-        counts at those thresholds are summed). The result is the same as in one piece
-        (integer counts; AOS similarity sums may differ in the last bits). ``None``: one
-        piece.
+        counts at those thresholds are summed), and the box pairs of a frame are formed in
+        blocks of at most this many, keeping only pairs that overlap enough to match. A
+        single frame with millions of boxes therefore runs in bounded memory too. The
+        result is the same as in one piece (integer counts; AOS similarity sums may differ
+        in the last bits). ``None``: one piece.
 
     Returns
     -------
@@ -540,29 +632,28 @@ def kitti_evaluate(
     gt_frames = known_frames(gt)
     frames = sorted(check_frames(frames, gt_frames))
     classes, metrics = check_request(classes, metrics)
-    in_scope = set(frames)
-    det = det[det["frame"].astype(str).isin(in_scope).to_numpy()]
-    gt = gt[gt["frame"].astype(str).isin(in_scope).to_numpy()]
+    scope = pd.Index(frames)
+    det, gt = _in_scope(det, scope), _in_scope(gt, scope)
     plan = _plan(_detection_flags(det, classes), classes, metrics)
     chunks = _frame_chunks(det, gt, frames, max_boxes)
-    bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation", leave=False)
     if len(chunks) == 1:  # the whole table at once: prepare the pairs once for both passes
-        data = _prepare(det, gt, frames, plan.geometric, classes)
+        data = _prepare(det, gt, frames, plan.geometric, classes, max_boxes)
         thresholds = _thresholds_of([_pass1(data, plan)])
         totals = _pass2(data, plan, thresholds)
-        bar.update(2)
     else:  # bounded memory: every chunk's pairs are prepared again for pass 2
+        bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation")
         parts = []
         for chunk in chunks:
-            parts.append(_pass1(_chunk_data(det, gt, chunk, plan, classes), plan))
+            parts.append(_pass1(_chunk_data(det, gt, chunk, plan, classes, max_boxes), plan))
             bar.update()
         thresholds = _thresholds_of(parts)
         totals = None
         for chunk in chunks:
-            counts = _pass2(_chunk_data(det, gt, chunk, plan, classes), plan, thresholds)
+            data = _chunk_data(det, gt, chunk, plan, classes, max_boxes)
+            counts = _pass2(data, plan, thresholds)
             totals = counts if totals is None else _add(totals, counts)
             bar.update()
-    bar.close()
+        bar.close()
     return _results(plan, thresholds, totals)
 
 
@@ -616,12 +707,8 @@ def _frame_chunks(det, gt, frames: Sequence[str], max_boxes: int | None) -> list
     return [list(index[cut == k]) for k in np.unique(cut)]
 
 
-def _chunk_data(det, gt, chunk: Sequence[str], plan: _Plan, classes) -> _Frames:
-    keep = set(chunk)
+def _chunk_data(det, gt, chunk: Sequence[str], plan: _Plan, classes, max_pairs) -> _Frames:
+    keep = pd.Index(chunk)
     return _prepare(
-        det[det["frame"].astype(str).isin(keep).to_numpy()],
-        gt[gt["frame"].astype(str).isin(keep).to_numpy()],
-        chunk,
-        plan.geometric,
-        classes,
+        _in_scope(det, keep), _in_scope(gt, keep), chunk, plan.geometric, classes, max_pairs
     )
