@@ -102,43 +102,50 @@ def _decompress(path: Path, data: bytes) -> bytes:
 def _ustar_index(data: bytes) -> list[tuple[str, int, int]] | None:
     """(name, data offset, size) of every regular file of a plain ustar archive, or None.
 
-    The headers are walked in one cheap pass and their checksums verified at once with
-    numpy; any other member type (links, long names, pax headers) or a bad checksum returns
-    None, and :mod:`tarfile` reads the archive instead.
+    One cheap pass follows the sizes from header to header; the headers are then checked
+    together with numpy (type, magic, checksum). Any other member type (links, long names,
+    pax headers), a bad checksum or a missing end marker returns None, and :mod:`tarfile`
+    reads the archive instead.
     """
-    offsets, members, pos, end = [], [], 0, len(data) - 512
+    offsets, sizes, pos, end = [], [], 0, len(data) - 512
     while pos <= end:
-        head = data[pos : pos + 512]
-        if head.count(0) == 512:  # the end-of-archive marker (checked by the caller)
+        if data[pos] == 0:  # no name: the end-of-archive marker (checked below)
             break
-        kind = head[156:157]
-        if kind not in (b"0", b"\0", b"5") or head[257:262] != b"ustar":
-            return None
         try:
-            size = int(head[124:136].rstrip(b" \0") or b"0", 8)
+            size = int(data[pos + 124 : pos + 136].rstrip(b" \0") or b"0", 8)
         except ValueError:
             return None
-        prefix = head[345:500].split(b"\0", 1)[0]
-        name = head[:100].split(b"\0", 1)[0]
-        name = (prefix + b"/" + name if prefix else name).decode("utf-8", "replace")
-        if kind != b"5":
-            members.append((name, pos + 512, size))
         offsets.append(pos)
+        sizes.append(size)
         pos += 512 + -(-size // 512) * 512
     else:
         return None
+    if pos + 1024 > len(data) or data[pos : pos + 1024].strip(b"\0"):
+        return None
     if not offsets:
-        return members
+        return []
     # headers start on 512-byte blocks: gather them as rows of the block view
     blocks = np.frombuffer(data, dtype=np.uint8, count=len(data) // 512 * 512).reshape(-1, 512)
     heads = blocks[np.asarray(offsets) // 512]
+    kind = heads[:, 156]
+    if not (np.isin(kind, list(b"05\0")).all() and (heads[:, 257:262] == list(b"ustar")).all()):
+        return None
     stored = [int(data[o + 148 : o + 156].strip(b" \0") or b"0", 8) for o in offsets]
     computed = heads.sum(axis=1, dtype=np.int64) - heads[:, 148:156].sum(axis=1) + 8 * 32
     if not np.array_equal(computed, np.asarray(stored)):
         return None
-    if pos + 1024 > len(data) or data[pos : pos + 1024].strip(b"\0"):
-        return None
-    return members
+    names = np.frombuffer(heads[:, :100].tobytes(), dtype="S100")
+    prefixes = np.frombuffer(heads[:, 345:500].tobytes(), dtype="S155")
+    return [
+        (_ustar_name(pre, name), o + 512, size)
+        for name, pre, o, size, k in zip(names, prefixes, offsets, sizes, kind.tolist())
+        if k != ord("5")
+    ]
+
+
+def _ustar_name(prefix: bytes, name: bytes) -> str:
+    prefix, name = prefix.split(b"\0", 1)[0], name.split(b"\0", 1)[0]
+    return (prefix + b"/" + name if prefix else name).decode("utf-8", "replace")
 
 
 def _tar_members(path: Path) -> Iterable[tuple[str, Callable[[], bytes]]]:

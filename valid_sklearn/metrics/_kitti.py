@@ -270,58 +270,66 @@ def _interpolated(values: np.ndarray, n_thresholds: int) -> np.ndarray:
 
 @dataclass
 class _Candidates:
-    """The pairs one (class, metric, difficulty) may match, and who counts."""
+    """The pairs one (class, metric, difficulty) may match, and who counts.
+
+    ``group`` names the pair set: moderate and hard share it (same minimum height), and so
+    do 2D and AOS, so their matchings are ordered once.
+    """
 
     ignored_gt: np.ndarray
     ignored_det: np.ndarray
     n_gt: int
-    overlap: np.ndarray
-    cand: np.ndarray
+    overlap: np.ndarray  # per candidate pair
     pg: np.ndarray
     pd: np.ndarray
+    group: tuple
 
 
 def _candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _Candidates:
-    key = (cls, "2d" if metric == "aos" else metric, difficulty)
+    ov_metric = "2d" if metric == "aos" else metric
+    key = ("candidates", cls, ov_metric, difficulty)
     if key not in data.cache:
-        data.cache[key] = _find_candidates(data, cls, metric, difficulty)
+        ignored_gt, ignored_det = _ignored(data, cls, difficulty)
+        # which pairs may match depends on the class and the minimum height only
+        group = ("pairs", cls, ov_metric, MIN_HEIGHT[difficulty])
+        if group not in data.cache:
+            ov = data.overlap[ov_metric]
+            cand = np.flatnonzero(
+                (ov > MIN_OVERLAP[cls])
+                & (ignored_gt[data.pair_gt] != -1)
+                & (ignored_det[data.pair_det] != -1)
+            )
+            data.cache[group] = (data.pair_gt[cand], data.pair_det[cand], ov[cand])
+        pg, pd_, ov = data.cache[group]
+        n_gt = int((ignored_gt == 0).sum())
+        data.cache[key] = _Candidates(ignored_gt, ignored_det, n_gt, ov, pg, pd_, group)
     return data.cache[key]
 
 
-def _find_candidates(data: _Frames, cls: str, metric: str, difficulty: int) -> _Candidates:
-    ignored_gt, ignored_det = _ignored(data, cls, difficulty)
-    ov = data.overlap["2d" if metric == "aos" else metric]
-    cand = (
-        (ov > MIN_OVERLAP[cls])
-        & (ignored_gt[data.pair_gt] != -1)
-        & (ignored_det[data.pair_det] != -1)
-    )
-    return _Candidates(
-        ignored_gt,
-        ignored_det,
-        int((ignored_gt == 0).sum()),
-        ov,
-        cand,
-        data.pair_gt[cand],
-        data.pair_det[cand],
-    )
+@dataclass
+class _Order:
+    """The level-free part of a greedy matching (see :func:`_matches`)."""
+
+    score: np.ndarray  # per exclusive record: its score, the running maximum before it
+    before: np.ndarray  # (-inf for a gt's first record)
+    gt: np.ndarray
+    det: np.ndarray
+    contested: np.ndarray  # candidate pairs of ground truth sharing a candidate
+    key: np.ndarray  # their keys
 
 
-def _matches(c: _Candidates, key: np.ndarray, score: np.ndarray, levels: np.ndarray, gt_frame):
-    """Greedy matching of one candidate set at every score level, as sparse records.
-
-    At level ``j`` only detections scoring ``>= levels[j]`` (non-increasing) take part.
-    Returns ``lo, hi, gt, det``: ground truth ``gt`` holds detection ``det`` at the levels
-    ``lo <= j < hi``.
-
-    A ground truth whose candidates no other ground truth shares (nearly all) takes the first
-    of them in (key, file order) that is available, so it changes hands only where the
-    running maximum of the scores in that order rises: each such candidate is one record
-    with its range of levels. Ground truth sharing a candidate runs the wavefront.
-    """
+def _order(data: _Frames, c: _Candidates, by: str) -> _Order:
+    """Candidates ordered for matching by score (pass 1) or by overlap (pass 2), once."""
+    cache_key = (c.group, by)
+    if cache_key in data.cache:
+        return data.cache[cache_key]
     pg, pd_ = c.pg, c.pd
+    score = data.det_score
+    # largest overlap among evaluated detections, else any too-small one (it absorbs the
+    # ground truth without counting)
+    key = score[pd_] if by == "score" else np.where(c.ignored_det[pd_] == 0, c.overlap, -1.0)
     shared = np.bincount(pd_, minlength=len(score))[pd_] > 1
-    contested = np.zeros(len(gt_frame), dtype=bool)
+    contested = np.zeros(len(data.gt_frame), dtype=bool)
     contested[pg[shared]] = True
     mine = ~contested[pg]
     # the exclusive part: candidates by gt, best key first, file order on ties (the pairs
@@ -336,18 +344,47 @@ def _matches(c: _Candidates, key: np.ndarray, score: np.ndarray, levels: np.ndar
     best = np.maximum.accumulate(tagged) if len(tagged) else tagged
     before = np.r_[-1, best[:-1]]
     record = first | (tagged > before)
-    falling = -np.asarray(levels, dtype=np.float64)  # ascending, for searchsorted
-    lo = np.searchsorted(falling, -s[record], side="left")
     prev = values[(before[record] % (len(values) + 1)).clip(0, len(values) - 1)]
-    hi = np.where(first[record], len(levels), np.searchsorted(falling, -prev, side="left"))
-    parts = [(lo, hi, g[record], pd_[order[record]])]
-    if contested.any():
-        p = np.flatnonzero(~mine)
-        avail = score[pd_[p]][None, :] >= np.asarray(levels)[:, None]
-        dets, local = np.unique(pd_[p], return_inverse=True)
-        chosen, group_gt, _ = _wavefront(pg[p], local.ravel(), key[p], avail, gt_frame, len(dets))
+    out = _Order(
+        score=s[record],
+        before=np.where(first[record], -np.inf, prev),
+        gt=g[record],
+        det=pd_[order[record]],
+        contested=np.flatnonzero(~mine),
+        key=key[~mine],
+    )
+    data.cache[cache_key] = out
+    return out
+
+
+def _matches(data: _Frames, c: _Candidates, by: str, levels: np.ndarray):
+    """Greedy matching of one candidate set at every score level, as sparse records.
+
+    At level ``j`` only detections scoring ``>= levels[j]`` (non-increasing) take part.
+    Returns ``lo, hi, gt, det``: ground truth ``gt`` holds detection ``det`` at the levels
+    ``lo <= j < hi``.
+
+    A ground truth whose candidates no other ground truth shares (nearly all) takes the first
+    of them in (key, file order) that is available, so it changes hands only where the
+    running maximum of the scores in that order rises: each such candidate is one record
+    holding from its score down to that running maximum. Ground truth sharing a candidate
+    runs the wavefront.
+    """
+    o = _order(data, c, by)
+    falling = -np.asarray(levels, dtype=np.float64)  # ascending, for searchsorted
+    lo = np.searchsorted(falling, -o.score, side="left")
+    # held down to the levels the earlier candidates reach; a gt's first: every level
+    hi = np.where(o.before == -np.inf, len(levels), np.searchsorted(falling, -o.before, "left"))
+    parts = [(lo, hi, o.gt, o.det)]
+    if len(o.contested):
+        p = o.contested
+        avail = data.det_score[c.pd[p]][None, :] >= np.asarray(levels)[:, None]
+        dets, local = np.unique(c.pd[p], return_inverse=True)
+        chosen, group_gt, _ = _wavefront(
+            c.pg[p], local.ravel(), o.key, avail, data.gt_frame, len(dets)
+        )
         j, k = np.nonzero(chosen >= 0)
-        parts.append((j, j + 1, group_gt[k], pd_[p[chosen[j, k]]]))
+        parts.append((j, j + 1, group_gt[k], c.pd[p[chosen[j, k]]]))
     return tuple(np.concatenate(x) for x in zip(*parts))
 
 
@@ -361,10 +398,9 @@ def _tp_scores(data: _Frames, cls: str, metric: str, difficulty: int) -> tuple[n
     """Pass 1: each ground truth keeps its highest-scoring candidate; the scores of the true
     positives (they give the thresholds) and the evaluated ground-truth count."""
     c = _candidates(data, cls, metric, difficulty)
-    score = data.det_score
-    _, _, gt, det = _matches(c, score[c.pd], score, np.array([-np.inf]), data.gt_frame)
+    _, _, gt, det = _matches(data, c, "score", np.array([-np.inf]))
     tp = (c.ignored_gt[gt] == 0) & (c.ignored_det[det] == 0)
-    return score[det[tp]], c.n_gt
+    return data.det_score[det[tp]], c.n_gt
 
 
 def _threshold_counts(
@@ -378,10 +414,7 @@ def _threshold_counts(
     c = _candidates(data, cls, metric, difficulty)
     score = data.det_score
     levels = np.r_[thresholds, -np.inf]
-    # largest overlap among evaluated detections, else any too-small one (it absorbs the
-    # ground truth without counting)
-    key = np.where(c.ignored_det[c.pd] == 0, c.overlap[c.cand], -1.0)
-    lo, hi, gt, det = _matches(c, key, score, levels, data.gt_frame)
+    lo, hi, gt, det = _matches(data, c, "overlap", levels)
     held = _at_levels(lo, hi, len(levels))
     evaluated = c.ignored_gt[gt] == 0
     is_tp = evaluated & (c.ignored_det[det] == 0)
