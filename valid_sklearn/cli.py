@@ -12,7 +12,11 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-import pandas as pd
+# The commands do no linear algebra with numpy: a pool of BLAS threads, started when numpy
+# loads, would only burn CPU (0.1 s of it at start-up on 2 cores). A user's setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import pandas as pd  # noqa: E402 - after the BLAS setting
 
 from . import __version__
 from ._progress import ENV as PROGRESS_ENV

@@ -202,7 +202,7 @@ def check_rows(
             f"{name}: missing column(s) {', '.join(map(repr, missing))}; expected the box-table "
             f"columns {', '.join(COLUMNS)}"
         )
-    out = table.copy()
+    out = table.copy(deep=False)  # columns are replaced, never written into
     for col in NUMERIC_COLUMNS:
         if col not in out.columns:
             out[col] = np.nan

@@ -334,20 +334,39 @@ class _Buffer:
             return pd.DataFrame(
                 {c: np.empty(0, dtype=object if c not in numeric else float) for c in names}
             )
-        table = pd.read_csv(
-            io.BytesIO(self.data),
-            sep=r"\s+",
+        data = self.data
+        # fields split by single spaces (as KITTI writes them) parse twice as fast as any run
+        # of whitespace
+        single = not any(s in data for s in (b"\t", b"\r", b"  ", b" \n", b"\n ", b"\x0b"))
+        single = single and not data.startswith(b" ")
+        options = dict(
+            sep=" " if single else r"\s+",
             header=None,
             names=list(names),
-            dtype={c: str for c in names if c not in numeric},
             keep_default_na=False,
             na_filter=False,
             quoting=csv.QUOTE_NONE,
             engine="c",
         )
+        text = {c: str for c in names if c not in numeric}
+        table = None
+        lowered = data.lower()
+        # numbers where numbers belong, without type inference; a float column would take
+        # True and False as 1 and 0, so those go the checked way
+        if b"true" not in lowered and b"false" not in lowered:
+            try:
+                table = pd.read_csv(
+                    io.BytesIO(data), dtype={**text, **dict.fromkeys(numeric, float)}, **options
+                )
+            except ValueError:  # something else somewhere: read as text, found below
+                pass
+        if table is None:
+            table = pd.read_csv(io.BytesIO(data), dtype=text, **options)
         if len(table) != n_rows:  # pragma: no cover - would be a parser bug
             raise RuntimeError(f"parsed {len(table)} rows, counted {n_rows} lines")
         for col in numeric:
+            if table[col].dtype == np.float64:
+                continue
             if table[col].dtype.kind in "fiu":
                 table[col] = table[col].astype(np.float64)
                 continue

@@ -94,8 +94,14 @@ def _type_codes(*columns: pd.Series) -> tuple[list[np.ndarray], dict[str, int]]:
 
 
 def _in_scope(table: pd.DataFrame, frames: pd.Index) -> pd.DataFrame:
-    """The rows of the given frames."""
-    return table[codes(table["frame"], frames) >= 0]
+    """The rows of the given frames (the table itself when that is all of them)."""
+    inside = codes(table["frame"], frames) >= 0
+    return table if inside.all() else table[inside]
+
+
+def _rows(table: pd.DataFrame, rows: np.ndarray, cols: Sequence[str]) -> np.ndarray:
+    """Some rows of some columns as one float array, no other copy of the table made."""
+    return np.column_stack([table[c].to_numpy(dtype=np.float64)[rows] for c in cols])
 
 
 def _prepare(
@@ -114,14 +120,16 @@ def _prepare(
     (gt_type, det_type), names = _type_codes(gt["type"], det["type"])
     gt_type, det_type = gt_type[gt_order], det_type[det_order]
 
-    def columns(table, order, cols):
-        return table[list(cols)].to_numpy(dtype=np.float64)[order]
+    def det_rows(cols, idx=None):  # detections in frame order, gathered block by block
+        return _rows(det, det_order if idx is None else det_order[idx], cols)
 
-    box_d, box_g = columns(det, det_order, BOX_2D), columns(gt, gt_order, BOX_2D)
+    def gt_rows(cols):
+        return _rows(gt, gt_order, cols)
+
     geometric = list(geometric)
-    if geometric:
-        b3_d, b3_g = columns(det, det_order, BOX_3D), columns(gt, gt_order, BOX_3D)
-    det_height = np.trunc(np.abs(box_d[:, 3] - box_d[:, 1]))  # the devkit's int32 height
+    box_g = gt_rows(BOX_2D)
+    b3_g = gt_rows(BOX_3D) if geometric else None
+    det_height = np.trunc(np.abs(det_rows(["y2"])[:, 0] - det_rows(["y1"])[:, 0]))  # int32
     # BEV and 3D matter only between ground truth of an evaluated class (or its neighbour;
     # DontCare has no 3D extent) and a detection that can match it: one of that class, or
     # one too small for every difficulty, which is neutral whatever its class
@@ -139,14 +147,16 @@ def _prepare(
     kept: dict[str, list[np.ndarray]] = {k: [] for k in ["gt", "det", "2d", "dc", *geometric]}
     # ground truth by ground truth, detections in file order inside each: the devkit's loops
     for pg, pd_ in same_key_pair_blocks(gt_code, det_code, max_pairs):
-        ov = {"2d": pair_overlap(box_d[pd_], box_g[pg], "2d")}
+        box_d = det_rows(BOX_2D, pd_)
+        ov = {"2d": pair_overlap(box_d, box_g[pg], "2d")}
         dc = np.zeros(len(pg))
         is_dc = gt_type[pg] == dontcare_code
-        dc[is_dc] = pair_overlap(box_d[pd_[is_dc]], box_g[pg[is_dc]], "2d", criterion="a")
+        dc[is_dc] = pair_overlap(box_d[is_dc], box_g[pg[is_dc]], "2d", criterion="a")
         keep = (ov["2d"] > lowest) | (dc > lowest)
         if geometric:
             geo = np.flatnonzero(can_match[pd_] & gt_near[gt_type[pg]])
-            for metric, values in pair_overlaps(b3_d[pd_[geo]], b3_g[pg[geo]], geometric).items():
+            b3_d = det_rows(BOX_3D, pd_[geo])
+            for metric, values in pair_overlaps(b3_d, b3_g[pg[geo]], geometric).items():
                 ov[metric] = np.zeros(len(pg))
                 ov[metric][geo] = values
                 keep |= ov[metric] > lowest
@@ -158,15 +168,15 @@ def _prepare(
     }
     return _Frames(
         gt_type=gt_type,
-        gt_alpha=columns(gt, gt_order, ["alpha"])[:, 0],
+        gt_alpha=gt_rows(["alpha"])[:, 0],
         gt_height=box_g[:, 3] - box_g[:, 1],
-        gt_occluded=columns(gt, gt_order, ["occluded"])[:, 0],
-        gt_truncated=columns(gt, gt_order, ["truncated"])[:, 0],
+        gt_occluded=gt_rows(["occluded"])[:, 0],
+        gt_truncated=gt_rows(["truncated"])[:, 0],
         gt_frame=gt_code,
         det_type=det_type,
-        det_alpha=columns(det, det_order, ["alpha"])[:, 0],
+        det_alpha=det_rows(["alpha"])[:, 0],
         det_height=det_height,
-        det_score=columns(det, det_order, ["score"])[:, 0],
+        det_score=det_rows(["score"])[:, 0],
         pair_gt=joined["gt"],
         pair_det=joined["det"],
         overlap={m: joined[m] for m in ["2d", *geometric]},
@@ -184,11 +194,11 @@ def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.n
         | (data.gt_truncated > MAX_TRUNCATION[difficulty])
         | (data.gt_height <= MIN_HEIGHT[difficulty])
     )
-    ignored_gt = np.where(own & ~hard, 0, np.where(neighbour | own, 1, -1))
+    ignored_gt = np.where(own & ~hard, 0, np.where(neighbour | own, 1, -1)).astype(np.int8)
     # a too-small box is neutral whatever its class, as in the devkit
     own_det = np.where(data.det_type == data.code(cls), 0, -1)
     ignored_det = np.where(data.det_height < MIN_HEIGHT[difficulty], 1, own_det)
-    return ignored_gt, ignored_det
+    return ignored_gt, ignored_det.astype(np.int8)
 
 
 def _wavefront(pair_gt, pair_det, key, avail, gt_frame, n_det):

@@ -1,0 +1,77 @@
+"""One frame with 2,000,000 LiDAR boxes: time and memory of kitti_evaluate over the input.
+
+The frame is the real val frame with the most cars, and its detections are real Point-GNN
+boxes from all val frames (sampled with replacement, jittered) plus jittered copies of the
+frame's own labels, so every label has thousands of candidates. Peak memory is the process's
+high-water mark (reset before each run) minus what it held before it.
+    python benchmarks/bench_big_frame.py [n_boxes]
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from _common import machine
+
+from valid_sklearn.io import read_frame_list, read_kitti_detections, read_kitti_labels
+from valid_sklearn.metrics import kitti_evaluate
+
+KITTI = Path(__file__).resolve().parents[2] / "shared" / "kitti"
+MiB = 2**20
+
+
+def _status(field: str) -> int:
+    with open("/proc/self/status") as f:
+        line = next(ln for ln in f if ln.startswith(field + ":"))
+    return int(line.split()[1]) * 1024
+
+
+def big_frame(n: int, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
+    val = read_frame_list(KITTI / "splits" / "val.txt")
+    gt = read_kitti_labels(KITTI / "label_2.tar.gz", frames=val)
+    det = read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=val)
+    frame = gt.loc[gt["type"] == "Car", "frame"].value_counts().index[0]
+    labels = gt[gt["frame"] == frame]
+    rng = np.random.default_rng(seed)
+    own = labels[labels["type"].isin(["Car", "Van"])].assign(type="Car", score=0.5)
+    near = own.sample(n // 10, replace=True, random_state=seed)
+    far = det.sample(n - len(near), replace=True, random_state=seed)
+    boxes = pd.concat([near, far], ignore_index=True)
+    boxes[["x1", "x2"]] += rng.normal(0, 3, (len(boxes), 1))
+    boxes[["x", "z"]] += rng.normal(0, 0.3, (len(boxes), 2))
+    boxes["score"] = rng.uniform(0, 1, len(boxes))
+    boxes["frame"] = pd.Categorical([frame] * len(boxes), categories=[frame])
+    return boxes[det.columns], labels
+
+
+def main() -> None:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 2_000_000
+    det, gt = big_frame(n)
+    frames = [str(gt["frame"].iloc[0])]
+    size = det.memory_usage(deep=True).sum()
+    print(f"machine: {machine()}")
+    print(
+        f"one frame ({frames[0]}): {len(det):,} detections, {len(gt)} labels, "
+        f"{len(det) * len(gt):,} box pairs; the detection table holds {size / MiB:,.0f} MiB"
+    )
+    for max_boxes in (500_000, None):
+        before = _status("VmRSS")
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # reset the high-water mark
+        t, c = time.perf_counter(), time.process_time()
+        res = kitti_evaluate(det, gt, frames=frames, classes=["Car"], max_boxes=max_boxes)
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
+        peak = _status("VmHWM") - before
+        print(
+            f"max_boxes={max_boxes}: {wall:.1f} s wall, {cpu:.1f} s CPU, peak "
+            f"{peak / MiB:,.0f} MiB over the {before / MiB:,.0f} MiB held before"
+        )
+    print(res.drop(columns="precision").round(2).to_string(index=False))
+
+
+if __name__ == "__main__":
+    main()
