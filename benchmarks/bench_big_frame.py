@@ -1,9 +1,11 @@
-"""One frame with 2,000,000 LiDAR boxes: time and memory of kitti_evaluate over the input.
+"""One frame with 2,000,000 LiDAR boxes: time and memory of evaluation and verification.
 
 The frame is the real val frame with the most cars, and its detections are real Point-GNN
 boxes from all val frames (sampled with replacement, jittered) plus jittered copies of the
 frame's own labels, so every label has thousands of candidates. Peak memory is the process's
-high-water mark (reset before each run) minus what it held before it.
+high-water mark (reset before each run) minus what it held before it. Verification uses
+the default pipeline trained on the first half of the real val frames (Point-GNN with
+Frustum-PointNets), against that frame's real camera boxes.
     python benchmarks/bench_big_frame.py [n_boxes]
 """
 
@@ -17,8 +19,11 @@ import numpy as np
 import pandas as pd
 from _common import machine
 
+from valid_sklearn import label_detections, rescore_detections
+from valid_sklearn.datasets import load_kitti_val
 from valid_sklearn.io import read_frame_list, read_kitti_detections, read_kitti_labels
 from valid_sklearn.metrics import kitti_evaluate
+from valid_sklearn.pipeline import make_valid_pipeline
 
 KITTI = Path(__file__).resolve().parents[2] / "shared" / "kitti"
 MiB = 2**20
@@ -58,19 +63,36 @@ def main() -> None:
         f"one frame ({frames[0]}): {len(det):,} detections, {len(gt)} labels, "
         f"{len(det) * len(gt):,} box pairs; the detection table holds {size / MiB:,.0f} MiB"
     )
+    data = load_kitti_val()
+    lidar = data.lidar["pointgnn"]
+    train = lidar[lidar["frame"].isin(data.frames[: len(data.frames) // 2])]
+    cameras = {"fpointnet": data.cameras["fpointnet"]}
+    pipe = make_valid_pipeline(cameras, data.image_sizes, random_state=0)
+    pipe.fit(train, label_detections(train, data.ground_truth))
+    out = _measure("verify", lambda: rescore_detections(pipe, det, drop_rejected=False))
+    print(f"verified: {int(out['accepted'].sum()):,} of {len(out):,} boxes kept")
     for max_boxes in (500_000, None):
-        before = _status("VmRSS")
-        with open("/proc/self/clear_refs", "w") as f:
-            f.write("5")  # reset the high-water mark
-        t, c = time.perf_counter(), time.process_time()
-        res = kitti_evaluate(det, gt, frames=frames, classes=["Car"], max_boxes=max_boxes)
-        wall, cpu = time.perf_counter() - t, time.process_time() - c
-        peak = _status("VmHWM") - before
-        print(
-            f"max_boxes={max_boxes}: {wall:.1f} s wall, {cpu:.1f} s CPU, peak "
-            f"{peak / MiB:,.0f} MiB over the {before / MiB:,.0f} MiB held before"
+        res = _measure(
+            f"evaluate, max_boxes={max_boxes}",
+            lambda m=max_boxes: kitti_evaluate(det, gt, frames, ["Car"], max_boxes=m),
         )
     print(res.drop(columns="precision").round(2).to_string(index=False))
+
+
+def _measure(what: str, fn):
+    before = _status("VmRSS")
+    with open("/proc/self/clear_refs", "w") as f:
+        f.write("5")  # reset the high-water mark
+    t, c = time.perf_counter(), time.process_time()
+    out = fn()
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    peak = _status("VmHWM") - before
+    print(
+        f"{what}: {wall:.1f} s wall, {cpu:.1f} s CPU, peak {peak / MiB:,.0f} MiB over the "
+        f"{before / MiB:,.0f} MiB held before",
+        flush=True,
+    )
+    return out
 
 
 if __name__ == "__main__":

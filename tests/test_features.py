@@ -171,3 +171,16 @@ def test_lidar_3d_block(kitti_val):
     # a frame's only box has no neighbour
     alone = lidar.groupby("frame", observed=True)["frame"].transform("size").to_numpy() == 1
     assert (crowd[alone] == 0).all()
+
+
+def test_pairs_in_blocks_give_the_same_features(kitti_val, monkeypatch):
+    from valid_sklearn import features
+
+    lidar = kitti_val.lidar["pointrcnn"]
+    fb = FeatureBuilder(kitti_val.cameras, image_sizes=kitti_val.image_sizes, lidar_3d=True)
+    whole = fb.fit(lidar).transform(lidar)
+    monkeypatch.setattr(features, "_PAIR_BLOCK", 997)  # blocks that cut frames anywhere
+    np.testing.assert_array_equal(fb.transform(lidar), whole)
+    names = list(fb.get_feature_names_out())
+    assert (whole[:, names.index("cascade_rcnn_iou")] > 0).mean() > 0.3  # matches were made
+    assert (whole[:, names.index("lidar_max_iou_other")] > 0).mean() > 0.3

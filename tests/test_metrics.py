@@ -37,7 +37,10 @@ def test_reproduces_official_devkit(name, sets, gt_val, val_frames, summary):
     for (cls, metric), rows in res.groupby(["class", "metric"], sort=False):
         expected = np.loadtxt(REFERENCE / name / f"stats_{cls.lower()}_{FILES[metric]}.txt")
         got = np.stack(rows["precision"].to_numpy())
-        np.testing.assert_allclose(got, expected, atol=1e-4, rtol=0, err_msg=f"{cls} {metric}")
+        # the devkit prints six decimals: half a unit of the last one (and float noise)
+        np.testing.assert_allclose(
+            got, expected, atol=5e-7 + 1e-12, rtol=0, err_msg=f"{cls} {metric}"
+        )
         want = ref[(ref["class"] == cls) & (ref["metric"] == metric)].set_index("difficulty")
         for col in ("ap_r11", "ap_r40"):
             np.testing.assert_allclose(

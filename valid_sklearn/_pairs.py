@@ -59,10 +59,19 @@ def table_pairs(
     a: pd.DataFrame, b: pd.DataFrame, same_class: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Row pairs of two box tables in the same frame (and of the same ``type`` if asked)."""
+    return same_key_pairs(*_table_keys(a, b, same_class))
+
+
+def table_pair_blocks(a: pd.DataFrame, b: pd.DataFrame, same_class: bool, max_pairs: int):
+    """:func:`table_pairs` in consecutive blocks of at most ``max_pairs`` pairs."""
+    return same_key_pair_blocks(*_table_keys(a, b, same_class), max_pairs)
+
+
+def _table_keys(a: pd.DataFrame, b: pd.DataFrame, same_class: bool):
     frames = pd.Index(sorted(set(a["frame"].astype(str)) | set(b["frame"].astype(str))))
     ka, kb = codes(a["frame"], frames), codes(b["frame"], frames)
     if same_class:
         types = pd.Index(sorted(set(a["type"]) | set(b["type"])))
         ka = ka * len(types) + types.get_indexer(a["type"])
         kb = kb * len(types) + types.get_indexer(b["type"])
-    return same_key_pairs(ka, kb)
+    return ka, kb

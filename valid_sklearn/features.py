@@ -12,7 +12,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from ._pairs import table_pairs
+from ._pairs import table_pair_blocks
 from .geometry import iou_2d
 from .tables import BOX_2D, KittiFormatError, ValidSklearnWarning, validate_table
 
@@ -23,6 +23,8 @@ _BOX_FEATURES = ("cx", "cy", "w", "h")
 _LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
 #: Warn when a camera covers less than this share of the LiDAR frames.
 MIN_CAMERA_COVERAGE = 0.5
+#: Box pairs formed at once when matching (about 100 MB of temporaries).
+_PAIR_BLOCK = 1_000_000
 
 
 def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -270,10 +272,14 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
 
     def _match(self, X: pd.DataFrame, cam: pd.DataFrame, threshold: float):
         """Best same-frame, same-class camera box per LiDAR row: (index or -1, IoU)."""
-        i, j = table_pairs(X, cam, same_class=True)
-        iou = iou_2d(X[list(BOX_2D)].to_numpy()[i], cam[list(BOX_2D)].to_numpy()[j])
-        ok = iou >= threshold
-        i, j, iou = i[ok], j[ok], iou[ok]
+        box_x, box_c = X[list(BOX_2D)].to_numpy(), cam[list(BOX_2D)].to_numpy()
+        # pairs in blocks, only matches kept: a frame with millions of boxes stays small
+        kept = [(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))]
+        for i, j in table_pair_blocks(X, cam, True, _PAIR_BLOCK):
+            iou = iou_2d(box_x[i], box_c[j])
+            ok = iou >= threshold
+            kept.append((i[ok], j[ok], iou[ok]))
+        i, j, iou = (np.concatenate(v) for v in zip(*kept))
         # best IoU per LiDAR box; the first camera box wins a tie
         order = np.lexsort((np.arange(len(i)), -iou, i))
         i, j, iou = i[order], j[order], iou[order]
@@ -332,12 +338,11 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     def _lidar_3d_block(X: pd.DataFrame) -> np.ndarray:
         """Range, 3D size, yaw and crowding of every LiDAR box (NaN-free: 0 where unknown)."""
         x, z, ry = (X[c].to_numpy() for c in ("x", "z", "ry"))
-        i, j = table_pairs(X, X)
-        other = i != j
-        i, j = i[other], j[other]
         box = X[list(BOX_2D)].to_numpy()
         crowd = np.zeros(len(X))
-        np.maximum.at(crowd, i, iou_2d(box[i], box[j]))
+        for i, j in table_pair_blocks(X, X, False, _PAIR_BLOCK):
+            other = i != j
+            np.maximum.at(crowd, i[other], iou_2d(box[i[other]], box[j[other]]))
         block = np.column_stack(
             [np.hypot(x, z), X["h"], X["w"], X["l"], np.sin(ry), np.cos(ry), crowd]
         )

@@ -18,6 +18,7 @@ from .metrics._kitti import (
     METRICS,
     _add,
     _detection_flags,
+    _in_scope,
     _merge_flags,
     _pass1,
     _pass2,
@@ -207,28 +208,35 @@ def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):
     det = validate_table(det, require_score=True, name="detections")
     gt = validate_table(gt, name="ground_truth")
     if frames is not None:
-        det = det[det["frame"].astype(str).isin(frames).to_numpy()]
-        gt = gt[gt["frame"].astype(str).isin(frames).to_numpy()]
-    here = sorted(
-        set(map(str, pd.unique(det["frame"].astype(str))))
-        | set(map(str, pd.unique(gt["frame"].astype(str))))
-    )
+        scope = pd.Index(sorted(frames))
+        det, gt = _in_scope(det, scope), _in_scope(gt, scope)
+    here = sorted(set(_observed(det["frame"])) | set(_observed(gt["frame"])))
     return det, gt, here
 
 
-def _flags_part(det, gt, frames, classes):
-    det, _, _ = _scoped(det, gt, frames)
-    return _detection_flags(det, classes)
+def _observed(frame: pd.Series) -> list[str]:
+    """The frames with rows (validated tables have a categorical ``frame``)."""
+    return list(map(str, frame.cat.remove_unused_categories().cat.categories))
 
 
-def _pass1_part(det, gt, frames, plan):
+def _prepare_part(det, gt, frames, classes, geometric, max_pairs):
+    """A partition's detection flags and its box pairs, kept on the worker for both passes."""
     det, gt, here = _scoped(det, gt, frames)
-    return _pass1(_prepare(det, gt, here, plan.geometric, plan.classes), plan)
+    return _detection_flags(det, classes), _prepare(det, gt, here, geometric, classes, max_pairs)
 
 
-def _pass2_part(det, gt, frames, plan, thresholds):
-    det, gt, here = _scoped(det, gt, frames)
-    return _pass2(_prepare(det, gt, here, plan.geometric, plan.classes), plan, thresholds)
+def _flags_part(part):
+    return part[0]
+
+
+def _pass1_part(part, plan):
+    # pass 1 leaves its candidate sets in the partition's cache (a memo of derived arrays):
+    # pass 2 on the same worker reuses them
+    return _pass1(part[1], plan)
+
+
+def _pass2_part(part, plan, thresholds):
+    return _pass2(part[1], plan, thresholds)
 
 
 def _known_frames_part(gt: pd.DataFrame) -> list[str]:
@@ -242,6 +250,7 @@ def kitti_evaluate_dask(
     classes: Iterable[str] | None = None,
     metrics: Iterable[str] = METRICS,
     npartitions: int | None = None,
+    max_boxes: int | None = 500_000,
 ) -> pd.DataFrame:
     """:func:`~valid_sklearn.kitti_evaluate` as a two-pass map-reduce over partitions.
 
@@ -249,7 +258,8 @@ def kitti_evaluate_dask(
     (:func:`by_frame`); pass 1 returns, per partition, the scores of its true positives,
     from which the client takes the 41 thresholds of every (class, metric, difficulty);
     pass 2 counts true and false positives at those thresholds per partition, and the
-    counts are summed. The precisions equal the in-memory ones (integer counts; AOS
+    counts are summed. Each partition's box pairs are formed once and stay on its worker
+    for both passes. The precisions equal the in-memory ones (integer counts; AOS
     similarity sums may differ in the last bits).
 
     Parameters
@@ -261,6 +271,9 @@ def kitti_evaluate_dask(
         the ground truth knows (the categories of its ``frame`` column, or its rows).
     npartitions : int, default=None
         Partitions of the regrouped tables (default: the detections').
+    max_boxes : int or None, default=500_000
+        A partition's box pairs are formed in blocks of at most this many (see
+        :func:`~valid_sklearn.kitti_evaluate`); ``None``: at once.
 
     Returns
     -------
@@ -287,17 +300,22 @@ def kitti_evaluate_dask(
         *dask.compute(*[dask.delayed(_known_frames_part)(p) for p in gt.to_delayed()])
     )
     scope = frozenset(check_frames(frames, gt_frames))
-    # regrouped once and kept on the workers for the three passes over them
-    det_n, gt_n = dask.persist(by_frame(det, n), by_frame(gt, n))
-    pairs = list(zip(det_n.to_delayed(), gt_n.to_delayed()))
+    # regrouped by frame, their pairs formed once and kept on the workers for both passes
     scope_d = _ship(dask, scope)
-    flags = dask.compute(*[dask.delayed(_flags_part)(d, g, scope_d, classes) for d, g in pairs])
+    geometric = [m for m in ("bev", "3d") if m in metrics]
+    prepared = dask.persist(
+        *[
+            dask.delayed(_prepare_part)(d, g, scope_d, classes, geometric, max_boxes)
+            for d, g in zip(by_frame(det, n).to_delayed(), by_frame(gt, n).to_delayed())
+        ]
+    )
+    flags = dask.compute(*[dask.delayed(_flags_part)(p) for p in prepared])
     plan = _plan(_merge_flags(flags), classes, metrics)
     plan_d = dask.delayed(plan, pure=True)
-    parts = dask.compute(*[dask.delayed(_pass1_part)(d, g, scope_d, plan_d) for d, g in pairs])
+    parts = dask.compute(*[dask.delayed(_pass1_part)(p, plan_d) for p in prepared])
     thresholds = _thresholds_of(parts)
     t_d = dask.delayed(thresholds, pure=True)
-    counts = [dask.delayed(_pass2_part)(d, g, scope_d, plan_d, t_d) for d, g in pairs]
+    counts = [dask.delayed(_pass2_part)(p, plan_d, t_d) for p in prepared]
     while len(counts) > 1:  # a tree of sums: no worker holds more than two partial counts
         counts = [
             dask.delayed(_add)(a, b) if b is not None else a
