@@ -70,7 +70,10 @@ def main() -> None:
     pipe = make_valid_pipeline(cameras, data.image_sizes, random_state=0)
     pipe.fit(train, label_detections(train, data.ground_truth))
     out = _measure("verify", lambda: rescore_detections(pipe, det, drop_rejected=False))
-    print(f"verified: {int(out['accepted'].sum()):,} of {len(out):,} boxes kept")
+    print(
+        f"verified: {int(out['accepted'].sum()):,} of {len(out):,} boxes kept; the result "
+        f"table holds {out.memory_usage(deep=True).sum() / MiB:,.0f} MiB"
+    )
     for max_boxes in (500_000, None):
         res = _measure(
             f"evaluate, max_boxes={max_boxes}",

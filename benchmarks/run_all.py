@@ -1,4 +1,8 @@
-"""Run every benchmark in turn (``make bench``)."""
+"""Run the quick benchmarks in turn (``make bench``).
+
+``bench_fleet.py`` (minutes, several GiB per worker) and ``bench_big_frame.py`` (its
+all-at-once run needs 11 GiB) are run by hand.
+"""
 
 import runpy
 import sys
