@@ -5,7 +5,9 @@ boxes from all val frames (sampled with replacement, jittered) plus jittered cop
 frame's own labels, so every label has thousands of candidates. Peak memory is the process's
 high-water mark (reset before each run) minus what it held before it. Verification uses
 the default pipeline trained on the first half of the real val frames (Point-GNN with
-Frustum-PointNets), against that frame's real camera boxes.
+Frustum-PointNets), against that frame's real camera boxes. For comparison, the same
+verification of 2,000,000 boxes spread over frames as real ones are: the val set replicated
+125 times under new frame ids, with its camera boxes and image sizes.
     python benchmarks/bench_big_frame.py [n_boxes]
 """
 
@@ -53,6 +55,25 @@ def big_frame(n: int, seed: int = 0) -> tuple[pd.DataFrame, pd.DataFrame]:
     return boxes[det.columns], labels
 
 
+def many_frames(copies: int) -> dict[str, pd.DataFrame]:
+    """The embedded val tables replicated ``copies`` times under new frame ids."""
+    data = load_kitti_val()
+    index = {f: i for i, f in enumerate(data.frames)}
+
+    def replicate(table: pd.DataFrame) -> pd.DataFrame:
+        ids = table["frame"].astype(str).map(index).to_numpy()
+        parts = [table.assign(frame=ids + c * len(index)) for c in range(copies)]
+        out = pd.concat(parts, ignore_index=True)
+        out["frame"] = out["frame"].map("{:06d}".format)
+        return out
+
+    return {
+        "lidar": replicate(data.lidar["pointgnn"]),
+        "camera": replicate(data.cameras["fpointnet"]),
+        "sizes": replicate(data.image_sizes),
+    }
+
+
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 2_000_000
     det, gt = big_frame(n)
@@ -80,6 +101,16 @@ def main() -> None:
             lambda m=max_boxes: kitti_evaluate(det, gt, frames, ["Car"], max_boxes=m),
         )
     print(res.drop(columns="precision").round(2).to_string(index=False))
+    fleet = many_frames(125)
+    lidar = fleet["lidar"]
+    print(
+        f"{lidar['frame'].nunique():,} frames, {len(lidar):,} detections "
+        f"({lidar.memory_usage(deep=True).sum() / MiB:,.0f} MiB), "
+        f"{len(fleet['camera']):,} camera boxes"
+    )
+    pipe = make_valid_pipeline({"fpointnet": fleet["camera"]}, fleet["sizes"], random_state=0)
+    pipe.fit(train, label_detections(train, data.ground_truth))
+    _measure("verify", lambda: rescore_detections(pipe, lidar, drop_rejected=False))
 
 
 def _measure(what: str, fn):

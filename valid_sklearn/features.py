@@ -12,7 +12,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from ._pairs import table_pair_blocks
+from ._pairs import codes, table_pair_blocks
 from .geometry import iou_2d
 from .tables import BOX_2D, KittiFormatError, ValidSklearnWarning, validate_table
 
@@ -25,6 +25,11 @@ _LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou
 MIN_CAMERA_COVERAGE = 0.5
 #: Box pairs formed at once when matching (about 100 MB of temporaries).
 _PAIR_BLOCK = 1_000_000
+
+
+def _frames_of(table: pd.DataFrame) -> list[str]:
+    """The frames a validated table has rows for (its ``frame`` is categorical)."""
+    return list(map(str, table["frame"].cat.remove_unused_categories().cat.categories))
 
 
 def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -272,6 +277,9 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
 
     def _match(self, X: pd.DataFrame, cam: pd.DataFrame, threshold: float):
         """Best same-frame, same-class camera box per LiDAR row: (index or -1, IoU)."""
+        # only the camera rows of X's frames: a fleet-size camera table is not paired whole
+        rows = np.flatnonzero(codes(cam["frame"], pd.Index(_frames_of(X))) >= 0)
+        cam = cam.iloc[rows]
         box_x, box_c = X[list(BOX_2D)].to_numpy(), cam[list(BOX_2D)].to_numpy()
         # pairs in blocks, only matches kept: a frame with millions of boxes stays small
         kept = [(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))]
@@ -280,6 +288,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             ok = iou >= threshold
             kept.append((i[ok], j[ok], iou[ok]))
         i, j, iou = (np.concatenate(v) for v in zip(*kept))
+        j = rows[j]  # positions in the whole camera table
         # best IoU per LiDAR box; the first camera box wins a tie
         order = np.lexsort((np.arange(len(i)), -iou, i))
         i, j, iou = i[order], j[order], iou[order]
