@@ -26,6 +26,15 @@ def test_reproducible_bit_for_bit():
     assert np.abs(a - c).max() > 1e-4
 
 
+def test_prediction_in_row_blocks_equals_one_block():
+    X, y = _data()
+    clf = VaLIDVerifier(max_epochs=3, batch_size=2, random_state=0).fit(X, y)
+    big = np.tile(X, (5, 1))  # 3000 rows: blocks of 2048, the last one partial
+    blocks = clf.predict_proba(big)
+    np.testing.assert_array_equal(blocks, np.vstack([clf.predict_proba(X)] * 5))
+    np.testing.assert_array_equal(blocks[:2048], clf.predict_proba(big[:2048]))
+
+
 def test_standardisation_lets_raw_scales_train():
     X, y = _data()
     params = dict(max_epochs=30, batch_size=64, pos_weight=1.0, random_state=0)

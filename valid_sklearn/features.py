@@ -264,7 +264,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     def _frame_sizes(self, X: pd.DataFrame) -> np.ndarray:
         if self._sizes_ is None:
             return np.ones((len(X), 2))
-        idx = self._sizes_.index.get_indexer(X["frame"].astype(str))
+        idx = codes(X["frame"], self._sizes_.index)
         if (idx < 0).any():
             pos = int(np.flatnonzero(idx < 0)[0])
             lacking = X["frame"].astype(str).iloc[idx < 0].unique()
@@ -332,9 +332,9 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             match, iou = self._match(X, cam, thresholds[name])
             hit = match >= 0
             block = np.zeros((len(X), 7 if self.matched_flag else 6))
-            rows = cam.iloc[match[hit]]
-            block[hit, :4] = _normalised_boxes(rows[list(BOX_2D)].to_numpy(), sizes[hit])
-            block[hit, 4] = rows["score"].to_numpy()
+            picked = cam[[*BOX_2D, "score"]].to_numpy()[match[hit]]
+            block[hit, :4] = _normalised_boxes(picked[:, :4], sizes[hit])
+            block[hit, 4] = picked[:, 4]
             block[hit, 5] = iou[hit]
             if self.matched_flag:
                 block[hit, 6] = 1.0

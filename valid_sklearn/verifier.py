@@ -439,7 +439,14 @@ class VaLIDVerifier(ClassifierMixin, BaseEstimator):
         return net, n_epochs, int(best[-1]) if best else n_epochs
 
     def _proba(self, net: _Net, X: np.ndarray) -> np.ndarray:
-        return np.asarray(net.predict_proba({"X": self._scaled(X)}), dtype=np.float64)[:, 1]
+        # whole batches a thousand at a time: the scaled copy and the outputs of millions of
+        # rows never exist at once, and every batch holds the rows it would hold in one go
+        step = 1024 * int(self.batch_size)
+        parts = [
+            np.asarray(net.predict_proba({"X": self._scaled(X[i : i + step])}), np.float64)[:, 1]
+            for i in range(0, len(X), step)
+        ]
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def _tune_threshold(self, X, y, sw, weighted, groups, classes, seed) -> None:
         """Thresholds for ``max_tp_loss`` from out-of-fold probabilities over the groups."""
