@@ -14,7 +14,7 @@ from sklearn.utils.validation import check_is_fitted
 
 from ._pairs import codes, table_pair_blocks
 from .geometry import iou_2d
-from .tables import BOX_2D, KittiFormatError, ValidSklearnWarning, validate_table
+from .tables import BOX_2D, KittiFormatError, ValidSklearnWarning, known_frames, validate_table
 
 __all__ = ["FeatureBuilder"]
 
@@ -25,11 +25,6 @@ _LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou
 MIN_CAMERA_COVERAGE = 0.5
 #: Box pairs formed at once when matching (about 100 MB of temporaries).
 _PAIR_BLOCK = 1_000_000
-
-
-def _frames_of(table: pd.DataFrame) -> list[str]:
-    """The frames a validated table has rows for (its ``frame`` is categorical)."""
-    return list(map(str, table["frame"].cat.remove_unused_categories().cat.categories))
 
 
 def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -278,7 +273,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     def _match(self, X: pd.DataFrame, cam: pd.DataFrame, threshold: float):
         """Best same-frame, same-class camera box per LiDAR row: (index or -1, IoU)."""
         # only the camera rows of X's frames: a fleet-size camera table is not paired whole
-        rows = np.flatnonzero(codes(cam["frame"], pd.Index(_frames_of(X))) >= 0)
+        rows = np.flatnonzero(codes(cam["frame"], pd.Index(known_frames(X, with_rows=True))) >= 0)
         cam = cam.iloc[rows]
         box_x, box_c = X[list(BOX_2D)].to_numpy(), cam[list(BOX_2D)].to_numpy()
         # pairs in blocks, only matches kept: a frame with millions of boxes stays small

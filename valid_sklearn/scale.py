@@ -210,13 +210,8 @@ def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):
     if frames is not None:
         scope = pd.Index(sorted(frames))
         det, gt = _in_scope(det, scope), _in_scope(gt, scope)
-    here = sorted(set(_observed(det["frame"])) | set(_observed(gt["frame"])))
+    here = sorted(set(known_frames(det, True)) | set(known_frames(gt, True)))
     return det, gt, here
-
-
-def _observed(frame: pd.Series) -> list[str]:
-    """The frames with rows (validated tables have a categorical ``frame``)."""
-    return list(map(str, frame.cat.remove_unused_categories().cat.categories))
 
 
 def _prepare_part(det, gt, frames, classes, geometric, max_pairs):

@@ -100,7 +100,7 @@ def empty_table(frames: Iterable[str] = ()) -> pd.DataFrame:
     return table[list(COLUMNS)]
 
 
-def known_frames(table: pd.DataFrame) -> list[str]:
+def known_frames(table: pd.DataFrame, with_rows: bool = False) -> list[str]:
     """Frame ids a table covers, including frames that hold no box.
 
     A categorical ``frame`` column (what the readers return) remembers frames whose file was
@@ -110,6 +110,8 @@ def known_frames(table: pd.DataFrame) -> list[str]:
     ----------
     table : DataFrame
         A box table.
+    with_rows : bool, default=False
+        Only the frames that hold a box.
 
     Returns
     -------
@@ -122,10 +124,16 @@ def known_frames(table: pd.DataFrame) -> list[str]:
     >>> from valid_sklearn.tables import known_frames
     >>> known_frames(pd.DataFrame({"frame": ["000007", "000003", "000007"]}))
     ['000003', '000007']
+    >>> read = pd.DataFrame({"frame": pd.Categorical(["000003"], ["000003", "000009"])})
+    >>> known_frames(read), known_frames(read, with_rows=True)
+    (['000003', '000009'], ['000003'])
     """
     col = table["frame"]
     if isinstance(col.dtype, pd.CategoricalDtype):
-        return sorted(map(str, col.cat.categories))
+        cats = (
+            col.cat.remove_unused_categories().cat.categories if with_rows else col.cat.categories
+        )
+        return sorted(map(str, cats))
     return sorted(map(str, pd.unique(col)))
 
 
