@@ -207,8 +207,7 @@ def _wavefront(pair_gt, pair_det, key, avail, gt_frame, n_det):
     Each ground-truth box takes, among its still unassigned candidates available at a
     setting, the one with the largest ``key`` (the first in file order on ties).
 
-    Returns the chosen pair per (setting, candidate group) or -1, the group's gt index, and
-    the detections assigned per setting.
+    Returns the chosen pair per (setting, candidate group) or -1, and the group's gt index.
     """
     n_set = avail.shape[0]
     starts = (
@@ -248,7 +247,7 @@ def _wavefront(pair_gt, pair_det, key, avail, gt_frame, n_det):
         winner = p[win[t_idx, s_idx]]
         chosen[t_idx, g[seg[s_idx]]] = winner
         assigned[t_idx, pair_det[winner]] = True
-    return chosen, group_gt, assigned
+    return chosen, group_gt
 
 
 def _thresholds(scores: np.ndarray, n_gt: int) -> np.ndarray:
@@ -390,7 +389,7 @@ def _matches(data: _Frames, c: _Candidates, by: str, levels: np.ndarray):
         p = o.contested
         avail = data.det_score[c.pd[p]][None, :] >= np.asarray(levels)[:, None]
         dets, local = np.unique(c.pd[p], return_inverse=True)
-        chosen, group_gt, _ = _wavefront(
+        chosen, group_gt = _wavefront(
             c.pg[p], local.ravel(), o.key, avail, data.gt_frame, len(dets)
         )
         j, k = np.nonzero(chosen >= 0)
