@@ -71,7 +71,7 @@ class _Frames:
     overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
     dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
     names: dict[str, int]  # lower-case class name -> code in gt_type and det_type
-    # candidates per (class, metric, difficulty): both passes over these frames share them
+    # memo of derived arrays (candidate sets, matching orders): both passes share them
     cache: dict = field(default_factory=dict)
 
     def code(self, name: str) -> int:
