@@ -192,7 +192,8 @@ def test_default_fit_demotes_and_the_peer_fits(tmp_path, capsys, shared, val_fra
     model = tmp_path / "model.skops"
     assert main(["fit", *common, *gt, "--model", str(model)]) == 0
     said = capsys.readouterr().out
-    assert "hgb verifier" in said and "rejected demoted" in said and "p**0.25" in said
+    assert "hgb verifier" in said and "rejected demoted" in said
+    assert "final score per class: Car " in said  # chosen by 3D AP of the --gt frames
     out = tmp_path / "out"
     assert main(["verify", "--model", str(model), *common, "--out", str(out)]) == 0
     said = capsys.readouterr().out

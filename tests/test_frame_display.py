@@ -18,7 +18,13 @@ def verified(kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
     part = lidar[lidar["frame"].isin(kitti_val.frames[:400])]
     cams = {"yolo": kitti_val.cameras["yolo"]}
-    pipe = make_valid_pipeline(cams, kitti_val.image_sizes, max_iter=30, random_state=0)
+    pipe = make_valid_pipeline(
+        cams,
+        kitti_val.image_sizes,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=30,
+        random_state=0,
+    )
     pipe.fit(part, label_detections(part, kitti_val.ground_truth))
     return rescore_detections(pipe, lidar, drop_rejected=False), cams
 

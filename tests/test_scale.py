@@ -93,7 +93,12 @@ def test_dask_verification_equals_in_memory(client, kitti_val):
     train, _ = split_frames(kitti_val.frames, seed=0)
     part = lidar[lidar["frame"].isin(train[:400])]
     pipe = make_valid_pipeline(
-        kitti_val.cameras, kitti_val.image_sizes, lidar_3d=True, max_iter=30, random_state=0
+        kitti_val.cameras,
+        kitti_val.image_sizes,
+        lidar_3d=True,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=30,
+        random_state=0,
     ).fit(part, label_detections(part, kitti_val.ground_truth))
     want = rescore_detections(pipe, lidar, drop_rejected=False)
     got = rescore_detections_dask(pipe, dd.from_pandas(lidar, npartitions=8), drop_rejected=False)
@@ -146,6 +151,7 @@ def test_grid_search_on_a_cluster_matches_one_process(client, kitti_val):
         max_epochs=4,
         batch_size=64,
         max_tp_loss=None,
+        ground_truth=gt,
         random_state=0,
     )
     grid = {"verifier__lr": [1e-4, 1e-2], "features__iou_threshold": [0.5, 0.7]}
@@ -200,7 +206,12 @@ def test_chunked_verification_equals_one_piece(kitti_val):
     lidar = kitti_val.lidar["pointrcnn"]
     part = lidar[lidar["frame"].isin(kitti_val.frames[:300])]
     pipe = make_valid_pipeline(
-        kitti_val.cameras, kitti_val.image_sizes, lidar_3d=True, max_iter=20, random_state=0
+        kitti_val.cameras,
+        kitti_val.image_sizes,
+        lidar_3d=True,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=20,
+        random_state=0,
     ).fit(part, label_detections(part, kitti_val.ground_truth))
     whole = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=None)
     chunked = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=3000)

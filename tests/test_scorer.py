@@ -69,6 +69,7 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
         max_epochs=8,
         batch_size=64,
         max_tp_loss=None,
+        ground_truth=gt,  # each fold's fit races on its own frames' labels only
         random_state=0,
     )
     scoring = {"ap3d": KittiAPScorer(gt), "ap2d": KittiAPScorer(gt, metric="2d")}
@@ -106,7 +107,7 @@ def test_scorer_warns_about_row_level_folds_and_absent_classes(kitti_val):
     part = lidar[lidar["frame"].isin(kitti_val.frames[:300])]
     y = label_detections(part, gt)
     pipe = make_valid_pipeline(
-        {}, kitti_val.image_sizes, verifier="mlp", max_epochs=2, max_tp_loss=None
+        {}, kitti_val.image_sizes, verifier="mlp", max_epochs=2, max_tp_loss=None, ground_truth=gt
     )
     with pytest.warns(ValidSklearnWarning, match="scored frames were also in the training"):
         cross_validate(pipe, part, y, cv=KFold(3), scoring=KittiAPScorer(gt))
@@ -129,6 +130,7 @@ def test_scorer_measures_the_operating_point_verify_applies(kitti_val):
         kitti_val.image_sizes,
         max_iter=40,
         max_tp_loss=0.01,
+        fusion="power",  # keeps the LiDAR score in the ranking, so the cut shows in AP
         random_state=0,
     ).fit(tr, label_detections(tr, gt))
     thresholds = pipe.named_steps["verifier"].class_thresholds_

@@ -27,11 +27,15 @@ DEFAULT_MAX_TP_LOSS = 0.0025
 #: (``VaLIDVerifier``) is ``verifier='mlp'``.
 DEFAULT_VERIFIER = "hgb"
 
-#: The final score: ``score * p**gamma`` with rejected boxes kept below every accepted one.
-#: ``score * p`` (the paper) lowers TED-S Easy AP; dropping rejected boxes costs Hard its
-#: last recall points. The exponents are the largest that lowered no difficulty of any
-#: pair and class on any of three frame splits, per verifier (its probabilities rank boxes
-#: more or less well).
-DEFAULT_FUSION = "power"
+#: The final score: ``score**(1 - b) * p**b`` with ``b`` chosen per class at fit time by
+#: KITTI AP on out-of-fold frames against their own ground truth (``b='auto'``), rejected
+#: boxes kept below every accepted one (dropping them costs Hard its last recall points).
+#: No fixed rule wins everywhere: the verifier's ``p`` ranks PointRCNN's and Point-GNN's
+#: boxes better than any product, while on TED-S it lowers Easy AP.
+DEFAULT_FUSION = "blend"
+DEFAULT_B = "auto"
 DEFAULT_REJECTED = "demote"
+#: Without ground truth at fit time the final score falls back to ``score * p**gamma``:
+#: the largest exponents that lowered no difficulty of any shared pair and class on any of
+#: three frame splits, per verifier (round 3's measurement).
 DEFAULT_GAMMA = {"mlp": 0.1, "hgb": 0.25}

@@ -301,8 +301,16 @@ def cmd_fit(args) -> None:
     for name in ("fusion", "rejected"):
         if getattr(args, name) is not None:
             params[name] = getattr(args, name)
+    if args.gamma is not None and args.blend is not None:
+        raise _Fail("--gamma (--fusion power) and --blend (--fusion blend) exclude each other")
     if args.gamma is not None:
+        if params.get("fusion", "power") != "power":
+            raise _Fail(f"--gamma applies to --fusion power, not --fusion {params['fusion']}")
         params["fusion"], params["gamma"] = "power", args.gamma
+    if args.blend is not None:
+        if params.get("fusion", "blend") != "blend":
+            raise _Fail(f"--blend applies to --fusion blend, not --fusion {params['fusion']}")
+        params["fusion"], params["b"] = "blend", args.blend
     if args.threshold is not None:
         params["threshold"], params["max_tp_loss"] = args.threshold, None
     model = fit_model(
@@ -327,7 +335,7 @@ def cmd_fit(args) -> None:
         f"{len(lidar)} LiDAR boxes on {lidar['frame'].nunique()} frames, {trained}, threshold "
         f"{model.threshold:.4f}"
         + (f" (per class: {per_class})" if per_class else "")
-        + f", fusion {model.fusion}"
+        + f"; final score per class: {model.fusion}"
     )
 
 
@@ -378,10 +386,11 @@ def cmd_verify(args) -> None:
         + ")"
         + ("; rejected boxes written too (--keep-rejected)" if args.keep_rejected else "")
         + (
-            f"; rejected boxes kept, scored below every accepted one ({model.fusion})"
+            "; rejected boxes kept, scored below every accepted one"
             if demoted and not args.keep_rejected
             else ""
         )
+        + f"; final score per class: {model.fusion}"
     )
 
 
@@ -603,12 +612,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--fusion",
-        choices=["product", "power", "lidar"],
+        choices=["blend", "product", "power", "lidar"],
         default=None,
-        help="final score: product = score * p (the paper), power = score * p**gamma "
-        "(gamma chosen on held-out frames), lidar = the LiDAR score (default: the verifier's)",
+        help="final score: blend = score**(1-b) * p**b with b chosen per class by 3D AP of "
+        "the --gt frames held out in turn (the default), product = score * p (the paper), "
+        "power = score * p**gamma, lidar = the LiDAR score",
     )
-    p.add_argument("--gamma", type=float, default=None, help="a fixed exponent for --fusion power")
+    p.add_argument(
+        "--blend",
+        type=float,
+        default=None,
+        metavar="B",
+        help="a fixed b in [0, 1] for --fusion blend (0: the LiDAR ranking, 1: p alone)",
+    )
+    p.add_argument(
+        "--gamma",
+        type=float,
+        default=None,
+        help="a fixed exponent for --fusion power (default: 0.25 trees, 0.1 MLP)",
+    )
     p.add_argument(
         "--rejected",
         choices=["drop", "demote", "keep"],
@@ -631,7 +653,8 @@ def build_parser() -> argparse.ArgumentParser:
         "verify",
         [common],
         "rescore LiDAR detections with a saved model and write KITTI result files",
-        "Apply a saved model: rescore every box by its fusion rule (default score * p**0.25), "
+        "Apply a saved model: rescore every box by its final-score rule (per class, as "
+        "'fit' chose it), "
         "keep the boxes it rejects below every accepted one (scores in [-1, 0)) or drop them "
         "(a model fitted with --rejected drop), and write one KITTI result file per frame into "
         "a new folder (written aside and renamed when complete).",

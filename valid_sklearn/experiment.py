@@ -128,7 +128,11 @@ class _Split:
     def pipeline(self, cams: Sequence[str], **params) -> Pipeline:
         cameras = {c: self.data.cameras[c] for c in cams}
         pipe = make_valid_pipeline(
-            cameras, self.data.image_sizes, random_state=self.seed, **params
+            cameras,
+            self.data.image_sizes,
+            random_state=self.seed,
+            ground_truth=self.data.ground_truth,  # the training frames' labels: the race
+            **params,
         )
         start = time.process_time()
         pipe.fit(self.X_tr, self.y_tr)

@@ -13,7 +13,7 @@ from sklearn.utils._param_validation import Interval
 from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import _check_sample_weight, validate_data
 
-from ._defaults import DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
+from ._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
 from .operating_point import OperatingPointMixin
 
 __all__ = ["HGBVerifier"]
@@ -41,11 +41,12 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     l2_regularization : float, default=0.0
     pos_weight : float, default=10.0
         Weight of real boxes relative to false ones (the paper's 1:10).
-    threshold, max_tp_loss, cv, fusion, rejected
+    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric
         As :class:`~valid_sklearn.VaLIDVerifier`'s.
     gamma : float or 'auto', default=0.25
-        The exponent of ``fusion='power'``: the largest that lowered no difficulty of any
-        shared pair, class and frame split with this ensemble (``benchmarks/README.md``).
+        The exponent of ``fusion='power'`` and of the final score without ground truth: the
+        largest that lowered no difficulty of any shared pair, class and frame split with
+        this ensemble (``benchmarks/README.md``).
     random_state : int, RandomState instance or None, default=None
 
     Attributes
@@ -54,7 +55,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     model_ : HistGradientBoostingClassifier
     threshold_ : float
     class_thresholds_ : dict of str to float
-    fusion_gamma_ : dict of str to float
+    fusion_, fusion_b_, fusion_gamma_, fusion_race_
+        As :class:`~valid_sklearn.VaLIDVerifier`'s.
     oof_proba_ : ndarray of shape (n_samples,)
         Only when out-of-fold predictions were made.
     n_features_in_ : int
@@ -103,7 +105,10 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         cv=3,
         fusion=DEFAULT_FUSION,
         gamma=DEFAULT_GAMMA["hgb"],
+        b=DEFAULT_B,
         rejected=DEFAULT_REJECTED,
+        ground_truth=None,
+        metric="3d",
         random_state=None,
     ):
         self.max_iter = max_iter
@@ -117,7 +122,10 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.cv = cv
         self.fusion = fusion
         self.gamma = gamma
+        self.b = b
         self.rejected = rejected
+        self.ground_truth = ground_truth
+        self.metric = metric
         self.random_state = random_state
 
     def _fit_one(self, X, y, sw, weighted, groups, seed) -> HistGradientBoostingClassifier:
@@ -137,12 +145,22 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         return model.predict_proba(X)[:, 1]
 
     @_fit_context(prefer_skip_nested_validation=True)
-    def fit(self, X, y, sample_weight=None, groups=None, classes=None, scores=None, heights=None):
+    def fit(
+        self,
+        X,
+        y,
+        sample_weight=None,
+        groups=None,
+        classes=None,
+        scores=None,
+        heights=None,
+        detections=None,
+    ):
         """Train the ensemble (and pick the operating point and fusion exponent).
 
         Parameters
         ----------
-        X, y, sample_weight, groups, classes, scores, heights
+        X, y, sample_weight, groups, classes, scores, heights, detections
             As :meth:`VaLIDVerifier.fit <valid_sklearn.VaLIDVerifier.fit>`.
 
         Returns
@@ -172,7 +190,16 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.model_ = self._fit_one(X, y_index, sw, sample_weight is not None, groups, seed)
         self.n_iter_ = int(self.model_.n_iter_)
         self._fit_operating_point(
-            X, y_index, sw, sample_weight is not None, groups, classes, scores, heights, seed
+            X,
+            y_index,
+            sw,
+            sample_weight is not None,
+            groups,
+            classes,
+            scores,
+            heights,
+            seed,
+            detections,
         )
         return self
 

@@ -1,5 +1,6 @@
 """What a verifier's probabilities become: thresholds per class for a true-positive-loss
-target and the fusion exponent, both chosen on out-of-fold predictions over whole frames.
+target and the final-score rule per class, both chosen on out-of-fold predictions over whole
+frames (the rule by KITTI AP against the training frames' ground truth).
 
 :class:`OperatingPointMixin` holds this for every verifier (the skorch MLP and the tree
 ensemble): a subclass trains one model with ``_fit_one`` and predicts with ``_proba_one``.
@@ -7,18 +8,42 @@ ensemble): a subclass trains one model with ``_fit_one`` and predicts with ``_pr
 
 from __future__ import annotations
 
+import warnings
 from numbers import Integral, Real
 
 import numpy as np
+import pandas as pd
 from sklearn.model_selection import GroupKFold, check_cv
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.validation import check_is_fitted, validate_data
 
 from . import _schema
-from .fusion import FUSIONS, REJECTED, choose_gamma, fuse_scores, row_gammas
+from .fusion import (
+    FUSIONS,
+    REJECTED,
+    choose_blends,
+    choose_gamma,
+    describe_blend,
+    fuse_scores,
+    race_blends,
+    row_gammas,
+)
+from .tables import ValidSklearnWarning
 
 #: fitted attributes every saved verifier holds
-_SAVED_COMMON = ("classes_", "n_features_in_", "threshold_", "class_thresholds_", "fusion_gamma_")
+_SAVED_COMMON = (
+    "classes_",
+    "n_features_in_",
+    "threshold_",
+    "class_thresholds_",
+    "fusion_",
+    "fusion_gamma_",
+    "fusion_b_",
+)
+#: fitted attributes a model file of format 3 (before the blend) lacks
+_SAVED_SINCE_4 = ("fusion_", "fusion_b_")
+#: the KITTI metrics that may choose the blend
+RACE_METRICS = ("3d", "bev", "2d")
 #: the largest fusion exponent a model file may hold
 _MAX_GAMMA = 100.0
 
@@ -82,7 +107,10 @@ class OperatingPointMixin:
         "cv": ["cv_object"],
         "fusion": [StrOptions(set(FUSIONS))],
         "gamma": [StrOptions({"auto"}), Interval(Real, 0, None, closed="left")],
+        "b": [StrOptions({"auto"}), Interval(Real, 0, 1, closed="both")],
         "rejected": [StrOptions(set(REJECTED))],
+        "ground_truth": [pd.DataFrame, None],
+        "metric": [StrOptions(set(RACE_METRICS))],
     }
 
     #: Rows are cut into this many contiguous blocks when no frame groups are given.
@@ -119,14 +147,29 @@ class OperatingPointMixin:
         return check_cv(self.cv).split(X, y, groups)
 
     def _fit_operating_point(
-        self, X, y, sw, weighted, groups, classes, scores, heights, seed
+        self, X, y, sw, weighted, groups, classes, scores, heights, seed, detections=None
     ) -> None:
-        """Set ``threshold_``, ``class_thresholds_``, ``fusion_gamma_`` (and ``oof_proba_``)."""
+        """Set ``threshold_``, ``class_thresholds_``, the final-score rule (``fusion_``,
+        ``fusion_b_``, ``fusion_gamma_``) and ``oof_proba_``."""
         self.class_thresholds_ = {}
         self.threshold_ = float(self.threshold)
-        auto_gamma = self.fusion == "power" and self.gamma == "auto"
+        self.fusion_ = self.fusion
+        race = self.fusion == "blend" and self.b == "auto"
+        self.fusion_b_ = {"": float(self.b)} if self.fusion == "blend" and not race else {}
+        if race and (self.ground_truth is None or detections is None):
+            if detections is not None:  # a pipeline's fit, without the labels to race on
+                warnings.warn(
+                    f"{type(self).__name__}: no ground_truth, so the final score is the "
+                    f"safe default score * p**{self._fallback_gamma()} for every class; pass "
+                    "ground_truth= (make_valid_pipeline, 'fit --gt') to choose it per class "
+                    "by KITTI AP",
+                    ValidSklearnWarning,
+                    stacklevel=4,
+                )
+            race, self.fusion_ = False, "power"
+        auto_gamma = self.fusion_ == "power" and self.gamma == "auto"
         self.fusion_gamma_ = {} if auto_gamma else {"": float(self._fixed_gamma())}
-        if self.max_tp_loss is None and not auto_gamma:
+        if self.max_tp_loss is None and not auto_gamma and not race:
             return
         oof = np.zeros(len(y))
         for k, (tr, te) in enumerate(self._folds(X, y, groups)):
@@ -140,6 +183,7 @@ class OperatingPointMixin:
                 )
             overall = tp_loss_threshold(oof, y, self.max_tp_loss)
             self.threshold_ = min([overall, *self.class_thresholds_.values()])
+        accepted = oof >= self.row_thresholds(classes)
         if auto_gamma:
             if scores is None:
                 raise ValueError(
@@ -147,17 +191,42 @@ class OperatingPointMixin:
                     "score of every row to choose gamma ('scores' in fit; VaLIDPipeline passes "
                     "the detection table's 'score' column)"
                 )
-            accepted = oof >= self.row_thresholds(classes)
             self.fusion_gamma_ = choose_gamma(
                 scores, oof, y, accepted, heights, classes, rejected=self.rejected
             )
+        if race:
+            if not isinstance(detections, pd.DataFrame) or len(detections) != len(y):
+                raise ValueError(
+                    f"{type(self).__name__}.fit: 'detections' must be the detection table of "
+                    f"the {len(y)} rows of X (VaLIDPipeline passes it); got "
+                    f"{type(detections).__name__} of length {len(detections)}"
+                )
+            self.fusion_race_ = race_blends(
+                detections,
+                oof,
+                accepted,
+                self.ground_truth,
+                rejected=self.rejected,
+                metric=self.metric,
+                random_state=seed,
+            )
+            fallback = self._fallback_gamma()
+            self.fusion_b_ = {
+                "": fallback / (1 + fallback),  # classes KITTI does not evaluate
+                **choose_blends(self.fusion_race_),
+            }
+
+    def _fallback_gamma(self) -> float:
+        """The exponent of today's safe ``score * p**gamma`` (without ground truth)."""
+        return 1.0 if self.gamma == "auto" else float(self.gamma)
 
     def _fixed_gamma(self) -> float:
-        if self.fusion == "product":
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "product":
             return 1.0
-        if self.fusion == "lidar":
+        if fusion == "lidar":
             return 0.0
-        return 1.0 if self.gamma == "auto" else float(self.gamma)
+        return self._fallback_gamma()
 
     def row_thresholds(self, classes=None) -> np.ndarray | float:
         """The acceptance threshold of every row: its class's, else ``threshold_``.
@@ -200,8 +269,30 @@ class OperatingPointMixin:
         if accepted is None:
             accepted = p >= self.row_thresholds(classes)
         names = np.full(len(p), "") if classes is None else np.asarray(classes, dtype=str)
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "blend":
+            b = row_gammas(self.fusion_b_, names, 0.0)
+            return fuse_scores(scores, p, accepted, "blend", rejected=self.rejected, b=b)
         gamma = row_gammas(self.fusion_gamma_, names, self._fixed_gamma())
-        return fuse_scores(scores, p, accepted, self.fusion, gamma, self.rejected)
+        return fuse_scores(scores, p, accepted, fusion, gamma, self.rejected)
+
+    def final_scores(self) -> dict[str, str]:
+        """The final score of every class in words (``''``: any other class).
+
+        Returns
+        -------
+        rules : dict of str to str
+            E.g. ``{'Car': 'score**0.1 * p**0.9', 'Pedestrian': 'p', '': ...}``.
+        """
+        check_is_fitted(self)
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "blend":
+            return {c: describe_blend(b) for c, b in sorted(self.fusion_b_.items())}
+        if fusion == "product":
+            return {"": "score * p"}
+        if fusion == "lidar":
+            return {"": "score"}
+        return {c: f"score * p**{g:g}" for c, g in sorted(self.fusion_gamma_.items())}
 
     def predict_proba(self, X) -> np.ndarray:
         """Probability of each class, ``[:, 1]`` being "real box".
@@ -249,11 +340,13 @@ class OperatingPointMixin:
         check_is_fitted(self)
         fitted = {name: getattr(self, name) for name in (*_SAVED_COMMON, *self._SAVED_FITTED)}
         fitted["n_features_in_"] = int(fitted["n_features_in_"])
+        params = self.get_params()
+        params["ground_truth"] = None  # a fit-time input, not part of the model
         if hasattr(self, "feature_names_in_"):
             fitted["feature_names_in_"] = [str(n) for n in self.feature_names_in_]
         return {
             "kind": self._KIND,
-            "params": self.get_params(),
+            "params": params,
             "fitted": fitted,
             **self._saved_parts(),
         }
@@ -262,7 +355,7 @@ class OperatingPointMixin:
         return {}
 
     @classmethod
-    def _from_arrays(cls, arrays, where: str = "verifier"):
+    def _from_arrays(cls, arrays, where: str = "verifier", format_version: int = 4):
         """Rebuild a fitted verifier from :meth:`_to_arrays`, every field checked first."""
         arrays = _schema.fields(
             arrays,
@@ -277,8 +370,9 @@ class OperatingPointMixin:
         except (TypeError, ValueError) as exc:
             raise ValueError(f"{where} params: {exc}") from exc
         names = (*_SAVED_COMMON, *cls._SAVED_FITTED)
+        required = [n for n in names if n not in _SAVED_SINCE_4 or format_version >= 4]
         f = _schema.fields(
-            arrays["fitted"], f"{where} fitted", (*names, "feature_names_in_"), names
+            arrays["fitted"], f"{where} fitted", (*names, "feature_names_in_"), required
         )
         at = f"{where} fitted, field"
         n = self.n_features_in_ = _schema.count(f["n_features_in_"], f"{at} 'n_features_in_'")
@@ -295,6 +389,17 @@ class OperatingPointMixin:
         self.fusion_gamma_ = _schema.number_map(
             f["fusion_gamma_"], f"{at} 'fusion_gamma_'", 0.0, _MAX_GAMMA
         )
+        self.fusion_ = f.get("fusion_", self.fusion if self.fusion != "blend" else "power")
+        if self.fusion_ not in FUSIONS:
+            raise ValueError(
+                f"{at} 'fusion_': got {self.fusion_!r}; expected one of {list(FUSIONS)}"
+            )
+        self.fusion_b_ = _schema.number_map(f.get("fusion_b_", {}), f"{at} 'fusion_b_'", 0.0, 1.0)
+        if self.fusion_ == "blend" and "" not in self.fusion_b_:
+            raise ValueError(
+                f"{at} 'fusion_b_': expected an entry for '' (the classes not raced) with "
+                "fusion_='blend'"
+            )
         if "feature_names_in_" in f:
             names_in = f["feature_names_in_"]
             if (

@@ -501,7 +501,7 @@ class PairFusion(ClassifierMixin, BaseEstimator):
         }
 
     @classmethod
-    def _from_arrays(cls, arrays, where: str = "verifier") -> PairFusion:
+    def _from_arrays(cls, arrays, where: str = "verifier", format_version: int = 4) -> PairFusion:
         """Rebuild a fitted fusion from :meth:`_to_arrays`, every field checked first."""
         from . import _schema
 

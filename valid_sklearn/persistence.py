@@ -26,7 +26,9 @@ from .tables import ValidSklearnWarning
 __all__ = ["ModelVersionWarning", "SavedModel", "fit_model"]
 
 FORMAT = "valid_sklearn.SavedModel"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
+#: Versions this release reads: 3 lacks the per-class blend of the final score.
+_READABLE_VERSIONS = (3, 4)
 #: The one type outside plain data a model file may hold: the tree ensemble's trees (arrays
 #: of nodes, rebuilt by skops without running code from the file).
 _TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",)
@@ -91,7 +93,7 @@ class SavedModel:
     >>> loaded.camera_names, loaded.feature_names[-2], type(loaded.verifier).__name__
     (['rgb'], 'rgb_iou', 'HGBVerifier')
     >>> loaded.fusion
-    'score * p**0.25, rejected demoted'
+    'Car score**0.3 * p**0.7; rejected demoted'
     >>> 0 < loaded.class_thresholds["Car"] < 0.5  # 0.25% TP loss, out of fold
     True
     >>> loaded.rescore(part, {"yolo": data.cameras["yolo"]}, data.image_sizes)
@@ -134,18 +136,20 @@ class SavedModel:
 
     @property
     def fusion(self) -> str:
-        """The final-score rule in words, e.g. ``'score * p**0.1, rejected demoted'``."""
+        """The final-score rule in words, e.g. ``'Car p, Pedestrian score**0.2 * p**0.8;
+        rejected demoted'``."""
         v = self.verifier
-        if not hasattr(v, "fusion"):
+        if not hasattr(v, "final_scores"):
             return "the pair network's score replaces the LiDAR score"
-        gammas = getattr(v, "fusion_gamma_", {})
-        rule = {"product": "score * p", "lidar": "LiDAR score"}.get(v.fusion)
-        if rule is None:
-            rule = ", ".join(
-                f"score * p**{g:g}" + (f" ({c})" if c else "") for c, g in sorted(gammas.items())
-            )
+        rules = v.final_scores()
+        named = {c: r for c, r in rules.items() if c}
+        if named and set(named) >= set(self.features.get("classes", named)):
+            rules = named  # every class the model sees has its own rule
+        rule = ", ".join(
+            f"{c or 'other classes'} {r}" if len(rules) > 1 or c else r for c, r in rules.items()
+        )
         done = {"drop": "dropped", "demote": "demoted", "keep": "kept"}[v.rejected]
-        return f"{rule}, rejected {done}"
+        return f"{rule}; rejected {done}"
 
     @property
     def class_thresholds(self) -> dict[str, float]:
@@ -253,10 +257,11 @@ class SavedModel:
                 f"{path}: not a valid_sklearn model; expected a file written by "
                 "'valid-sklearn fit'"
             )
-        if payload.get("format_version") != FORMAT_VERSION:
+        version = payload.get("format_version")
+        if isinstance(version, bool) or version not in _READABLE_VERSIONS:
             raise ValueError(
-                f"{path}: model format {payload.get('format_version')!r}; expected "
-                f"{FORMAT_VERSION} (retrain with this version)"
+                f"{path}: model format {version!r}; expected one of "
+                f"{list(_READABLE_VERSIONS)} (retrain with this version)"
             )
         now, then = _versions(), payload["versions"]
         differ = [f"{k} {then.get(k)} (now {now[k]})" for k in _CHECKED if then.get(k) != now[k]]
@@ -275,7 +280,7 @@ class SavedModel:
             )
         cls_ = PairFusion if kind == PairFusion._KIND else type(build_verifier(kind))
         try:
-            verifier = cls_._from_arrays(arrays, f"{path}: verifier")
+            verifier = cls_._from_arrays(arrays, f"{path}: verifier", format_version=version)
         except (KeyError, TypeError, RuntimeError) as exc:
             raise ValueError(f"{path}: the model's verifier is incomplete ({exc})") from exc
         return cls(
@@ -332,7 +337,8 @@ def fit_model(
         with its ignore band as sample weights) instead of the VaLID pipeline.
     **pipeline_params
         :func:`~valid_sklearn.pipeline.make_valid_pipeline` (and so the verifier's)
-        parameters, or :class:`~valid_sklearn.pair_fusion.PairFusion`'s.
+        parameters, or :class:`~valid_sklearn.pair_fusion.PairFusion`'s. The verifier gets
+        ``ground_truth`` too: it chooses the final score of every class by KITTI AP.
 
     Returns
     -------
@@ -348,5 +354,7 @@ def fit_model(
         return SavedModel.from_pipeline(fusion.fit(lidar, y, sample_weight=w))
     if method != "valid":
         raise ValueError(f"method must be 'valid' or 'clocs'; got {method!r}")
-    pipe = make_valid_pipeline(cameras, image_sizes, iou_threshold, **pipeline_params)
+    pipe = make_valid_pipeline(
+        cameras, image_sizes, iou_threshold, ground_truth=ground_truth, **pipeline_params
+    )
     return SavedModel.from_pipeline(pipe.fit(lidar, y))

@@ -26,9 +26,10 @@ class VaLIDPipeline(Pipeline):
 
     The detection table holds the frame, class, score and box of every row, but the verifier
     only sees the feature matrix. ``fit`` passes ``groups=X['frame']``, ``classes=X['type']``,
-    ``scores=X['score']`` and ``heights=X['y2'] - X['y1']`` to the final step when its
-    ``fit`` accepts them, so that early stopping and the operating point hold out whole
-    frames and pick one threshold and one fusion exponent per class; ``predict`` passes the
+    ``scores=X['score']``, ``heights=X['y2'] - X['y1']`` and the table itself
+    (``detections=X``) to the final step when its ``fit`` accepts them, so that early
+    stopping and the operating point hold out whole frames and pick one threshold and one
+    final score per class (by KITTI AP of the training frames); ``predict`` passes the
     classes on. Everything else is scikit-learn's ``Pipeline``.
 
     Examples
@@ -45,6 +46,7 @@ class VaLIDPipeline(Pipeline):
         "classes": lambda X: X["type"].astype(str).to_numpy(),
         "scores": lambda X: X["score"].to_numpy(dtype=np.float64),
         "heights": lambda X: (X["y2"] - X["y1"]).to_numpy(dtype=np.float64),
+        "detections": lambda X: X,
     }
 
     def _table_params(self, X, method: str, names: tuple[str, ...]) -> dict:
@@ -69,7 +71,7 @@ class VaLIDPipeline(Pipeline):
 
     def fit(self, X, y=None, **params):
         """Fit the steps; the verifier gets the frames and classes of ``X``'s rows."""
-        names = ("groups", "classes", "scores", "heights")
+        names = ("groups", "classes", "scores", "heights", "detections")
         params = {**self._table_params(X, "fit", names), **params}
         return super().fit(X, y, **params)
 
@@ -109,6 +111,7 @@ def make_valid_pipeline(
     class_feature: bool = True,
     lidar_3d: bool = False,
     max_tp_loss: float | None = DEFAULT_MAX_TP_LOSS,
+    ground_truth: pd.DataFrame | None = None,
     **verifier_params,
 ) -> VaLIDPipeline:
     """``VaLIDPipeline([('features', FeatureBuilder(...)), ('verifier', VaLIDVerifier(...))])``.
@@ -130,6 +133,11 @@ def make_valid_pipeline(
         The verifier's operating point: reject at most this share of the real boxes of each
         class, chosen from out-of-fold predictions on whole frames. ``None``: the fixed
         ``threshold`` (``VaLIDVerifier``'s own default, as ``PAPER_RECIPE`` has it).
+    ground_truth : DataFrame or None, default=None
+        KITTI labels of the training frames (more frames may be given: each ``fit`` uses
+        those of the frames it is fitted on). With them the verifier chooses the final
+        score of every class by KITTI AP on out-of-fold frames (``b='auto'``); without,
+        the final score is the safe ``score * p**gamma``, and fitting says so.
     **verifier_params
         Parameters of the verifier it builds.
 
@@ -146,7 +154,13 @@ def make_valid_pipeline(
         verifier = build_verifier(
             DEFAULT_VERIFIER if verifier is None else verifier,
             max_tp_loss=max_tp_loss,
+            ground_truth=ground_truth,
             **verifier_params,
+        )
+    elif ground_truth is not None:
+        raise TypeError(
+            "make_valid_pipeline: ground_truth applies to a verifier it builds (verifier=None, "
+            "'mlp' or 'hgb'); set it on the given one (its ground_truth parameter)"
         )
     elif verifier_params:
         raise TypeError(

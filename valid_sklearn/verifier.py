@@ -20,7 +20,7 @@ from skorch.dataset import Dataset
 from skorch.helper import predefined_split
 
 from . import _schema
-from ._defaults import DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
+from ._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
 from ._progress import progress_bar
 from .operating_point import OperatingPointMixin, class_tp_loss_thresholds, tp_loss_threshold
 
@@ -208,15 +208,33 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         The out-of-fold predictions that pick the threshold: an int is that many
         :class:`~sklearn.model_selection.GroupKFold` folds over ``groups``; a splitter or a
         list of ``(train, test)`` index pairs is used as it is.
-    fusion : {'power', 'product', 'lidar'}, default='power'
-        The final score of a box (:mod:`valid_sklearn.fusion`): ``score * p**gamma``, the
-        paper's ``score * p``, or the LiDAR score unchanged.
+    fusion : {'blend', 'power', 'product', 'lidar'}, default='blend'
+        The final score of a box (:mod:`valid_sklearn.fusion`): ``score**(1 - b) * p**b``,
+        ``score * p**gamma``, the paper's ``score * p``, or the LiDAR score unchanged.
     gamma : float or 'auto', default=0.1
-        The exponent of ``'power'``. 0.1 is the largest that lowered no difficulty of any
-        shared pair, class and frame split with this MLP (``benchmarks/README.md``);
-        ``'auto'`` picks one per class on the out-of-fold predictions
+        The exponent of ``'power'``, and the final score ``score * p**gamma`` of
+        ``b='auto'`` without ground truth. 0.1 is the largest that lowered no difficulty of
+        any shared pair, class and frame split with this MLP (``benchmarks/README.md``);
+        ``'auto'`` picks one per class on the out-of-fold predictions by a label-level AP
         (:func:`~valid_sklearn.fusion.choose_gamma`; measured, it picks about 1, the
         product, and costs TED-S Easy AP).
+    b : float in [0, 1] or 'auto', default='auto'
+        The weight of ``p`` in ``'blend'``: 0 ranks by the LiDAR score, 0.5 as the paper's
+        product, 1 by ``p`` alone. ``'auto'`` chooses it per class when ``fit`` is given
+        the detection table (``detections``) and this estimator its ``ground_truth``: the
+        out-of-fold probabilities rescore the training frames with every ``b`` of
+        :data:`~valid_sklearn.fusion.BLEND_GRID`, KITTI AP (``metric``) scores each against
+        those frames' own labels, and :func:`~valid_sklearn.fusion.choose_blends` takes
+        the best mean gain over Easy / Moderate / Hard, discounted by its bootstrap
+        standard error, among the candidates that lower no difficulty. Without ground
+        truth the final score is ``score * p**gamma`` (with a
+        :class:`~valid_sklearn.tables.ValidSklearnWarning` when a pipeline fits it).
+    ground_truth : DataFrame or None, default=None
+        KITTI labels (a box table) of the training frames, for ``b='auto'``; each ``fit``
+        uses the labels of the frames its detections are on, so the folds of a search stay
+        apart. Not kept in model files.
+    metric : {'3d', 'bev', '2d'}, default='3d'
+        The KITTI AP that chooses ``b`` (AP R40).
     rejected : {'demote', 'drop', 'keep'}, default='demote'
         Rejected boxes are kept below every accepted box (their true positives still count
         at the recall tail), dropped (the paper), or kept with their fused score.
@@ -251,8 +269,17 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         The threshold in use: ``threshold``, or the one chosen for ``max_tp_loss`` (the
         smallest class threshold when there are several, so that ``predict`` without classes
         keeps every class's target).
+    fusion_ : str
+        The final-score rule in use: ``fusion``, or ``'power'`` where ``b='auto'`` had no
+        ground truth.
+    fusion_b_ : dict of str to float
+        The ``'blend'`` weight per class (``''``: any other class, e.g. one KITTI does not
+        evaluate).
     fusion_gamma_ : dict of str to float
         The ``'power'`` exponent per class (``''``: every class).
+    fusion_race_ : DataFrame
+        With ``b='auto'`` and ground truth: the out-of-fold KITTI AP of every candidate
+        (:func:`~valid_sklearn.fusion.race_blends`).
     class_thresholds_ : dict of str to float
         Threshold per class when ``max_tp_loss`` was set and ``classes`` were given.
     oof_proba_ : ndarray of shape (n_samples,)
@@ -331,7 +358,10 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         cv=3,
         fusion=DEFAULT_FUSION,
         gamma=DEFAULT_GAMMA["mlp"],
+        b=DEFAULT_B,
         rejected=DEFAULT_REJECTED,
+        ground_truth=None,
+        metric="3d",
         quantiles=None,
         standardize=True,
         random_state=None,
@@ -352,7 +382,10 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.cv = cv
         self.fusion = fusion
         self.gamma = gamma
+        self.b = b
         self.rejected = rejected
+        self.ground_truth = ground_truth
+        self.metric = metric
         self.quantiles = quantiles
         self.standardize = standardize
         self.random_state = random_state
@@ -458,7 +491,17 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     _proba_one = _proba
 
     @_fit_context(prefer_skip_nested_validation=True)
-    def fit(self, X, y, sample_weight=None, groups=None, classes=None, scores=None, heights=None):
+    def fit(
+        self,
+        X,
+        y,
+        sample_weight=None,
+        groups=None,
+        classes=None,
+        scores=None,
+        heights=None,
+        detections=None,
+    ):
         """Train the network (and pick the operating point when ``max_tp_loss`` is set).
 
         Parameters
@@ -480,6 +523,9 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         heights : array-like of shape (n_samples,), default=None
             The 2D box height of every row in pixels (Easy-sized boxes must not lose rank
             when ``gamma`` is chosen).
+        detections : DataFrame of shape (n_samples, ...), default=None
+            The detection table behind ``X`` (row for row), for ``b='auto'``: its frames'
+            ground truth scores every candidate final score. ``VaLIDPipeline`` passes it.
 
         Returns
         -------
@@ -525,7 +571,7 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
                 X, y_index, sw, weighted, groups, seed
             )
             self._fit_operating_point(
-                X, y_index, sw, weighted, groups, classes, scores, heights, seed
+                X, y_index, sw, weighted, groups, classes, scores, heights, seed, detections
             )
         return self
 

@@ -10,7 +10,7 @@ once, so Python loops over ranks (a few dozen), never over boxes or frames.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pandas as pd
@@ -20,7 +20,7 @@ from .._progress import progress_bar
 from ..geometry import pair_overlap, pair_overlaps
 from ..tables import BOX_2D, BOX_3D, KittiFormatError, known_frames, validate_table
 
-__all__ = ["kitti_evaluate", "METRICS", "CLASSES", "DIFFICULTIES"]
+__all__ = ["kitti_evaluate", "kitti_evaluate_scorings", "METRICS", "CLASSES", "DIFFICULTIES"]
 
 CLASSES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist")
 METRICS: tuple[str, ...] = ("2d", "bev", "3d", "aos")
@@ -61,7 +61,8 @@ class _Frames:
     gt_height: np.ndarray
     gt_occluded: np.ndarray
     gt_truncated: np.ndarray
-    gt_frame: np.ndarray
+    gt_frame: np.ndarray  # frame code (index into the evaluated frames)
+    det_frame: np.ndarray
     det_type: np.ndarray
     det_alpha: np.ndarray
     det_height: np.ndarray
@@ -71,6 +72,7 @@ class _Frames:
     overlap: dict[str, np.ndarray]  # metric -> IoU per pair (0 where undefined)
     dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
     names: dict[str, int]  # lower-case class name -> code in gt_type and det_type
+    det_order: np.ndarray  # row of the detection table behind each detection here
     # memo of derived arrays (candidate sets, matching orders): both passes share them
     cache: dict = field(default_factory=dict)
 
@@ -173,6 +175,7 @@ def _prepare(
         gt_occluded=gt_rows(["occluded"])[:, 0],
         gt_truncated=gt_rows(["truncated"])[:, 0],
         gt_frame=gt_code,
+        det_frame=det_code,
         det_type=det_type,
         det_alpha=det_rows(["alpha"])[:, 0],
         det_height=det_height,
@@ -182,7 +185,15 @@ def _prepare(
         overlap={m: joined[m] for m in ["2d", *geometric]},
         dontcare=joined["dc"],
         names=names,
+        det_order=det_order,
     )
+
+
+def _rescored(data: _Frames, scores: np.ndarray) -> _Frames:
+    """The same boxes and pairs with other detection scores (in table row order): only the
+    score-free part of the memo (candidate sets) carries over."""
+    cache = {k: v for k, v in data.cache.items() if isinstance(k[0], str)}
+    return replace(data, det_score=scores[data.det_order], cache=cache)
 
 
 def _ignored(data: _Frames, cls: str, difficulty: int) -> tuple[np.ndarray, np.ndarray]:
@@ -413,12 +424,20 @@ def _tp_scores(data: _Frames, cls: str, metric: str, difficulty: int) -> tuple[n
 
 
 def _threshold_counts(
-    data: _Frames, cls: str, metric: str, difficulty: int, thresholds: np.ndarray, aos: bool
+    data: _Frames,
+    cls: str,
+    metric: str,
+    difficulty: int,
+    thresholds: np.ndarray,
+    aos: bool,
+    n_frames: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Pass 2 at every threshold and once more with every detection (the counts reported).
 
     Returns additive counts: ``tp``, ``fp``, ``found`` (length T + 1), ``sim`` (AOS
-    similarity sums, length T) and ``n_gt``: sums over frame chunks give the whole.
+    similarity sums, length T) and ``n_gt``: sums over frame chunks give the whole. With
+    ``n_frames``, also ``tp_frame`` and ``fp_frame``: the same ``tp`` and ``fp`` split by
+    frame, shape (T + 1, n_frames), for resampling frames.
     """
     c = _candidates(data, cls, metric, difficulty)
     score = data.det_score
@@ -446,6 +465,20 @@ def _threshold_counts(
         with np.errstate(invalid="ignore"):
             sim = (1.0 + np.cos(data.gt_alpha[gt] - data.det_alpha[det])) / 2.0
         out["sim"] = np.where(held[:-1] & is_tp, sim, 0.0).sum(axis=1)
+    if n_frames is not None:
+        shape = (len(levels), n_frames)
+
+        def per_frame(level, frame):
+            return np.bincount(level * n_frames + frame, minlength=len(levels) * n_frames)
+
+        level, rec = np.nonzero(held & is_tp)
+        out["tp_frame"] = per_frame(level, data.gt_frame[gt[rec]]).reshape(shape)
+        # an open detection counts from the first level its score reaches, down to -inf
+        mine = np.flatnonzero(open_det)
+        first = np.searchsorted(-levels, -score[mine], side="left")
+        opened = per_frame(first, data.det_frame[mine]).reshape(shape).cumsum(axis=0)
+        level, rec = np.nonzero(held & open_det[det])
+        out["fp_frame"] = opened - per_frame(level, data.det_frame[det[rec]]).reshape(shape)
     return out
 
 
@@ -526,15 +559,36 @@ def _pass1(data: _Frames, plan: _Plan) -> list[tuple[np.ndarray, int]]:
     return [_tp_scores(data, cls, m, d) for cls, m, d, _ in plan.units]
 
 
-def _pass2(data: _Frames, plan: _Plan, thresholds: Sequence[np.ndarray]) -> list[dict]:
+def _pass2(
+    data: _Frames, plan: _Plan, thresholds: Sequence[np.ndarray], n_frames: int | None = None
+) -> list[dict]:
     return [
-        _threshold_counts(data, cls, m, d, t, aos)
+        _threshold_counts(data, cls, m, d, t, aos, n_frames)
         for (cls, m, d, aos), t in zip(plan.units, thresholds)
     ]
 
 
 def _add(a: list[dict], b: list[dict]) -> list[dict]:
-    return [{k: x[k] + y[k] for k in x} for x, y in zip(a, b)]
+    """Counts of two chunks: sums, and per-frame counts side by side (chunks are disjoint)."""
+    return [
+        {k: np.hstack([x[k], y[k]]) if k.endswith("_frame") else x[k] + y[k] for k in x}
+        for x, y in zip(a, b)
+    ]
+
+
+def _frame_counts(plan: _Plan, thresholds, totals, frames: Sequence[str]) -> dict:
+    """Per-frame TP/FP counts of every non-AOS row: (class, metric, difficulty) ->
+    ``{'tp', 'fp'}`` of shape (T + 1, n_frames) and the evaluated ``frames``."""
+    out = {}
+    for (cls, m, d, _), t, tot in zip(plan.units, thresholds, totals):
+        if m != "aos" and "tp_frame" in tot:
+            out[(cls, m, DIFFICULTIES[d])] = {
+                "tp": tot["tp_frame"],
+                "fp": tot["fp_frame"],
+                "n_thresholds": len(t),
+                "frames": list(frames),
+            }
+    return out
 
 
 def _thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.ndarray]:
@@ -668,35 +722,158 @@ def kitti_evaluate(
     1   Car     3d   moderate   78.34   82.29
     2   Car     3d       hard   77.38   77.72
     """
+    return _evaluate(detections, ground_truth, frames, classes, metrics, progress, max_boxes)[0][0]
+
+
+def kitti_evaluate_scorings(
+    detections: pd.DataFrame,
+    ground_truth: pd.DataFrame,
+    scorings: Sequence[np.ndarray],
+    frames: Iterable[str] | None = None,
+    classes: Iterable[str] | None = None,
+    metrics: Iterable[str] = ("3d",),
+    *,
+    max_boxes: int | None = 500_000,
+) -> list[pd.DataFrame]:
+    """:func:`kitti_evaluate` of the same boxes ranked by several scorings.
+
+    The box pairs and their overlaps do not depend on the scores, so they are formed once
+    (when the table fits in one chunk of ``max_boxes``) and every scoring only reruns the
+    matching: the fusion rules a verifier chooses between are raced this way.
+
+    Parameters
+    ----------
+    detections, ground_truth, frames, classes, metrics, max_boxes
+        As :func:`kitti_evaluate` (``detections['score']`` is not used).
+    scorings : sequence of ndarray of shape (n_detections,)
+        Finite scores, one per row of ``detections``, for each ranking.
+
+    Returns
+    -------
+    results : list of DataFrame
+        ``kitti_evaluate(detections.assign(score=s), ...)`` for every ``s`` in ``scorings``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.metrics import kitti_evaluate_scorings
+    >>> data = load_kitti_val()
+    >>> det = data.lidar["pointgnn"]
+    >>> own, flat = kitti_evaluate_scorings(  # its own scores, and one score for all
+    ...     det, data.ground_truth, [det["score"].to_numpy(), 0 * det["score"].to_numpy()])
+    >>> own["ap_r40"].round(2).tolist(), flat["ap_r40"].round(2).tolist()
+    ([90.85, 82.29, 77.72], [62.78, 56.5, 58.45])
+    """
     det = validate_table(detections, require_score=True, name="detections")
+    arrays = []
+    for k, s in enumerate(scorings):
+        s = np.asarray(s, dtype=np.float64)
+        if s.shape != (len(det),) or not np.isfinite(s).all():
+            raise ValueError(
+                f"scorings[{k}]: expected {len(det)} finite scores (one per detection); got "
+                f"shape {s.shape}" + ("" if s.shape != (len(det),) else " with non-finite values")
+            )
+        arrays.append(s)
+    results = _evaluate(
+        det, ground_truth, frames, classes, metrics, False, max_boxes, arrays, validated=True
+    )
+    return [table for table, _ in results]
+
+
+def resampled_ap(counts: Mapping, weights: np.ndarray) -> np.ndarray:
+    """AP R40 (percent) of one evaluated row with its frames reweighted.
+
+    ``counts`` is one entry of the per-frame counts of an evaluation (TP and FP per
+    threshold and frame); every row of ``weights`` (one weight per frame: a bootstrap
+    draw) gives one AP, at the thresholds of the unweighted evaluation. Weights of ones
+    give the evaluation's own AP R40.
+    """
+    n = counts["n_thresholds"]
+    w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
+    tp = w @ counts["tp"][:n].T.astype(np.float64)
+    fp = w @ counts["fp"][:n].T.astype(np.float64)
+    curve = np.zeros((len(w), N_SAMPLE_PTS))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        curve[:, :n] = np.nan_to_num(tp / (tp + fp))
+    curve = np.maximum.accumulate(curve[:, ::-1], axis=1)[:, ::-1]
+    return 100.0 * curve[:, R40].mean(axis=1)
+
+
+def _evaluate(
+    detections,
+    ground_truth,
+    frames,
+    classes,
+    metrics,
+    progress,
+    max_boxes,
+    scorings: Sequence[np.ndarray] | None = None,
+    validated: bool = False,
+    by_frame: bool = False,
+) -> list[tuple[pd.DataFrame, dict | None]]:
+    """The evaluation behind :func:`kitti_evaluate` (``scorings=None``: the table's scores)
+    and :func:`kitti_evaluate_scorings`: a result table per scoring, with the per-frame
+    counts of :func:`_frame_counts` when ``by_frame``."""
+    det = (
+        detections
+        if validated
+        else validate_table(detections, require_score=True, name="detections")
+    )
     check_gt_columns(getattr(ground_truth, "columns", ()))
     gt = validate_table(ground_truth, name="ground_truth")
     gt_frames = known_frames(gt)
     frames = sorted(check_frames(frames, gt_frames))
     classes, metrics = check_request(classes, metrics)
     scope = pd.Index(frames)
+    inside = np.flatnonzero(codes(det["frame"], scope) >= 0)
     det, gt = _in_scope(det, scope), _in_scope(gt, scope)
+    if scorings is not None:
+        scorings = [s[inside] for s in scorings]
     plan = _plan(_detection_flags(det, classes), classes, metrics)
     chunks = _frame_chunks(det, gt, frames, max_boxes)
-    if len(chunks) == 1:  # the whole table at once: prepare the pairs once for both passes
+
+    def done(thresholds, totals):
+        counts = _frame_counts(plan, thresholds, totals, frames) if by_frame else None
+        return _results(plan, thresholds, totals), counts
+
+    if len(chunks) == 1:  # the whole table at once: prepare the pairs once for every pass
         data = _prepare(det, gt, frames, plan.geometric, classes, max_boxes)
-        thresholds = _thresholds_of([_pass1(data, plan)])
-        totals = _pass2(data, plan, thresholds)
-    else:  # bounded memory: every chunk's pairs are prepared again for pass 2
-        bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation")
-        parts = []
-        for chunk in chunks:
-            parts.append(_pass1(_chunk_data(det, gt, chunk, plan, classes, max_boxes), plan))
-            bar.update()
-        thresholds = _thresholds_of(parts)
-        totals = None
-        for chunk in chunks:
-            data = _chunk_data(det, gt, chunk, plan, classes, max_boxes)
-            counts = _pass2(data, plan, thresholds)
-            totals = counts if totals is None else _add(totals, counts)
-            bar.update()
-        bar.close()
-    return _results(plan, thresholds, totals)
+        out = []
+        for scores in [None] if scorings is None else scorings:
+            ranked = data if scores is None else _rescored(data, scores)
+            thresholds = _thresholds_of([_pass1(ranked, plan)])
+            n = len(frames) if by_frame else None
+            out.append(done(thresholds, _pass2(ranked, plan, thresholds, n)))
+        return out
+    if scorings is not None:  # bounded memory: one scoring at a time
+        return [
+            _evaluate(
+                det.assign(score=s),
+                gt,
+                frames,
+                classes,
+                metrics,
+                progress,
+                max_boxes,
+                by_frame=by_frame,
+            )[0]
+            for s in scorings
+        ]
+    # bounded memory: every chunk's pairs are prepared again for pass 2
+    bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation")
+    parts = []
+    for chunk in chunks:
+        parts.append(_pass1(_chunk_data(det, gt, chunk, plan, classes, max_boxes), plan))
+        bar.update()
+    thresholds = _thresholds_of(parts)
+    totals = None
+    for chunk in chunks:
+        data = _chunk_data(det, gt, chunk, plan, classes, max_boxes)
+        counts = _pass2(data, plan, thresholds, len(chunk) if by_frame else None)
+        totals = counts if totals is None else _add(totals, counts)
+        bar.update()
+    bar.close()
+    return [done(thresholds, totals)]
 
 
 def check_gt_columns(columns) -> None:
