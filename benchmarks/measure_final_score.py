@@ -1,0 +1,148 @@
+"""The final score chosen per class at fit time (``b='auto'``) against fixed rules, on every
+shared LiDAR x camera pair, class and difficulty, over frame splits drawn two ways.
+
+    python benchmarks/measure_final_score.py [--verifiers hgb mlp] [--n-jobs 2]
+
+One default pipeline (with the training half's ground truth) per (LiDAR, camera setting,
+split, verifier). On the test half, every blend ``score**(1 - b) * p**b`` of the grid is
+scored by the package's evaluator (3D AP R40 Easy / Moderate / Hard, rejected boxes demoted,
+the fitted verifier's probabilities and thresholds), so the chosen rule, round 3's
+``score * p**0.25`` (b = 0.2), the product's ranking (b = 0.5) and ``p`` alone (b = 1) are
+read off the same fit. Splits: halves drawn by numpy's ``default_rng`` (the experiment's
+``split_frames``; seeds 0-3) and by Python's ``random.Random`` (seeds 1-3).
+Rows go to ``benchmarks/results/final_score.csv``; a summary is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from _common import machine
+from joblib import Parallel, delayed
+
+from valid_sklearn.datasets import load_kitti_val
+from valid_sklearn.experiment import LIDARS, SETTINGS, split_frames
+from valid_sklearn.fusion import race_blends
+from valid_sklearn.labels import label_detections
+from valid_sklearn.pipeline import make_valid_pipeline
+from valid_sklearn.tables import known_frames
+
+OUT = Path(__file__).resolve().parent / "results"
+#: (how halves are drawn, seeds)
+SPLITS = (("default_rng", (0, 1, 2, 3)), ("random.Random", (1, 2, 3)))
+D = ("easy", "moderate", "hard")
+
+
+def halves(frames, kind: str, seed: int) -> tuple[list[str], list[str]]:
+    if kind == "default_rng":
+        return split_frames(frames, seed)
+    shuffled = sorted(frames)
+    random.Random(seed).shuffle(shuffled)
+    half = len(shuffled) // 2
+    return sorted(shuffled[:half]), sorted(shuffled[half:])
+
+
+def _one(data, lidar: str, setting: str, kind: str, seed: int, verifier: str) -> pd.DataFrame:
+    det, gt = data.lidar[lidar], data.ground_truth
+    train, _ = halves(known_frames(det), kind, seed)
+    on_train = det["frame"].isin(train).to_numpy()
+    y = label_detections(det, gt)
+    X_tr, X_te = det[on_train], det[~on_train]
+    pipe = make_valid_pipeline(
+        {c: data.cameras[c] for c in SETTINGS[setting]},
+        data.image_sizes,
+        verifier=verifier,
+        ground_truth=gt,
+        random_state=seed,
+    )
+    start = time.process_time()
+    pipe.fit(X_tr, y[on_train])
+    fit_s = time.process_time() - start
+    v = pipe.named_steps["verifier"]
+    p = pipe.predict_proba(X_te)[:, 1]
+    accepted = p >= v.row_thresholds(X_te["type"].astype(str).to_numpy())
+    test = race_blends(X_te, p, accepted, gt, n_resamples=2)
+    oof = v.fusion_race_.set_index(["class", "b", "difficulty"])
+    test = test.join(oof[["gain", "gain_se"]].add_prefix("oof_"), on=["class", "b", "difficulty"])
+    test["chosen"] = test["b"] == test["class"].map(v.fusion_b_)
+    return test.drop(columns="gain_se").assign(
+        lidar=LIDARS[lidar], setting=setting, split=kind, seed=seed, verifier=verifier, fit_s=fit_s
+    )
+
+
+def summary(rows: pd.DataFrame) -> pd.DataFrame:
+    """Per verifier and rule: mean gain, worst split and worst pair mean per difficulty."""
+    rules = {
+        "chosen (b='auto')": rows["chosen"],
+        "score * p**0.25 (b=0.2, round 3)": np.isclose(rows["b"], 0.2),
+        "s*p ranking (b=0.5)": np.isclose(rows["b"], 0.5),
+        "p alone (b=1)": np.isclose(rows["b"], 1.0),
+    }
+    out = []
+    for verifier, own in rows.groupby("verifier"):
+        for name, pick in rules.items():
+            g = own[pick[own.index]].pivot_table(
+                index=["lidar", "class", "setting", "split", "seed"],
+                columns="difficulty",
+                values="gain",
+            )[list(D)]
+            pair = g.groupby(level=["lidar", "class", "setting"]).mean()
+            out.append(
+                {
+                    "verifier": verifier,
+                    "rule": name,
+                    **{f"mean {d}": g[d].mean() for d in D},
+                    **{f"worst split {d}": g[d].min() for d in D},
+                    **{f"worst pair {d}": pair[d].min() for d in D},
+                    "splits below -0.3": int((g < -0.3).any(axis=1).sum()),
+                }
+            )
+    return pd.DataFrame(out)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--verifiers", nargs="+", default=["hgb", "mlp"])
+    parser.add_argument("--n-jobs", type=int, default=2)
+    args = parser.parse_args()
+    print(f"machine: {machine()}")
+    data = load_kitti_val()
+    jobs = [
+        (lidar, setting, kind, seed, verifier)
+        for verifier in args.verifiers
+        for kind, seeds in SPLITS
+        for seed in seeds
+        for lidar in LIDARS
+        for setting in SETTINGS
+    ]
+    t = time.perf_counter()
+    rows = pd.concat(Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs))
+    print(f"{len(jobs)} fits in {time.perf_counter() - t:.0f} s")
+    OUT.mkdir(exist_ok=True)
+    rows.to_csv(OUT / "final_score.csv", index=False)
+    pd.set_option("display.width", 250, "display.max_rows", 500)
+    print(summary(rows).round(2).to_string())
+    chosen = rows[rows["chosen"]].pivot_table(
+        index=["verifier", "lidar", "class", "setting"], columns="difficulty", values="gain"
+    )[list(D)]
+    worst = rows[rows["chosen"]].pivot_table(
+        index=["verifier", "lidar", "class", "setting"],
+        columns="difficulty",
+        values="gain",
+        aggfunc="min",
+    )[list(D)]
+    picks = (
+        rows[rows["chosen"] & (rows["difficulty"] == "moderate")]
+        .groupby(["verifier", "lidar", "class", "setting"])["b"]
+        .agg(lambda b: " ".join(f"{x:g}" for x in b))
+    )
+    print(chosen.join(worst, rsuffix=" worst").assign(b=picks).round(2).to_string())
+
+
+if __name__ == "__main__":
+    main()
