@@ -10,7 +10,8 @@ import numpy as np
 import torch
 from _common import best_of, machine
 
-from valid_sklearn.verifier import _DTYPE, MLP, VaLIDVerifier
+from valid_sklearn.verifiers import VaLIDVerifier
+from valid_sklearn.verifiers._nn import _DTYPE, MLP
 
 N_ROWS, N_FEATURES, EPOCHS, BATCH = 8000, 17, 50, 64
 

@@ -21,7 +21,7 @@ from _common import machine
 
 from valid_sklearn.datasets import load_kitti_val
 from valid_sklearn.experiment import run_experiment
-from valid_sklearn.verifier import PAPER_RECIPE
+from valid_sklearn.verifiers import PAPER_RECIPE
 
 CONFIGS: dict[str, dict] = {
     # the paper's fixed recipe at p >= 0.5 (round 1's default)

@@ -7,14 +7,15 @@ from sklearn.model_selection import GridSearchCV, GroupKFold
 
 from valid_sklearn import KittiAPScorer, label_detections, rescore_detections
 from valid_sklearn.geometry import iou_2d
-from valid_sklearn.pair_fusion import (
+from valid_sklearn.peers import (
     MAX_DISTANCE,
     SENTINEL,
     PairFusion,
     pair_features,
     pair_fusion_weights,
 )
-from valid_sklearn.persistence import SavedModel, fit_model
+from valid_sklearn.persistence import SavedModel
+from valid_sklearn.training import fit_model
 
 
 @pytest.fixture(scope="module")

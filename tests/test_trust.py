@@ -15,8 +15,8 @@ import zipfile
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import KITTI
 
+from conftest import KITTI
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
 from valid_sklearn.cli import main
 from valid_sklearn.features import FeatureBuilder
@@ -27,8 +27,9 @@ from valid_sklearn.io import (
     read_kitti_labels,
     write_kitti_detections,
 )
-from valid_sklearn.persistence import ModelVersionWarning, SavedModel, fit_model
+from valid_sklearn.persistence import ModelVersionWarning, SavedModel
 from valid_sklearn.tables import KittiFormatError, ValidSklearnWarning
+from valid_sklearn.training import fit_model
 
 CAR = "Car 0.00 0 1.85 387.63 151.54 483.81 233.12 1.67 1.87 3.69 -16.53 2.39 58.49 1.57"
 DET = "Car -1 -1 -10 599 156 629 189 -1 -1 -1 -1000 -1000 -1000 -10 0.949"

@@ -2,8 +2,7 @@ import numpy as np
 import pytest
 from sklearn.utils.estimator_checks import parametrize_with_checks
 
-from valid_sklearn import VaLIDVerifier
-from valid_sklearn.hgb_verifier import HGBVerifier
+from valid_sklearn import HGBVerifier, VaLIDVerifier
 
 
 @parametrize_with_checks(
@@ -127,7 +126,7 @@ def test_early_stopping_holds_out_whole_frames():
 
 
 def test_paper_recipe_trains_every_epoch():
-    from valid_sklearn.verifier import PAPER_RECIPE
+    from valid_sklearn.verifiers import PAPER_RECIPE
 
     X, y, groups = _frames_data()
     clf = VaLIDVerifier(**PAPER_RECIPE, random_state=0).fit(X, y, groups=groups)

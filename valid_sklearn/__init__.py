@@ -1,46 +1,46 @@
 """VaLID late fusion for scikit-learn: verify LiDAR 3D detections with camera 2D detections.
 
-The data flow, one module each: files (:mod:`valid_sklearn.io`) -> box tables
-(:mod:`valid_sklearn.tables`) -> features (:class:`FeatureBuilder`) -> verifier
-(:class:`VaLIDVerifier`) -> rescored detections (:func:`rescore_detections`) -> evaluation
-(:mod:`valid_sklearn.metrics`) -> reports, plots and the ``valid-sklearn`` command line.
+The data flow, one room each: files (:mod:`valid_sklearn.io`) -> box tables
+(:mod:`valid_sklearn.tables`) -> features (:class:`FeatureBuilder`) -> verifiers
+(:mod:`valid_sklearn.verifiers`: :class:`HGBVerifier`, the paper's :class:`VaLIDVerifier`)
+-> final scores (:mod:`valid_sklearn.fusion`) -> rescored detections
+(:func:`rescore_detections`) -> evaluation (:mod:`valid_sklearn.metrics`) -> reports, plots,
+the experiment and the ``valid-sklearn`` command line. :class:`PairFusion`
+(:mod:`valid_sklearn.peers`) is the CLOCs-style peer judged in the same harness.
 
 The public names load on first use: ``import valid_sklearn`` and the ``evaluate`` command
 pay neither for torch and skorch nor for scikit-learn.
 """
 
-import importlib
+from ._lazy import lazy_exports
 
 __version__ = "0.2.0"
 
-#: public name -> the module that defines it
-_WHERE = {
-    "FeatureBuilder": ".features",
-    "KittiAPScorer": ".metrics",
-    "VaLIDVerifier": ".verifier",
-    "kitti_evaluate": ".metrics",
-    "label_detections": ".labels",
-    "rescore_detections": ".rescoring",
-}
-
 __all__ = [
     "FeatureBuilder",
+    "HGBVerifier",
     "KittiAPScorer",
+    "PairFusion",
     "VaLIDVerifier",
     "__version__",
     "kitti_evaluate",
     "label_detections",
+    "make_valid_pipeline",
     "rescore_detections",
 ]
 
-
-def __getattr__(name: str):
-    if name in _WHERE:
-        value = getattr(importlib.import_module(_WHERE[name], __name__), name)
-        globals()[name] = value  # once loaded, a plain attribute
-        return value
-    raise AttributeError(f"module 'valid_sklearn' has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(__all__)
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "FeatureBuilder": ".features",
+        "HGBVerifier": ".verifiers",
+        "KittiAPScorer": ".metrics",
+        "PairFusion": ".peers",
+        "VaLIDVerifier": ".verifiers",
+        "kitti_evaluate": ".metrics",
+        "label_detections": ".labels",
+        "make_valid_pipeline": ".pipeline",
+        "rescore_detections": ".rescoring",
+    },
+    globals(),
+)

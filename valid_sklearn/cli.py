@@ -243,8 +243,8 @@ def cmd_demo(args) -> None:
 
 def cmd_fit(args) -> None:
     from .io import read_frame_list, read_image_sizes, read_kitti_labels
-    from .persistence import fit_model
     from .tables import known_frames
+    from .training import fit_model
 
     frames = read_frame_list(args.frames) if args.frames else None
     lidar = _read_lidar(args.lidar, frames)

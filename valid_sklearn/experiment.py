@@ -14,7 +14,6 @@ from sklearn.utils import Bunch
 
 from ._defaults import PAPER_RECIPE
 from ._progress import progress_bar
-from .baselines import MatchVerifier
 from .labels import label_detections
 from .metrics import CLASSES, DIFFICULTIES, KittiAPScorer, kitti_evaluate
 from .metrics._kitti import N_SAMPLE_PTS
@@ -22,6 +21,7 @@ from .pipeline import make_valid_pipeline
 from .report import confidence_bands, paper_table, summarise_splits, ted_table
 from .rescoring import rescore_detections
 from .tables import known_frames
+from .verifiers import MatchVerifier
 
 __all__ = [
     "SETTINGS",
@@ -80,7 +80,7 @@ def _score_cut_same_tp(scores: np.ndarray, y: np.ndarray, n_tp: int) -> np.ndarr
 
 
 def _class_cut(p, y, types, max_tp_loss) -> dict[str, float]:
-    from .verifier import class_tp_loss_thresholds  # torch only when the experiment runs
+    from .verifiers import class_tp_loss_thresholds  # torch only when the experiment runs
 
     return class_tp_loss_thresholds(p, y, types, max_tp_loss)
 
@@ -159,7 +159,7 @@ class _Split:
     def add_pair_fusion(self, name: str, cams: Sequence[str], same_tp_as: str | None) -> None:
         """The CLOCs-style fusion: its new scores for every box; its verdicts at the
         operating point that keeps as many true positives as ``same_tp_as``."""
-        from .pair_fusion import PairFusion, pair_fusion_weights
+        from .peers import PairFusion, pair_fusion_weights
 
         fusion = PairFusion({c: self.data.cameras[c] for c in cams}, random_state=self.seed)
         start = time.process_time()
@@ -274,7 +274,7 @@ def run_split(
         Setting name -> cameras; ``None``: :data:`SETTINGS`.
     controls : bool, default=True
         Also run the controls on both cameras: no camera, a LiDAR score cut keeping as many
-        true positives, the grid-searched :class:`~valid_sklearn.baselines.MatchVerifier`,
+        true positives, the grid-searched :class:`~valid_sklearn.verifiers.MatchVerifier`,
         the MLP verifier (:class:`~valid_sklearn.VaLIDVerifier`) in place of the default
         tree ensemble, and the LiDAR-3D features.
     operating_points : sequence of float, default=()
@@ -282,7 +282,7 @@ def run_split(
     methods : bool, default=True
         Also, for every camera setting, the paper's recipe (``VaLIDVerifier(**PAPER_RECIPE)``,
         ``score * p``, rejected boxes dropped) and the CLOCs-style
-        :class:`~valid_sklearn.pair_fusion.PairFusion` (its FP/TP counts at the operating
+        :class:`~valid_sklearn.peers.PairFusion` (its FP/TP counts at the operating
         point keeping as many true positives as the default VaLID).
     **pipeline_params
         :func:`~valid_sklearn.pipeline.make_valid_pipeline` parameters.

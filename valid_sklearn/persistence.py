@@ -18,12 +18,11 @@ import pandas as pd
 
 from . import __version__
 from ._atomic import atomic_file
-from .labels import label_detections
 from .pipeline import VaLIDPipeline, make_valid_pipeline
 from .rescoring import rescore_detections
 from .tables import ValidSklearnWarning
 
-__all__ = ["ModelVersionWarning", "SavedModel", "fit_model"]
+__all__ = ["ModelVersionWarning", "SavedModel"]
 
 FORMAT = "valid_sklearn.SavedModel"
 FORMAT_VERSION = 4
@@ -81,7 +80,8 @@ class SavedModel:
     --------
     >>> import tempfile, pathlib
     >>> from valid_sklearn.datasets import load_kitti_val
-    >>> from valid_sklearn.persistence import SavedModel, fit_model
+    >>> from valid_sklearn.persistence import SavedModel
+    >>> from valid_sklearn.training import fit_model
     >>> data = load_kitti_val()
     >>> part = data.lidar["pointgnn"]
     >>> part = part[part["frame"].isin(data.frames[:200])]
@@ -111,7 +111,7 @@ class SavedModel:
     @classmethod
     def from_pipeline(cls, pipe) -> SavedModel:
         """Keep what a fitted :func:`~valid_sklearn.pipeline.make_valid_pipeline` (or a
-        fitted :class:`~valid_sklearn.pair_fusion.PairFusion`) needs."""
+        fitted :class:`~valid_sklearn.peers.PairFusion`) needs."""
         if not hasattr(pipe, "named_steps"):  # PairFusion reads the tables itself
             return cls(pipe, list(pipe.camera_names_), [], {"classes": list(pipe.class_names_)})
         fb = pipe.named_steps["features"]
@@ -224,7 +224,7 @@ class SavedModel:
         """
         from skops.io import get_untrusted_types, loads
 
-        from .pair_fusion import PairFusion
+        from .peers import PairFusion
         from .pipeline import VERIFIERS, build_verifier
 
         path = Path(path)
@@ -309,52 +309,17 @@ def _check_inflation(path: Path, data: bytes) -> None:
         )
 
 
-def fit_model(
-    lidar,
-    cameras,
-    ground_truth,
-    image_sizes,
-    iou_threshold=0.5,
-    method: str = "valid",
-    **pipeline_params,
-) -> SavedModel:
-    """Label the LiDAR boxes, train the pipeline and keep what ``verify`` needs.
+def __getattr__(name: str):
+    if name == "fit_model":  # moved to valid_sklearn.training; kept here for one release
+        import warnings
 
-    Parameters
-    ----------
-    lidar : DataFrame
-        LiDAR box table of the training frames.
-    cameras : dict of str to DataFrame
-        Camera tables, in feature-block order (``{}``: the no-camera control).
-    ground_truth : DataFrame
-        KITTI labels of the same frames.
-    image_sizes : DataFrame or dict
-        See :class:`~valid_sklearn.FeatureBuilder`.
-    iou_threshold : float or dict, default=0.5
-        The camera-matching 2D IoU of :class:`~valid_sklearn.FeatureBuilder`.
-    method : {'valid', 'clocs'}, default='valid'
-        ``'clocs'`` trains :class:`~valid_sklearn.pair_fusion.PairFusion` (CLOCs-style,
-        with its ignore band as sample weights) instead of the VaLID pipeline.
-    **pipeline_params
-        :func:`~valid_sklearn.pipeline.make_valid_pipeline` (and so the verifier's)
-        parameters, or :class:`~valid_sklearn.pair_fusion.PairFusion`'s. The verifier gets
-        ``ground_truth`` too: it chooses the final score of every class by KITTI AP.
+        warnings.warn(
+            "valid_sklearn.persistence.fit_model is deprecated and will be removed in the next "
+            "release; import it from valid_sklearn.training",
+            FutureWarning,
+            stacklevel=2,
+        )
+        from .training import fit_model
 
-    Returns
-    -------
-    model : SavedModel
-        See :class:`SavedModel` for an example.
-    """
-    y = label_detections(lidar, ground_truth)
-    if method == "clocs":
-        from .pair_fusion import PairFusion, pair_fusion_weights
-
-        fusion = PairFusion(dict(cameras), **pipeline_params)
-        w = pair_fusion_weights(lidar, ground_truth)
-        return SavedModel.from_pipeline(fusion.fit(lidar, y, sample_weight=w))
-    if method != "valid":
-        raise ValueError(f"method must be 'valid' or 'clocs'; got {method!r}")
-    pipe = make_valid_pipeline(
-        cameras, image_sizes, iou_threshold, ground_truth=ground_truth, **pipeline_params
-    )
-    return SavedModel.from_pipeline(pipe.fit(lidar, y))
+        return fit_model
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -81,7 +81,10 @@ class VaLIDPipeline(Pipeline):
 
 
 #: ``verifier=`` names of :func:`make_valid_pipeline` -> (module, class)
-VERIFIERS = {"mlp": (".verifier", "VaLIDVerifier"), "hgb": (".hgb_verifier", "HGBVerifier")}
+VERIFIERS = {
+    "mlp": (".verifiers._mlp", "VaLIDVerifier"),
+    "hgb": (".verifiers._hgb", "HGBVerifier"),
+}
 
 
 def build_verifier(name: str, **params):
@@ -124,7 +127,7 @@ def make_valid_pipeline(
         :class:`~valid_sklearn.FeatureBuilder` parameters.
     verifier : classifier, 'hgb' or 'mlp', default=None
         The final step. ``None`` or ``'hgb'`` builds
-        :class:`~valid_sklearn.hgb_verifier.HGBVerifier` (a gradient-boosted tree ensemble)
+        :class:`~valid_sklearn.HGBVerifier` (a gradient-boosted tree ensemble)
         with ``max_tp_loss=max_tp_loss, **verifier_params``; ``'mlp'`` builds
         :class:`~valid_sklearn.VaLIDVerifier` (the paper's MLP) the same way. The ensemble is
         the default: it was ahead of the MLP on every shared LiDAR x camera pair, class and

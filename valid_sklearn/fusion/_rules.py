@@ -6,7 +6,8 @@ Four rules, all monotone in both inputs:
 * ``'blend'`` -- ``score**(1 - b) * p**b``, one family from the LiDAR ranking (``b = 0``)
   through the paper's product's ranking (``b = 0.5``) to the verifier's probability alone
   (``b = 1``); ``b`` is chosen per class by KITTI AP on out-of-fold frames
-  (:func:`race_blends`, :func:`choose_blends`);
+  (:func:`~valid_sklearn.fusion.race_blends`,
+  :func:`~valid_sklearn.fusion.choose_blends`);
 * ``'product'`` -- ``score * p``, the paper's;
 * ``'power'`` -- ``score * p ** gamma``: ``gamma = 1`` is the product, ``gamma = 0`` keeps
   the LiDAR ranking; ``gamma`` is chosen per class on out-of-fold predictions
@@ -26,16 +27,14 @@ from collections.abc import Mapping
 import numpy as np
 
 __all__ = [
-    "BLEND_GRID",
     "FUSIONS",
     "GAMMA_GRID",
     "REJECTED",
-    "choose_blends",
     "choose_gamma",
     "describe_blend",
     "fuse_scores",
     "label_ap",
-    "race_blends",
+    "row_gammas",
 ]
 
 FUSIONS = ("blend", "product", "power", "lidar")
@@ -202,135 +201,6 @@ def row_gammas(gammas: Mapping[str, float], classes, default: float = 1.0) -> np
     """Every row's exponent: its class's, else the ``''`` entry, else ``default``."""
     fallback = gammas.get("", default)
     return np.array([gammas.get(str(c), fallback) for c in classes], dtype=np.float64)
-
-
-#: The blend exponents ``b`` of ``score**(1 - b) * p**b`` that :func:`race_blends` tries:
-#: 0 ranks by the LiDAR score, 0.5 as the paper's product, 1 by the verifier's ``p`` alone.
-BLEND_GRID = tuple(round(0.1 * i, 1) for i in range(11))
-
-
-def race_blends(
-    detections,
-    p: np.ndarray,
-    accepted: np.ndarray,
-    ground_truth,
-    *,
-    grid=BLEND_GRID,
-    rejected: str = "demote",
-    metric: str = "3d",
-    n_resamples: int = 200,
-    random_state=0,
-):
-    """KITTI AP of every blend of ``grid`` on the given frames, against the LiDAR ranking.
-
-    Every candidate ``b`` rescores ``detections`` with ``score**(1 - b) * p**b`` (rejected
-    boxes by ``rejected``) and is scored by the package's exact evaluator against the
-    frames' own ground truth, per class and difficulty; its gain over the LiDAR scores is
-    resampled over frames (``n_resamples`` Poisson bootstrap draws, the same draws for every
-    candidate) for its standard error.
-
-    Returns
-    -------
-    race : DataFrame
-        One row per (class, b, difficulty): ``ap`` (AP R40), ``lidar_ap``, ``gain`` and
-        ``gain_se``.
-    """
-    import pandas as pd
-
-    from .metrics._kitti import _evaluate, resampled_ap
-    from .tables import known_frames
-
-    p = np.asarray(p, dtype=np.float64)
-    accepted = np.asarray(accepted, dtype=bool)
-    score = detections["score"].to_numpy(dtype=np.float64)
-    frames = known_frames(detections, with_rows=True)
-    missing = sorted(set(frames) - set(known_frames(ground_truth)))
-    if missing:
-        raise ValueError(
-            f"ground_truth: no labels for frame {missing[0]} ({len(missing)} of the "
-            f"{len(frames)} frames the detections are on); expected the labels of every "
-            "frame the final score is chosen on"
-        )
-    kept = accepted if rejected == "drop" else np.ones(len(score), dtype=bool)
-    blends = [fuse_scores(score, p, accepted, "blend", rejected=rejected, b=b)[kept] for b in grid]
-
-    def evaluate(table, scorings):
-        return _evaluate(
-            table, ground_truth, frames, None, [metric], False, 500_000, scorings, by_frame=True
-        )
-
-    # the LiDAR ranking keeps every box; a dropping rule is scored on the boxes it keeps
-    results = evaluate(detections, [score]) + evaluate(detections[kept], blends)
-    draws = np.random.default_rng(random_state).poisson(1.0, (n_resamples, len(frames)))
-    (base, base_counts), rows = results[0], []
-    for b, (table, counts) in zip(grid, results[1:]):
-        for key, c in counts.items():
-            cls, _, difficulty = key
-            lidar_ap = float(
-                base.loc[
-                    (base["class"] == cls) & (base["difficulty"] == difficulty), "ap_r40"
-                ].iloc[0]
-            )
-            ap = float(
-                table.loc[
-                    (table["class"] == cls) & (table["difficulty"] == difficulty), "ap_r40"
-                ].iloc[0]
-            )
-            spread = resampled_ap(c, draws) - resampled_ap(base_counts[key], draws)
-            rows.append(
-                {
-                    "class": cls,
-                    "b": float(b),
-                    "difficulty": difficulty,
-                    "ap": ap,
-                    "lidar_ap": lidar_ap,
-                    "gain": ap - lidar_ap,
-                    "gain_se": float(spread.std(ddof=1)) if n_resamples > 1 else 0.0,
-                }
-            )
-    return pd.DataFrame(
-        rows, columns=["class", "b", "difficulty", "ap", "lidar_ap", "gain", "gain_se"]
-    )
-
-
-#: :func:`choose_blends` discounts every gain by this many of its standard errors ...
-RACE_SIGMAS = 1.0
-#: ... and admits a candidate only when no difficulty's discounted gain is below minus this
-#: (AP points): the resolution below which a split-to-split difference is noise.
-RACE_TOLERANCE = 0.1
-
-
-def choose_blends(
-    race, sigmas: float = RACE_SIGMAS, tolerance: float = RACE_TOLERANCE
-) -> dict[str, float]:
-    """The blend per class that :func:`race_blends` found best without harm.
-
-    Every candidate's gain at each difficulty is discounted by ``sigmas`` standard errors
-    (``gain - sigmas * gain_se``, a lower bound: a rule whose gain is noise ranks below
-    a steadier one). Among the candidates with no difficulty's bound below
-    ``-tolerance``, the one with the best mean bound over the difficulties wins, ties
-    going to the smaller ``b`` (the ranking closer to the LiDAR detector's). With none
-    admitted, ``b = 0``: the LiDAR ranking.
-
-    Examples
-    --------
-    >>> import pandas as pd
-    >>> from valid_sklearn.fusion import choose_blends
-    >>> race = pd.DataFrame({
-    ...     "class": "Car", "b": [0.0, 0.0, 0.5, 0.5, 1.0, 1.0],
-    ...     "difficulty": ["easy", "hard"] * 3,
-    ...     "gain": [0.0, 0.1, 0.4, 0.9, 1.5, 2.0], "gain_se": [0.0, 0.0, 0.1, 0.1, 1.8, 0.5]})
-    >>> choose_blends(race)  # b = 1 gains most, but its Easy gain may well be a loss
-    {'Car': 0.5}
-    """
-    bound = race.assign(bound=race["gain"] - sigmas * race["gain_se"])
-    out: dict[str, float] = {}
-    for cls, block in bound.groupby("class", sort=True):
-        table = block.pivot_table(index="b", columns="difficulty", values="bound").sort_index()
-        ok = table.notna().all(axis=1) & (table.min(axis=1) >= -tolerance)
-        mean = table.mean(axis=1)[ok]
-        out[str(cls)] = float(mean.index[np.argmax(mean.to_numpy())]) if len(mean) else 0.0
-    return out
 
 
 def describe_blend(b: float) -> str:

@@ -1,0 +1,36 @@
+"""Verifiers: whether a LiDAR box is real, from its VaLID feature vector.
+
+- :class:`VaLIDVerifier` -- the paper's 3-layer ReLU MLP (skorch, class weight 1:10);
+- :class:`HGBVerifier` -- a gradient-boosted tree ensemble, the pipeline's default;
+- :class:`MatchVerifier` -- a non-learned rule (a camera box matched well enough), a control;
+- :class:`OperatingPointMixin` -- what the learned ones share: thresholds for a
+  true-positive-loss target and the final score per class, chosen out of fold.
+
+Names load on first use: importing this package pays for neither torch nor scikit-learn.
+"""
+
+from .._lazy import lazy_exports
+
+__all__ = [
+    "HGBVerifier",
+    "MatchVerifier",
+    "OperatingPointMixin",
+    "PAPER_RECIPE",
+    "VaLIDVerifier",
+    "class_tp_loss_thresholds",
+    "tp_loss_threshold",
+]
+
+__getattr__, __dir__ = lazy_exports(
+    __name__,
+    {
+        "HGBVerifier": "._hgb",
+        "MatchVerifier": "._match",
+        "OperatingPointMixin": "._operating_point",
+        "PAPER_RECIPE": ".._defaults",
+        "VaLIDVerifier": "._mlp",
+        "class_tp_loss_thresholds": "._operating_point",
+        "tp_loss_threshold": "._operating_point",
+    },
+    globals(),
+)

@@ -1,0 +1,230 @@
+"""A tree-ensemble verifier: scikit-learn's histogram gradient boosting with VaLID's class
+weight and operating point."""
+
+from __future__ import annotations
+
+from numbers import Integral, Real
+
+import numpy as np
+from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.utils import check_random_state
+from sklearn.utils._param_validation import Interval
+from sklearn.utils.multiclass import check_classification_targets, type_of_target
+from sklearn.utils.validation import _check_sample_weight, validate_data
+
+from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
+from ._operating_point import OperatingPointMixin
+
+__all__ = ["HGBVerifier"]
+
+
+class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
+    """Says whether a LiDAR box is real with a gradient-boosted tree ensemble.
+
+    The same contract as :class:`~valid_sklearn.VaLIDVerifier` (class weight ``pos_weight``
+    for real boxes, an operating point by true-positive loss chosen out of fold over frames,
+    the fusion rule of the final score) with scikit-learn's
+    :class:`~sklearn.ensemble.HistGradientBoostingClassifier` in place of the MLP. The trees
+    bin every feature by its quantiles, so they see an IoU of 0 ("no camera box") and a
+    LiDAR score at the top of its range the same way whatever the scales; no
+    standardisation is needed. A fixed number of boosting iterations is trained: the
+    estimator's own early stopping would hold out rows, not frames.
+
+    Parameters
+    ----------
+    max_iter : int, default=100
+        Boosting iterations.
+    learning_rate : float, default=0.1
+    max_leaf_nodes : int, default=31
+    min_samples_leaf : int, default=20
+    l2_regularization : float, default=0.0
+    pos_weight : float, default=10.0
+        Weight of real boxes relative to false ones (the paper's 1:10).
+    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric
+        As :class:`~valid_sklearn.VaLIDVerifier`'s.
+    gamma : float or 'auto', default=0.25
+        The exponent of ``fusion='power'`` and of the final score without ground truth: the
+        largest that lowered no difficulty of any shared pair, class and frame split with
+        this ensemble (``benchmarks/README.md``).
+    random_state : int, RandomState instance or None, default=None
+
+    Attributes
+    ----------
+    classes_ : ndarray of shape (2,)
+    model_ : HistGradientBoostingClassifier
+    threshold_ : float
+    class_thresholds_ : dict of str to float
+    fusion_, fusion_b_, fusion_gamma_, fusion_race_
+        As :class:`~valid_sklearn.VaLIDVerifier`'s.
+    oof_proba_ : ndarray of shape (n_samples,)
+        Only when out-of-fold predictions were made.
+    n_features_in_ : int
+    feature_names_in_ : ndarray of str
+
+    See Also
+    --------
+    VaLIDVerifier : The paper's MLP.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn import HGBVerifier
+    >>> rng = np.random.RandomState(0)
+    >>> X = rng.normal(size=(400, 3))
+    >>> y = (X[:, 0] + 0.3 * rng.normal(size=400) > 0).astype(int)
+    >>> clf = HGBVerifier(pos_weight=1.0, random_state=0).fit(X, y)
+    >>> bool(clf.score(X, y) > 0.9)
+    True
+    >>> tuned = HGBVerifier(max_tp_loss=0.02, random_state=0).fit(X, y)
+    >>> bool(tuned.threshold_ < 0.5)
+    True
+    """
+
+    _parameter_constraints: dict = {
+        "max_iter": [Interval(Integral, 1, None, closed="left")],
+        "learning_rate": [Interval(Real, 0, None, closed="neither")],
+        "max_leaf_nodes": [Interval(Integral, 2, None, closed="left")],
+        "min_samples_leaf": [Interval(Integral, 1, None, closed="left")],
+        "l2_regularization": [Interval(Real, 0, None, closed="left")],
+        "pos_weight": [Interval(Real, 0, None, closed="neither")],
+        **OperatingPointMixin._operating_point_constraints,
+        "random_state": ["random_state"],
+    }
+
+    def __init__(
+        self,
+        max_iter=100,
+        learning_rate=0.1,
+        max_leaf_nodes=31,
+        min_samples_leaf=20,
+        l2_regularization=0.0,
+        pos_weight=10.0,
+        threshold=0.5,
+        max_tp_loss=None,
+        cv=3,
+        fusion=DEFAULT_FUSION,
+        gamma=DEFAULT_GAMMA["hgb"],
+        b=DEFAULT_B,
+        rejected=DEFAULT_REJECTED,
+        ground_truth=None,
+        metric="3d",
+        random_state=None,
+    ):
+        self.max_iter = max_iter
+        self.learning_rate = learning_rate
+        self.max_leaf_nodes = max_leaf_nodes
+        self.min_samples_leaf = min_samples_leaf
+        self.l2_regularization = l2_regularization
+        self.pos_weight = pos_weight
+        self.threshold = threshold
+        self.max_tp_loss = max_tp_loss
+        self.cv = cv
+        self.fusion = fusion
+        self.gamma = gamma
+        self.b = b
+        self.rejected = rejected
+        self.ground_truth = ground_truth
+        self.metric = metric
+        self.random_state = random_state
+
+    def _fit_one(self, X, y, sw, weighted, groups, seed) -> HistGradientBoostingClassifier:
+        model = HistGradientBoostingClassifier(
+            max_iter=self.max_iter,
+            learning_rate=self.learning_rate,
+            max_leaf_nodes=self.max_leaf_nodes,
+            min_samples_leaf=self.min_samples_leaf,
+            l2_regularization=self.l2_regularization,
+            early_stopping=False,
+            random_state=seed,
+        )
+        return model.fit(X, y, sample_weight=sw * np.where(y == 1, self.pos_weight, 1.0))
+
+    @staticmethod
+    def _proba_one(model, X) -> np.ndarray:
+        return model.predict_proba(X)[:, 1]
+
+    @_fit_context(prefer_skip_nested_validation=True)
+    def fit(
+        self,
+        X,
+        y,
+        sample_weight=None,
+        groups=None,
+        classes=None,
+        scores=None,
+        heights=None,
+        detections=None,
+    ):
+        """Train the ensemble (and pick the operating point and fusion exponent).
+
+        Parameters
+        ----------
+        X, y, sample_weight, groups, classes, scores, heights, detections
+            As :meth:`VaLIDVerifier.fit <valid_sklearn.VaLIDVerifier.fit>`.
+
+        Returns
+        -------
+        self : HGBVerifier
+        """
+        X, y = validate_data(self, X, y, dtype=np.float64)
+        check_classification_targets(y)
+        if type_of_target(y, input_name="y") != "binary":
+            raise ValueError(
+                "Only binary classification is supported. HGBVerifier tells real boxes (the "
+                "larger label) from false ones."
+            )
+        self.classes_, y_index = np.unique(y, return_inverse=True)
+        if len(self.classes_) != 2:
+            raise ValueError(
+                f"HGBVerifier needs both classes in y to train; got only one class: "
+                f"{self.classes_.tolist()}"
+            )
+        n = len(y)
+        groups = self._row_groups(groups, n)
+        classes = self._row_values(classes, n, "classes", dtype=str)
+        scores = self._row_values(scores, n, "scores", dtype=np.float64)
+        heights = self._row_values(heights, n, "heights", dtype=np.float64)
+        sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
+        seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
+        self.model_ = self._fit_one(X, y_index, sw, sample_weight is not None, groups, seed)
+        self.n_iter_ = int(self.model_.n_iter_)
+        self._fit_operating_point(
+            X,
+            y_index,
+            sw,
+            sample_weight is not None,
+            groups,
+            classes,
+            scores,
+            heights,
+            seed,
+            detections,
+        )
+        return self
+
+    _KIND = "hgb"
+    _SAVED_PARTS = ("model",)
+
+    def _saved_parts(self) -> dict:
+        return {"model": self.model_}
+
+    def _restore(self, fitted: dict, arrays: dict, where: str, n_features: int) -> None:
+        model = arrays["model"]
+        if (
+            not isinstance(model, HistGradientBoostingClassifier)
+            or getattr(model, "n_features_in_", None) != n_features
+        ):
+            raise ValueError(
+                f"{where}, field 'model': expected a fitted HistGradientBoostingClassifier "
+                f"on {n_features} features"
+            )
+        self.model_ = model
+
+    def _predict_p(self, X: np.ndarray) -> np.ndarray:
+        return self._proba_one(self.model_, X)
+
+    def __sklearn_tags__(self):
+        tags = super().__sklearn_tags__()
+        tags.classifier_tags.multi_class = False
+        return tags

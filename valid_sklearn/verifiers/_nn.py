@@ -1,0 +1,149 @@
+"""The torch pieces behind the paper's MLP and the CLOCs-style peer: a ReLU stack, skorch's
+binary classifier over pre-built batches, frame early stopping, a thread guard and an epoch
+bar."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import torch
+from skorch import NeuralNetBinaryClassifier
+from skorch.callbacks import Callback, EarlyStopping
+
+from .._progress import progress_bar
+
+__all__ = ["MLP", "frame_early_stopping", "relu_stack", "torch_threads"]
+
+_PREDICT_BATCH = 65536
+# float64: cheap for a network this small, and weighted fits then equal repeated rows to
+# the last digit, whatever the order rows are summed in
+_DTYPE = torch.float64
+
+
+def relu_stack(n_features: int, hidden_sizes) -> torch.nn.Sequential:
+    """Linear layers with ReLU between them, ``n_features`` in, one logit out."""
+    sizes = [n_features, *hidden_sizes]
+    layers: list[torch.nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+    layers.append(torch.nn.Linear(sizes[-1], 1))
+    return torch.nn.Sequential(*layers)
+
+
+def frame_early_stopping(patience: int) -> tuple[str, EarlyStopping]:
+    """skorch's early stopping on the held-out frames' loss, best epoch restored, quiet."""
+    return (
+        "early_stopping",
+        EarlyStopping(patience=patience, threshold=0, load_best=True, sink=_silent),
+    )
+
+
+class MLP(torch.nn.Module):
+    """Three linear layers with ReLU between them, one logit out (sigmoid at predict time)."""
+
+    def __init__(self, n_features: int, hidden_sizes: tuple[int, ...] = (64, 32)):
+        super().__init__()
+        self.layers = relu_stack(n_features, hidden_sizes).to(_DTYPE)
+
+    def forward(self, X: torch.Tensor, sample_weight: torch.Tensor | None = None) -> torch.Tensor:
+        return self.layers(X).squeeze(-1)
+
+
+class _TensorBatches:
+    """Mini-batches sliced from tensors already in memory.
+
+    skorch's default DataLoader collates every batch row by row, which costs more than the
+    step itself for a network this small.
+    """
+
+    def __init__(
+        self,
+        X: torch.Tensor,
+        y: torch.Tensor | None,
+        w: torch.Tensor | None,
+        batch_size: int,
+        generator: torch.Generator | None,
+    ):
+        self.X, self.y, self.w = X, y, w
+        self.batch_size = batch_size
+        self.generator = generator
+
+    def __iter__(self):
+        n = len(self.X)
+        order = torch.randperm(n, generator=self.generator) if self.generator is not None else None
+        for start in range(0, n, self.batch_size):
+            idx = (
+                slice(start, start + self.batch_size)
+                if order is None
+                else order[start : start + self.batch_size]
+            )
+            batch = {"X": self.X[idx]}
+            if self.w is not None:
+                batch["sample_weight"] = self.w[idx]
+            yield batch, (self.y[idx] if self.y is not None else None)
+
+    def __len__(self):
+        return -(-len(self.X) // self.batch_size)
+
+
+class _Net(NeuralNetBinaryClassifier):
+    """skorch's binary classifier with pre-built batches and weighted BCE."""
+
+    def __init__(self, *args, generator: torch.Generator | None = None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.generator = generator
+
+    def get_iterator(self, dataset, training=False):
+        X, y = dataset.X, dataset.y
+        w = X.get("sample_weight") if isinstance(X, dict) else None
+        X = X["X"] if isinstance(X, dict) else X
+        return _TensorBatches(
+            torch.as_tensor(X),
+            None if y is None else torch.as_tensor(y),
+            None if w is None else torch.as_tensor(w),
+            self.batch_size if training else _PREDICT_BATCH,
+            self.generator if training else None,
+        )
+
+    def get_loss(self, y_pred, y_true, X=None, training=False):
+        loss = super().get_loss(y_pred, y_true, X=X, training=training)  # per row
+        if isinstance(X, dict) and "sample_weight" in X:
+            w = X["sample_weight"].to(loss.dtype)
+            return (loss * w).sum() / w.sum().clamp_min(torch.finfo(loss.dtype).tiny)
+        return loss.mean()
+
+
+@contextmanager
+def torch_threads(n: int | None) -> Iterator[None]:
+    """Run torch with ``n`` intra-op threads inside the block, then restore the caller's.
+
+    A network this small gains nothing from intra-op threads, and on a loaded machine they
+    cost many times the work itself; parallelism belongs to joblib (``n_jobs``).
+    """
+    old = torch.get_num_threads()
+    change = n is not None and n != old
+    if change:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if change:
+            torch.set_num_threads(old)
+
+
+def _silent(_text: str) -> None:
+    """Sink of EarlyStopping's messages: the fitted attributes say when it stopped."""
+
+
+class _EpochBar(Callback):
+    """A tqdm bar over epochs; quiet when stderr is not a terminal."""
+
+    def on_train_begin(self, net, **kwargs):
+        self.bar_ = progress_bar(total=net.max_epochs, desc="VaLID training", leave=False)
+
+    def on_epoch_end(self, net, **kwargs):
+        self.bar_.update()
+
+    def on_train_end(self, net, **kwargs):
+        self.bar_.close()

@@ -1,0 +1,416 @@
+"""What a verifier's probabilities become: thresholds per class for a true-positive-loss
+target and the final-score rule per class, both chosen on out-of-fold predictions over whole
+frames (the rule by KITTI AP against the training frames' ground truth).
+
+:class:`OperatingPointMixin` holds this for every verifier (the skorch MLP and the tree
+ensemble): a subclass trains one model with ``_fit_one`` and predicts with ``_proba_one``.
+"""
+
+from __future__ import annotations
+
+import warnings
+from numbers import Integral, Real
+
+import numpy as np
+import pandas as pd
+from sklearn.model_selection import GroupKFold, check_cv
+from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils.validation import check_is_fitted, validate_data
+
+from .. import _schema
+from ..fusion import (
+    FUSIONS,
+    REJECTED,
+    choose_blends,
+    choose_gamma,
+    describe_blend,
+    fuse_scores,
+    race_blends,
+    row_gammas,
+)
+from ..tables import ValidSklearnWarning
+
+#: fitted attributes every saved verifier holds
+_SAVED_COMMON = (
+    "classes_",
+    "n_features_in_",
+    "threshold_",
+    "class_thresholds_",
+    "fusion_",
+    "fusion_gamma_",
+    "fusion_b_",
+)
+#: fitted attributes a model file of format 3 (before the blend) lacks
+_SAVED_SINCE_4 = ("fusion_", "fusion_b_")
+#: the KITTI metrics that may choose the blend
+RACE_METRICS = ("3d", "bev", "2d")
+#: the largest fusion exponent a model file may hold
+_MAX_GAMMA = 100.0
+
+__all__ = ["OperatingPointMixin", "class_tp_loss_thresholds", "tp_loss_threshold"]
+
+
+def tp_loss_threshold(p: np.ndarray, y: np.ndarray, max_tp_loss: float) -> float:
+    """The largest threshold that rejects at most ``max_tp_loss`` of the positives.
+
+    Boxes with ``p >= threshold`` are kept; ``floor(max_tp_loss * n_positives)`` positives
+    (or fewer, with ties) fall below it. With no positive nothing is rejected (0.0).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.verifiers import tp_loss_threshold
+    >>> p = np.array([0.1, 0.2, 0.3, 0.9, 0.05, 0.6])
+    >>> y = np.array([1, 1, 1, 1, 0, 0])
+    >>> float(tp_loss_threshold(p, y, 0.25)), float(tp_loss_threshold(p, y, 0.2))
+    (0.2, 0.1)
+    """
+    pos = np.sort(np.asarray(p)[np.asarray(y) == 1])
+    if pos.size == 0:
+        return 0.0
+    return float(pos[min(int(np.floor(max_tp_loss * pos.size + 1e-9)), pos.size - 1)])
+
+
+def class_tp_loss_thresholds(
+    p: np.ndarray, y: np.ndarray, classes: np.ndarray, max_tp_loss: float
+) -> dict[str, float]:
+    """:func:`tp_loss_threshold` for every class that has a positive.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.verifiers import class_tp_loss_thresholds
+    >>> p = np.array([0.1, 0.2, 0.3, 0.9])
+    >>> y = np.array([1, 1, 1, 0])
+    >>> class_tp_loss_thresholds(p, y, np.array(["Car", "Car", "Van", "Van"]), 0.5)
+    {'Car': 0.2, 'Van': 0.3}
+    """
+    classes = np.asarray(classes)
+    return {
+        str(c): tp_loss_threshold(p[classes == c], y[classes == c], max_tp_loss)
+        for c in np.unique(classes)
+        if (y[classes == c] == 1).any()
+    }
+
+
+class OperatingPointMixin:
+    """Thresholds and fusion exponent from out-of-fold predictions (see the module).
+
+    Subclasses define ``_fit_one(X, y, sw, weighted, groups, seed) -> model``,
+    ``_proba_one(model, X) -> p`` and ``_predict_p(X)`` (the fitted model's ``p``) and call
+    :meth:`_fit_operating_point` at the end of ``fit``; the parameters below are theirs.
+    """
+
+    _operating_point_constraints: dict = {
+        "threshold": [Interval(Real, 0, 1, closed="both")],
+        "max_tp_loss": [Interval(Real, 0, 1, closed="left"), None],
+        "cv": ["cv_object"],
+        "fusion": [StrOptions(set(FUSIONS))],
+        "gamma": [StrOptions({"auto"}), Interval(Real, 0, None, closed="left")],
+        "b": [StrOptions({"auto"}), Interval(Real, 0, 1, closed="both")],
+        "rejected": [StrOptions(set(REJECTED))],
+        "ground_truth": [pd.DataFrame, None],
+        "metric": [StrOptions(set(RACE_METRICS))],
+    }
+
+    #: Rows are cut into this many contiguous blocks when no frame groups are given.
+    _FALLBACK_BLOCKS = 20
+
+    def _row_values(self, values, n: int, name: str, dtype=None) -> np.ndarray | None:
+        """One value per row of X (``None`` passes through), or a ValueError naming it."""
+        if values is None:
+            return None
+        values = np.asarray(values, dtype=dtype)
+        if values.shape != (n,):
+            raise ValueError(
+                f"{type(self).__name__}.fit: '{name}' has shape {values.shape}; expected one "
+                f"value per row of X ({n},)"
+            )
+        return values
+
+    def _row_groups(self, groups, n: int) -> np.ndarray:
+        """The frame of every row; without frames, contiguous blocks (a frame-sorted table
+        keeps its frames together)."""
+        if groups is None:
+            return np.arange(n) * self._FALLBACK_BLOCKS // max(n, 1)
+        return self._row_values(groups, n, "groups")
+
+    def _folds(self, X, y, groups):
+        if isinstance(self.cv, Integral):
+            n_groups = len(np.unique(groups))
+            if n_groups < self.cv:
+                raise ValueError(
+                    f"{type(self).__name__} needs at least cv={self.cv} groups (frames) for its "
+                    f"out-of-fold predictions; got {n_groups}"
+                )
+            return GroupKFold(n_splits=self.cv).split(X, y, groups)
+        return check_cv(self.cv).split(X, y, groups)
+
+    def _fit_operating_point(
+        self, X, y, sw, weighted, groups, classes, scores, heights, seed, detections=None
+    ) -> None:
+        """Set ``threshold_``, ``class_thresholds_``, the final-score rule (``fusion_``,
+        ``fusion_b_``, ``fusion_gamma_``) and ``oof_proba_``."""
+        self.class_thresholds_ = {}
+        self.threshold_ = float(self.threshold)
+        self.fusion_ = self.fusion
+        race = self.fusion == "blend" and self.b == "auto"
+        self.fusion_b_ = {"": float(self.b)} if self.fusion == "blend" and not race else {}
+        if race and (self.ground_truth is None or detections is None):
+            if detections is not None:  # a pipeline's fit, without the labels to race on
+                warnings.warn(
+                    f"{type(self).__name__}: no ground_truth, so the final score is the "
+                    f"safe default score * p**{self._fallback_gamma()} for every class; pass "
+                    "ground_truth= (make_valid_pipeline, 'fit --gt') to choose it per class "
+                    "by KITTI AP",
+                    ValidSklearnWarning,
+                    stacklevel=4,
+                )
+            race, self.fusion_ = False, "power"
+        auto_gamma = self.fusion_ == "power" and self.gamma == "auto"
+        self.fusion_gamma_ = {} if auto_gamma else {"": float(self._fixed_gamma())}
+        if self.max_tp_loss is None and not auto_gamma and not race:
+            return
+        oof = np.zeros(len(y))
+        for k, (tr, te) in enumerate(self._folds(X, y, groups)):
+            model = self._fit_one(X[tr], y[tr], sw[tr], weighted, groups[tr], seed + 1 + k)
+            oof[te] = self._proba_one(model, X[te])
+        self.oof_proba_ = oof
+        if self.max_tp_loss is not None:
+            if classes is not None:
+                self.class_thresholds_ = class_tp_loss_thresholds(
+                    oof, y, classes, self.max_tp_loss
+                )
+            overall = tp_loss_threshold(oof, y, self.max_tp_loss)
+            self.threshold_ = min([overall, *self.class_thresholds_.values()])
+        accepted = oof >= self.row_thresholds(classes)
+        if auto_gamma:
+            if scores is None:
+                raise ValueError(
+                    f"{type(self).__name__} with fusion='power', gamma='auto' needs the LiDAR "
+                    "score of every row to choose gamma ('scores' in fit; VaLIDPipeline passes "
+                    "the detection table's 'score' column)"
+                )
+            self.fusion_gamma_ = choose_gamma(
+                scores, oof, y, accepted, heights, classes, rejected=self.rejected
+            )
+        if race:
+            if not isinstance(detections, pd.DataFrame) or len(detections) != len(y):
+                raise ValueError(
+                    f"{type(self).__name__}.fit: 'detections' must be the detection table of "
+                    f"the {len(y)} rows of X (VaLIDPipeline passes it); got "
+                    f"{type(detections).__name__} of length {len(detections)}"
+                )
+            self.fusion_race_ = race_blends(
+                detections,
+                oof,
+                accepted,
+                self.ground_truth,
+                rejected=self.rejected,
+                metric=self.metric,
+                random_state=seed,
+            )
+            fallback = self._fallback_gamma()
+            self.fusion_b_ = {
+                "": fallback / (1 + fallback),  # classes KITTI does not evaluate
+                **choose_blends(self.fusion_race_),
+            }
+
+    def _fallback_gamma(self) -> float:
+        """The exponent of today's safe ``score * p**gamma`` (without ground truth)."""
+        return 1.0 if self.gamma == "auto" else float(self.gamma)
+
+    def _fixed_gamma(self) -> float:
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "product":
+            return 1.0
+        if fusion == "lidar":
+            return 0.0
+        return self._fallback_gamma()
+
+    def row_thresholds(self, classes=None) -> np.ndarray | float:
+        """The acceptance threshold of every row: its class's, else ``threshold_``.
+
+        Parameters
+        ----------
+        classes : array-like of str, default=None
+            The class of every row; ``None`` gives ``threshold_``.
+
+        Returns
+        -------
+        thresholds : ndarray of float or float
+        """
+        check_is_fitted(self)
+        if classes is None or not self.class_thresholds_:
+            return self.threshold_
+        names = np.asarray(classes, dtype=str)
+        return np.array([self.class_thresholds_.get(c, self.threshold_) for c in names])
+
+    def fuse(self, scores, p, classes=None, accepted=None) -> np.ndarray:
+        """The final score of every row by this verifier's ``fusion`` and ``rejected`` rules.
+
+        Parameters
+        ----------
+        scores : array-like of shape (n,)
+            LiDAR scores.
+        p : array-like of shape (n,)
+            This verifier's probabilities.
+        classes : array-like of str, default=None
+            For the class thresholds and class exponents.
+        accepted : array-like of bool, default=None
+            Verdicts; ``None``: ``p >= row_thresholds(classes)``.
+
+        Returns
+        -------
+        fused : ndarray of shape (n,)
+        """
+        check_is_fitted(self)
+        p = np.asarray(p, dtype=np.float64)
+        if accepted is None:
+            accepted = p >= self.row_thresholds(classes)
+        names = np.full(len(p), "") if classes is None else np.asarray(classes, dtype=str)
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "blend":
+            b = row_gammas(self.fusion_b_, names, 0.0)
+            return fuse_scores(scores, p, accepted, "blend", rejected=self.rejected, b=b)
+        gamma = row_gammas(self.fusion_gamma_, names, self._fixed_gamma())
+        return fuse_scores(scores, p, accepted, fusion, gamma, self.rejected)
+
+    def final_scores(self) -> dict[str, str]:
+        """The final score of every class in words (``''``: any other class).
+
+        Returns
+        -------
+        rules : dict of str to str
+            E.g. ``{'Car': 'score**0.1 * p**0.9', 'Pedestrian': 'p', '': ...}``.
+        """
+        check_is_fitted(self)
+        fusion = getattr(self, "fusion_", self.fusion)
+        if fusion == "blend":
+            return {c: describe_blend(b) for c, b in sorted(self.fusion_b_.items())}
+        if fusion == "product":
+            return {"": "score * p"}
+        if fusion == "lidar":
+            return {"": "score"}
+        return {c: f"score * p**{g:g}" for c, g in sorted(self.fusion_gamma_.items())}
+
+    def predict_proba(self, X) -> np.ndarray:
+        """Probability of each class, ``[:, 1]`` being "real box".
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+
+        Returns
+        -------
+        proba : ndarray of shape (n_samples, 2)
+        """
+        check_is_fitted(self)
+        X = validate_data(self, X, dtype=np.float64, reset=False)
+        if len(X) == 0:
+            return np.zeros((0, 2))
+        p = self._predict_p(X)
+        return np.column_stack([1 - p, p])
+
+    def predict(self, X, classes=None) -> np.ndarray:
+        """``classes_[1]`` where ``p`` reaches the (row class) threshold, else ``classes_[0]``.
+
+        Parameters
+        ----------
+        X : array-like of shape (n_samples, n_features)
+        classes : array-like of str, default=None
+            The object class of every row, for the class thresholds of ``max_tp_loss``.
+
+        Returns
+        -------
+        y : ndarray of shape (n_samples,)
+        """
+        check_is_fitted(self)
+        p = self.predict_proba(X)[:, 1]
+        return self.classes_[(p >= self.row_thresholds(classes)).astype(int)]
+
+    # --------------------------------------------------------------- model files
+    #: the verifier's name in a model file, its own fitted attributes and stored parts
+    _KIND = ""
+    _SAVED_FITTED: tuple[str, ...] = ()
+    _SAVED_PARTS: tuple[str, ...] = ()
+
+    def _to_arrays(self) -> dict:
+        """The fitted state as plain types and arrays (what a safe model file holds)."""
+        check_is_fitted(self)
+        fitted = {name: getattr(self, name) for name in (*_SAVED_COMMON, *self._SAVED_FITTED)}
+        fitted["n_features_in_"] = int(fitted["n_features_in_"])
+        params = self.get_params()
+        params["ground_truth"] = None  # a fit-time input, not part of the model
+        if hasattr(self, "feature_names_in_"):
+            fitted["feature_names_in_"] = [str(n) for n in self.feature_names_in_]
+        return {
+            "kind": self._KIND,
+            "params": params,
+            "fitted": fitted,
+            **self._saved_parts(),
+        }
+
+    def _saved_parts(self) -> dict:
+        return {}
+
+    @classmethod
+    def _from_arrays(cls, arrays, where: str = "verifier", format_version: int = 4):
+        """Rebuild a fitted verifier from :meth:`_to_arrays`, every field checked first."""
+        arrays = _schema.fields(
+            arrays,
+            where,
+            ("kind", "params", "fitted", *cls._SAVED_PARTS),
+            ("params", "fitted", *cls._SAVED_PARTS),
+        )
+        params = _schema.fields(arrays["params"], f"{where} params", cls._get_param_names())
+        self = cls(**params)
+        try:
+            self._validate_params()
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{where} params: {exc}") from exc
+        names = (*_SAVED_COMMON, *cls._SAVED_FITTED)
+        required = [n for n in names if n not in _SAVED_SINCE_4 or format_version >= 4]
+        f = _schema.fields(
+            arrays["fitted"], f"{where} fitted", (*names, "feature_names_in_"), required
+        )
+        at = f"{where} fitted, field"
+        n = self.n_features_in_ = _schema.count(f["n_features_in_"], f"{at} 'n_features_in_'")
+        classes = np.asarray(f["classes_"])
+        if classes.shape != (2,) or classes.dtype.kind not in "iufbUO":
+            raise ValueError(
+                f"{at} 'classes_': got {f['classes_']!r}; expected the two class labels"
+            )
+        self.classes_ = classes
+        self.threshold_ = _schema.number(f["threshold_"], f"{at} 'threshold_'", 0.0, 1.0)
+        self.class_thresholds_ = _schema.number_map(
+            f["class_thresholds_"], f"{at} 'class_thresholds_'", 0.0, 1.0
+        )
+        self.fusion_gamma_ = _schema.number_map(
+            f["fusion_gamma_"], f"{at} 'fusion_gamma_'", 0.0, _MAX_GAMMA
+        )
+        self.fusion_ = f.get("fusion_", self.fusion if self.fusion != "blend" else "power")
+        if self.fusion_ not in FUSIONS:
+            raise ValueError(
+                f"{at} 'fusion_': got {self.fusion_!r}; expected one of {list(FUSIONS)}"
+            )
+        self.fusion_b_ = _schema.number_map(f.get("fusion_b_", {}), f"{at} 'fusion_b_'", 0.0, 1.0)
+        if self.fusion_ == "blend" and "" not in self.fusion_b_:
+            raise ValueError(
+                f"{at} 'fusion_b_': expected an entry for '' (the classes not raced) with "
+                "fusion_='blend'"
+            )
+        if "feature_names_in_" in f:
+            names_in = f["feature_names_in_"]
+            if (
+                not isinstance(names_in, list)
+                or len(names_in) != n
+                or not all(isinstance(x, str) for x in names_in)
+            ):
+                raise ValueError(f"{at} 'feature_names_in_': expected {n} feature names (str)")
+            self.feature_names_in_ = np.asarray(names_in, dtype=object)
+        self._restore(f, arrays, where, n)
+        return self
+
+    def _restore(self, fitted: dict, arrays: dict, where: str, n_features: int) -> None:
+        """Set the subclass's own fitted state from checked fields."""
