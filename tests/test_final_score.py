@@ -9,7 +9,8 @@ import pytest
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
 from valid_sklearn.fusion import BLEND_GRID, choose_blends, fuse_scores, race_blends
 from valid_sklearn.metrics import kitti_evaluate_scorings
-from valid_sklearn.metrics._kitti import _evaluate, resampled_ap
+from valid_sklearn.metrics._kitti import _evaluate
+from valid_sklearn.metrics._matching import resampled_ap
 from valid_sklearn.persistence import SavedModel
 from valid_sklearn.pipeline import make_valid_pipeline
 from valid_sklearn.tables import ValidSklearnWarning

@@ -13,14 +13,14 @@ import pytest
 
 from valid_sklearn.geometry import iou_2d, iou_bev
 from valid_sklearn.metrics import kitti_evaluate
-from valid_sklearn.metrics._kitti import (
+from valid_sklearn.metrics._devkit import (
     MAX_OCCLUSION,
     MAX_TRUNCATION,
     MIN_HEIGHT,
     MIN_OVERLAP,
     NEIGHBOUR_CLASS,
-    _thresholds,
 )
+from valid_sklearn.metrics._matching import _thresholds
 
 NO_DETECTION = -10_000_000.0
 

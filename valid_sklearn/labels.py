@@ -10,7 +10,7 @@ import pandas as pd
 
 from ._pairs import table_pairs
 from .geometry import pair_overlap
-from .metrics._kitti import MIN_HEIGHT, NEIGHBOUR_CLASS
+from .metrics._devkit import MIN_HEIGHT, NEIGHBOUR_CLASS
 from .tables import BOX_2D, BOX_3D, ValidSklearnWarning, validate_table
 
 __all__ = ["label_detections", "DEFAULT_IOU_THRESHOLDS"]

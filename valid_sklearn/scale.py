@@ -14,21 +14,17 @@ from collections.abc import Iterable
 import numpy as np
 import pandas as pd
 
+from .metrics._devkit import METRICS, check_frames, check_gt_columns, check_request
+from .metrics._frames import _in_scope, _prepare
 from .metrics._kitti import (
-    METRICS,
     _add,
     _detection_flags,
-    _in_scope,
     _merge_flags,
     _pass1,
     _pass2,
     _plan,
-    _prepare,
     _results,
     _thresholds_of,
-    check_frames,
-    check_gt_columns,
-    check_request,
 )
 from .rescoring import rescore_detections
 from .tables import known_frames, validate_table

@@ -42,7 +42,8 @@ def race_blends(
     """
     import pandas as pd
 
-    from ..metrics._kitti import _evaluate, resampled_ap
+    from ..metrics._kitti import _evaluate
+    from ..metrics._matching import resampled_ap
     from ..tables import known_frames
 
     p = np.asarray(p, dtype=np.float64)

@@ -1,8 +1,11 @@
 """Files -> box tables: one module per format family, one box-table schema for all.
 
-* :mod:`valid_sklearn.io._kitti`: KITTI label and result files (folders, ``.zip``,
-  ``.tar.gz``), the one-list 2D format of Frustum-PointNets, image sizes, split files, and
-  the KITTI writer;
+* :mod:`valid_sklearn.io._archive`: folders, ``.zip`` and ``.tar.gz`` read once, with
+  bounds on what compressed data may unpack to;
+* :mod:`valid_sklearn.io._text`: the one-buffer text parser behind the KITTI-format
+  readers, frame ids and split files;
+* :mod:`valid_sklearn.io._kitti`: KITTI label and result files, the one-list 2D format of
+  Frustum-PointNets, image sizes, and the KITTI writer;
 * :mod:`valid_sklearn.io._coco`: COCO-style detection results JSON (reader and writer);
 * :mod:`valid_sklearn.io._yolo`: YOLO text results (normalised ``class cx cy w h conf``);
 * :mod:`valid_sklearn.io._openpcdet`: OpenPCDet / mmdetection3d KITTI result pickles,
@@ -17,7 +20,6 @@ from ._coco import read_coco_detections, write_coco_detections
 from ._kitti import (
     DEFAULT_CLASS_MAP,
     PLACEHOLDERS,
-    read_frame_list,
     read_frame_list_detections,
     read_image_sizes,
     read_kitti_detections,
@@ -25,6 +27,7 @@ from ._kitti import (
     write_kitti_detections,
 )
 from ._openpcdet import read_openpcdet_results
+from ._text import read_frame_list
 from ._yolo import read_yolo_detections
 
 __all__ = [

@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..tables import COLUMNS, KittiFormatError, check_rows, empty_table
-from ._kitti import _decompress
+from ._archive import decompress
 
 __all__ = ["read_openpcdet_results"]
 
@@ -158,7 +158,7 @@ def read_openpcdet_results(path) -> pd.DataFrame:
     except OSError as exc:
         raise KittiFormatError(f"{path}: {exc}; expected a result pickle") from exc
     if data[:2] == b"\x1f\x8b":
-        data = _decompress(path, data)
+        data = decompress(path, data)
     try:
         entries = _ArraysOnly(io.BytesIO(data)).load()
     except Exception as exc:  # unpickling raises many kinds for foreign or broken files

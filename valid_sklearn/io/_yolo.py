@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 
 from ..tables import COLUMNS, KittiFormatError, format_problem, image_size_table
-from ._kitti import _finish, _frame_files
+from ._text import _finish, _frame_files
 
 __all__ = ["read_yolo_detections"]
 

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from ..metrics._kitti import N_SAMPLE_PTS
+from ..metrics._devkit import N_SAMPLE_PTS
 
 __all__ = ["ConfidenceBandDisplay", "FPReductionDisplay", "KittiPRCurveDisplay"]
 

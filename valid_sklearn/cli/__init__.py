@@ -1,0 +1,67 @@
+"""``valid-sklearn`` command line: parse, call the public functions, write files.
+
+One module per command (:mod:`.evaluate`, :mod:`.fit`, :mod:`.verify`, :mod:`.demo`) over
+one input grammar (:mod:`._inputs`) and one parser (:mod:`._parser`). Bad input ends with a
+one-line message and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from collections.abc import Sequence
+
+# The commands do no linear algebra with numpy: a pool of BLAS threads, started when numpy
+# loads, would only burn CPU (0.1 s of it at start-up on 2 cores). A user's setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from .._progress import ENV as PROGRESS_ENV  # noqa: E402 - after the BLAS setting
+from ._inputs import Fail  # noqa: E402
+from ._parser import build_parser  # noqa: E402
+
+__all__ = ["EXIT_BAD_INPUT", "build_parser", "main"]
+
+EXIT_BAD_INPUT = 2
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``valid-sklearn`` and ``python -m valid_sklearn``."""
+    args = build_parser().parse_args(argv)
+    if args.progress is not None:  # every bar, the verifier's training bars included
+        os.environ[PROGRESS_ENV] = "1" if args.progress else "0"
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("default")
+            args.func(args)
+    except (Fail, ValueError, OSError, KeyError) as exc:
+        if args.debug:
+            raise
+        print(f"valid-sklearn {args.command}: error: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except MemoryError:
+        if args.debug:
+            raise
+        print(
+            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit "
+            "(try fewer frames with --frames)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    except Exception as exc:  # the promise: one line, never a traceback without --debug
+        if args.debug:
+            raise
+        print(
+            f"valid-sklearn {args.command}: error: unexpected {type(exc).__name__}: "
+            f"{_one_line(exc)} (rerun with --debug for the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_BAD_INPUT
+    return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    if isinstance(exc, KeyError) and exc.args:
+        text = f"missing key {exc.args[0]!r}"
+    return " ".join(text.split())

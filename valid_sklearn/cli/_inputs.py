@@ -1,0 +1,150 @@
+"""The input grammar every command shares: ``PATH``, ``list:``, ``kitti:``, ``coco:``,
+``yolo:`` and ``openpcdet:`` detections, ``--class-map``, and the checks of inputs and
+outputs (one-line errors through :class:`Fail`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import pandas as pd
+
+__all__ = [
+    "Fail",
+    "check_camera_classes",
+    "check_out",
+    "detection_format",
+    "input_paths",
+    "parse_cameras",
+    "parse_class_map",
+    "print_table",
+    "read_detections",
+    "read_lidar",
+]
+
+
+class Fail(Exception):
+    """A user error the command reports in one line."""
+
+
+def parse_class_map(spec: str | None) -> dict[int, str] | None:
+    """``1=Pedestrian,2=Car,3=Cyclist`` -> ``{1: 'Pedestrian', ...}``."""
+    if spec is None:
+        return None
+    out = {}
+    for item in spec.split(","):
+        key, sep, name = item.partition("=")
+        if not sep or not key.strip().lstrip("-").isdigit() or not name.strip():
+            raise Fail(f"--class-map {spec!r}: expected ID=NAME pairs, e.g. 1=Pedestrian,2=Car")
+        if int(key) in out:
+            raise Fail(f"--class-map {spec!r}: id {int(key)} given twice")
+        out[int(key)] = name.strip()
+    return out
+
+
+def read_detections(path: str, fmt: str, frames, class_map=None, image_sizes=None):
+    from ..io import (
+        read_coco_detections,
+        read_frame_list_detections,
+        read_kitti_detections,
+        read_yolo_detections,
+    )
+
+    if fmt == "auto":
+        fmt = detection_format(path)
+    if fmt == "list":
+        return read_frame_list_detections(path, class_map=class_map, frames=frames)
+    if fmt == "coco":  # category ids through --class-map, image ids are frame numbers
+        return read_coco_detections(path, categories=class_map, frames=frames)
+    if fmt == "yolo":
+        if class_map is None or image_sizes is None:
+            raise Fail(f"{path}: YOLO results need --class-map ID=NAME,... and --image-sizes")
+        from ..io import read_image_sizes
+
+        return read_yolo_detections(path, read_image_sizes(image_sizes), class_map, frames)
+    return read_kitti_detections(path, frames=frames)
+
+
+def read_lidar(spec: str, frames):
+    """``PATH`` (KITTI result files) or ``openpcdet:PATH`` (a result pickle)."""
+    from ..io import read_kitti_detections, read_openpcdet_results
+
+    fmt, colon, rest = spec.partition(":")
+    if not (colon and fmt == "openpcdet"):
+        return read_kitti_detections(spec, frames=frames)
+    table = read_openpcdet_results(rest)
+    if frames is not None:
+        known = set(table["frame"].cat.categories)
+        missing = sorted(set(frames) - known)
+        if len(missing) > table.attrs.get("unnamed_empty_frames", 0):
+            # as for KITTI folders: a frame the pickle does not hold is an error, not empty
+            raise Fail(
+                f"{rest}: {len(missing)} of the requested frames are not in the pickle "
+                f"({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}); expected "
+                "an entry for every frame of --frames"
+            )
+        table = table[table["frame"].astype(str).isin(set(frames)).to_numpy()]
+        table["frame"] = table["frame"].cat.set_categories(sorted(frames))
+    return table
+
+
+def detection_format(path: str) -> str:
+    """A one-list file is a single .txt / .txt.gz; anything else is per-frame KITTI files."""
+    p = Path(path)
+    return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
+
+
+_FORMATS = ("list", "kitti", "coco", "yolo")
+
+
+def parse_cameras(
+    specs: Sequence[str], frames, class_map=None, image_sizes=None
+) -> dict[str, pd.DataFrame]:
+    cameras = {}
+    for spec in specs:
+        name, sep, path = spec.partition("=")
+        if not sep or not name or not path:
+            raise Fail(f"--camera {spec!r}: expected NAME=PATH or NAME=list:PATH")
+        if name in cameras:
+            raise Fail(f"--camera {name!r} given twice")
+        fmt, colon, rest = path.partition(":")
+        fmt, path = (fmt, rest) if colon and fmt in _FORMATS else ("auto", path)
+        cameras[name] = read_detections(path, fmt, frames, class_map, image_sizes)
+    return cameras
+
+
+def check_camera_classes(lidar: pd.DataFrame, cameras: dict[str, pd.DataFrame]) -> None:
+    """A camera that shares no class with the LiDAR boxes would silently never match."""
+    lidar_types = set(map(str, pd.unique(lidar["type"])))
+    for name, cam in cameras.items():
+        cam_types = set(map(str, pd.unique(cam["type"])))
+        if lidar_types and cam_types and not lidar_types & cam_types:
+            raise Fail(
+                f"--camera {name}: its classes ({', '.join(sorted(cam_types)[:5])}) match none "
+                f"of the LiDAR classes ({', '.join(sorted(lidar_types))}); give --class-map "
+                "ID=NAME,... for numbered classes"
+            )
+
+
+def print_table(table: pd.DataFrame) -> None:
+    print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
+
+
+def input_paths(args, names: Sequence[str]) -> list[Path]:
+    paths = [getattr(args, n) for n in names if getattr(args, n, None)]
+    paths += [
+        spec.partition("=")[2].partition(":")[2] or spec.partition("=")[2]
+        for spec in getattr(args, "camera", [])
+    ]
+    return [Path(p) for p in paths if p]
+
+
+def check_out(out: Path, inputs: Sequence[Path]) -> None:
+    """Refuse an output folder that is, holds or lies inside one of the inputs."""
+    target = out.resolve()
+    for src in inputs:
+        src = src.resolve()
+        if target == src or src.is_relative_to(target) or target.is_relative_to(src):
+            raise Fail(
+                f"--out {out}: overlaps the input {src}; expected a folder apart from every input"
+            )

@@ -1,0 +1,103 @@
+"""The parser: the shared options (pip's ``cmdoptions``), the help formatter, and one
+subcommand per module."""
+
+from __future__ import annotations
+
+import argparse
+
+from .. import __version__
+
+__all__ = ["add_detection_options", "add_scheduler", "build_parser", "sub_parser"]
+
+_PATHS = (
+    "PATH is a folder of NNNNNN.txt files, a .zip or a .tar.gz holding them; camera "
+    "detections may also be one list file (image_path class score x1 y1 x2 y2 a line, "
+    "plain or .gz), as Frustum-PointNets writes them."
+)
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Examples kept as written; a default shown where there is one to show."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default in (None, False, [], argparse.SUPPRESS):
+            return text
+        shown = " ".join(map(str, default)) if isinstance(default, list) else default
+        return f"{text} (default: {shown})".strip()
+
+
+def sub_parser(sub, name: str, parents, help: str, description: str, example: str | tuple):
+    return sub.add_parser(
+        name,
+        parents=parents,
+        help=help,
+        description=f"{description}\n\n{_PATHS}",
+        epilog="example"
+        + ("s" if isinstance(example, tuple) else "")
+        + ":\n  "
+        + "\n  ".join(example if isinstance(example, tuple) else (example,)),
+        formatter_class=_Formatter,
+    )
+
+
+def add_detection_options(p) -> None:
+    """--lidar, --camera and --class-map, as fit and verify read them."""
+    p.add_argument(
+        "--lidar",
+        required=True,
+        help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
+        "mmdetection3d result pickle",
+    )
+    p.add_argument(
+        "--camera",
+        action="append",
+        default=[],
+        metavar="NAME=PATH",
+        help="a camera 2D detector, repeatable; the order is the feature-block order. "
+        "NAME=list:PATH, NAME=kitti:PATH, NAME=coco:PATH (results JSON; image ids are frame "
+        "numbers, category ids go through --class-map) or NAME=yolo:PATH (per-frame text; "
+        "needs --class-map and --image-sizes) sets the format (default: a single "
+        ".txt/.txt.gz file is a one-list file)" + ". None at all: the no-camera control",
+    )
+    p.add_argument(
+        "--class-map",
+        metavar="ID=NAME,...",
+        help="class ids of one-list, COCO or YOLO files (default for one-list files: "
+        "Frustum-PointNets', 1=Pedestrian,2=Car,3=Cyclist)",
+    )
+
+
+def add_scheduler(p) -> None:
+    p.add_argument(
+        "--scheduler",
+        metavar="ADDRESS|local:N",
+        help="run on Dask: a scheduler address (tcp://host:8786) or local:N for N local "
+        "worker processes (needs the [dask] extra; default: in memory, one process)",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import demo, evaluate, fit, verify  # each command adds its own options
+
+    parser = argparse.ArgumentParser(
+        prog="valid-sklearn",
+        description="VaLID late fusion: verify LiDAR 3D detections with camera 2D detections, "
+        "and evaluate them exactly as the KITTI devkit does. Run 'valid-sklearn COMMAND "
+        "--help' for each command.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bars (default: on a terminal only)",
+    )
+    common.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    for command in (demo, evaluate, fit, verify):
+        command.add_parser(sub, common)
+    return parser

@@ -1,0 +1,75 @@
+"""``valid-sklearn evaluate``: KITTI AP of any detections, as the devkit computes it."""
+
+from __future__ import annotations
+
+import sys
+
+from ._dask import dask_client, n_partitions
+from ._inputs import detection_format, parse_class_map, print_table, read_detections
+from ._parser import add_scheduler, sub_parser
+
+__all__ = ["add_parser", "run"]
+
+
+def run(args) -> None:
+    from ..io import read_frame_list, read_kitti_labels
+    from ..metrics import kitti_evaluate
+    from ..tables import known_frames
+
+    frames = read_frame_list(args.frames) if args.frames else None
+    fmt = args.det_format
+    det = read_detections(args.det, fmt, frames, parse_class_map(args.class_map))
+    if frames is None:
+        frames = known_frames(det)
+        if (detection_format(args.det) if fmt == "auto" else fmt) == "list":
+            print(
+                "note: without --frames, frames with no detection in the list are not evaluated",
+                file=sys.stderr,
+            )
+    gt = read_kitti_labels(args.gt, frames=frames)
+    classes = args.classes.split(",") if args.classes else None
+    if args.scheduler:
+        from ..scale import kitti_evaluate_dask
+
+        with dask_client(args.scheduler) as client:
+            n = n_partitions(client)
+            res = kitti_evaluate_dask(det, gt, frames=frames, classes=classes, npartitions=n)
+    else:
+        res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
+    table = res.drop(columns="precision")
+    print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
+    if args.output:
+        from .._atomic import atomic_file
+
+        with atomic_file(args.output, "w") as f:
+            table.to_csv(f, index=False)
+
+
+def add_parser(sub, common) -> None:
+    """The ``evaluate`` subcommand and its options."""
+    p = sub_parser(
+        sub,
+        "evaluate",
+        [common],
+        "KITTI AP of detections (devkit-exact)",
+        "KITTI average precision (R40 and R11; 2D, BEV, 3D, AOS; easy, moderate, hard) of a "
+        "detection result, computed as the official devkit's evaluate_object.cpp does.",
+        "valid-sklearn evaluate --gt label_2.tar.gz --det results/data --frames val.txt",
+    )
+    p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
+    p.add_argument("--det", required=True, help="detections: result PATH or a one-list file")
+    p.add_argument(
+        "--det-format",
+        choices=["auto", "kitti", "list"],
+        default="auto",
+        help="auto: a single .txt/.txt.gz file is a one-list file, anything else KITTI files",
+    )
+    p.add_argument("--class-map", metavar="ID=NAME,...", help="class ids of a one-list file")
+    p.add_argument(
+        "--frames",
+        help="split file: the evaluated frames (default: the frames the detections cover)",
+    )
+    p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian (default: all)")
+    p.add_argument("--output", help="CSV with class, metric, difficulty, AP and counts")
+    add_scheduler(p)
+    p.set_defaults(func=run)

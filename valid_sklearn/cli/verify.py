@@ -1,0 +1,105 @@
+"""``valid-sklearn verify``: rescore detections with a saved model and write KITTI files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._dask import as_partitions, dask_client, n_partitions
+from ._inputs import (
+    check_camera_classes,
+    check_out,
+    input_paths,
+    parse_cameras,
+    parse_class_map,
+    read_lidar,
+)
+from ._parser import add_detection_options, add_scheduler, sub_parser
+
+__all__ = ["add_parser", "run"]
+
+
+def run(args) -> None:
+    from ..io import (
+        read_frame_list,
+        read_image_sizes,
+        write_kitti_detections,
+    )
+    from ..persistence import SavedModel
+    from ..tables import known_frames
+
+    out = Path(args.out)
+    check_out(out, input_paths(args, ("model", "lidar", "image_sizes", "frames")))
+    frames = read_frame_list(args.frames) if args.frames else None
+    model = SavedModel.load(args.model)
+    lidar = read_lidar(args.lidar, frames)
+    cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
+    check_camera_classes(lidar, cameras)
+    sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
+    if args.scheduler:
+        from ..scale import rescore_detections_dask
+
+        pipe = model.pipeline(lidar, cameras, sizes)
+        with dask_client(args.scheduler) as client:
+            n = n_partitions(client)
+            parts = as_partitions(lidar, n)
+            rescored = rescore_detections_dask(pipe, parts, drop_rejected=False).compute()
+        rescored = rescored.sort_index().astype({"frame": lidar["frame"].dtype})
+    else:
+        rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
+    accepted = rescored["accepted"].to_numpy()
+    demoted = getattr(model.verifier, "rejected", "drop") != "drop"  # kept, below the rest
+    written = rescored if args.keep_rejected or demoted else rescored[accepted]
+    paths = write_kitti_detections(
+        written.drop(columns=["score_lidar", "p_valid", "accepted"]),
+        out,
+        frames=known_frames(lidar),
+        overwrite=args.overwrite,
+    )
+    per_class = ", ".join(f"{c} {t:.4f}" for c, t in sorted(model.class_thresholds.items()))
+    print(
+        f"wrote {len(paths)} files to {out}: {len(written)} boxes; the verifier accepted "
+        f"{int(accepted.sum())} of {len(lidar)} (threshold {model.threshold:.4f}"
+        + (f"; per class: {per_class}" if per_class else "")
+        + ")"
+        + ("; rejected boxes written too (--keep-rejected)" if args.keep_rejected else "")
+        + (
+            "; rejected boxes kept, scored below every accepted one"
+            if demoted and not args.keep_rejected
+            else ""
+        )
+        + f"; final score per class: {model.fusion}"
+    )
+
+
+def add_parser(sub, common) -> None:
+    """The ``verify`` subcommand and its options."""
+    p = sub_parser(
+        sub,
+        "verify",
+        [common],
+        "rescore LiDAR detections with a saved model and write KITTI result files",
+        "Apply a saved model: rescore every box by its final-score rule (per class, as "
+        "'fit' chose it), "
+        "keep the boxes it rejects below every accepted one (scores in [-1, 0)) or drop them "
+        "(a model fitted with --rejected drop), and write one KITTI result file per frame into "
+        "a new folder (written aside and renamed when complete).",
+        (
+            "valid-sklearn verify --model model.skops --lidar lidar/data --camera "
+            "rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out verified/data",
+            "valid-sklearn verify --model ted_s.skops --lidar openpcdet:ted_s/result.pkl "
+            "--camera rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out ted_s/data",
+        ),
+    )
+    p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
+    add_detection_options(p)
+    p.add_argument("--image-sizes", help="'frame width height' file (needed by most models)")
+    p.add_argument("--frames", help="split file: the frames to verify (default: all found)")
+    p.add_argument("--out", required=True, help="output folder (new or empty)")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out as a whole")
+    p.add_argument(
+        "--keep-rejected",
+        action="store_true",
+        help="write rejected boxes too (rescored), instead of dropping them",
+    )
+    add_scheduler(p)
+    p.set_defaults(func=run)

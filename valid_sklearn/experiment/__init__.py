@@ -1,0 +1,43 @@
+"""The VaLID experiment on the embedded KITTI val data: the protocol (:mod:`._protocol`:
+frame splits, fits, controls, tidy rows) apart from its presentation (:mod:`._demo`:
+tables, figures, the demo)."""
+
+from ..pipeline import make_valid_pipeline
+from ._demo import CAMERAS, MAIN_SETTINGS, methods_table, run_demo
+from ._protocol import (
+    CLOCS,
+    DEFAULT,
+    DEFAULT_PIPELINE,
+    EVAL_METRICS,
+    LIDAR_ONLY,
+    LIDARS,
+    MATCH_GRID,
+    PAPER,
+    PAPER_PIPELINE,
+    SETTINGS,
+    run_experiment,
+    run_split,
+    split_frames,
+)
+from ._protocol import _Split as _Split  # the benchmarks drive single splits
+
+__all__ = [
+    "CAMERAS",
+    "CLOCS",
+    "DEFAULT",
+    "DEFAULT_PIPELINE",
+    "EVAL_METRICS",
+    "LIDARS",
+    "LIDAR_ONLY",
+    "MAIN_SETTINGS",
+    "MATCH_GRID",
+    "PAPER",
+    "PAPER_PIPELINE",
+    "SETTINGS",
+    "make_valid_pipeline",
+    "methods_table",
+    "run_demo",
+    "run_experiment",
+    "run_split",
+    "split_frames",
+]

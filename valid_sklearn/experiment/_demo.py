@@ -1,0 +1,295 @@
+"""The experiment's presentation: the paper's tables, the methods side by side, figures and
+frame views, printed and written by :func:`run_demo`."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from sklearn.utils import Bunch
+
+from ..labels import label_detections
+from ..report import confidence_bands, paper_table, ted_table
+from ..rescoring import rescore_detections
+from ..tables import known_frames
+from ._protocol import (
+    CLOCS,
+    DEFAULT,
+    LIDAR_ONLY,
+    LIDARS,
+    PAPER,
+    SETTINGS,
+    _Split,
+    run_experiment,
+    split_frames,
+)
+
+__all__ = ["methods_table", "run_demo"]
+
+
+CAMERAS: dict[str, str] = {"fpointnet": "Frustum-PointNets", "yolo": "YOLO (saw val)"}
+#: The settings of the demo's figures: the method per camera setting.
+MAIN_SETTINGS = [f"VaLID {name}" for name in SETTINGS]
+
+
+def _long_summary(summary: pd.DataFrame) -> pd.DataFrame:
+    """The summary as a tidy table: one row per (lidar, class, setting, measure)."""
+    flat = summary.drop(columns="n_splits", level=0)
+    long = flat.stack(level=0, future_stack=True).reset_index()
+    long = long.rename(columns={long.columns[3]: "measure"})
+    return long.merge(
+        summary[("n_splits", "")].rename("n_splits").reset_index(),
+        on=["lidar", "class", "setting"],
+    )
+
+
+def _bands(data: Bunch, seed: int) -> pd.DataFrame:
+    """TP/FP per score decile on the test half, for each LiDAR and camera (Car boxes)."""
+    gt = data.ground_truth
+    parts = []
+    for key, table in [*data.lidar.items(), *data.cameras.items()]:
+        is_lidar = key in data.lidar
+        frames = split_frames(known_frames(data.lidar[next(iter(data.lidar))]), seed)[1]
+        cars = table[(table["type"] == "Car").to_numpy() & table["frame"].isin(frames)]
+        labels = label_detections(cars, gt, metric="3d" if is_lidar else "2d")
+        bands = confidence_bands(cars["score"], labels, n_bands=10)
+        name = LIDARS.get(key, CAMERAS.get(key, key))
+        parts.append(
+            bands.drop(columns="band").assign(
+                detector=name, kind="LiDAR (3D IoU)" if is_lidar else "camera (2D IoU)"
+            )
+        )
+    return pd.concat(parts, ignore_index=True)[
+        ["detector", "kind", "low", "high", "tp", "fp", "fp_share"]
+    ]
+
+
+def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
+    import matplotlib.pyplot as plt
+
+    from ..report import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
+
+    disp = FPReductionDisplay.from_summary(exp.summary, settings=MAIN_SETTINGS)
+    n = int(exp.summary[("n_splits", "")].max())
+    disp.figure_.suptitle(
+        f"VaLID on KITTI val, test halves of {n} frame split{'s' if n > 1 else ''} "
+        "(mean; error bars: lowest to highest split)"
+    )
+    disp.figure_.tight_layout()
+    disp.figure_.savefig(out / "fp_reduction.png", dpi=110)
+
+    groups = list(dict.fromkeys(zip(exp.rows["lidar"], exp.rows["class"])))
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.6 * len(groups), 4.4))
+    curves = exp.curves[(exp.curves["seed"] == seed) & (exp.curves["difficulty"] == "moderate")]
+    for ax, (lidar, cls) in zip(np.atleast_1d(axes), groups):
+        pick = curves[(curves["lidar"] == lidar) & (curves["class"] == cls)]
+        shown = {
+            name: pick.loc[pick["setting"] == name, "precision"].to_numpy()
+            for name in (LIDAR_ONLY, "VaLID both cameras")
+            if (pick["setting"] == name).any()
+        }
+        KittiPRCurveDisplay(shown, f"{lidar} {cls}, 3D moderate\n(test half, seed {seed})").plot(
+            ax=ax
+        )
+    fig.tight_layout()
+    fig.savefig(out / "pr_curves.png", dpi=110)
+
+    names = list(dict.fromkeys(bands["detector"]))
+    fig, axes = plt.subplots(1, len(names), figsize=(4.4 * len(names), 4.2))
+    for ax, name in zip(np.atleast_1d(axes), names):
+        b = bands[bands["detector"] == name]
+        ConfidenceBandDisplay(b, f"{name}, {b['kind'].iloc[0]}\nCar, score deciles").plot(ax=ax)
+    fig.tight_layout()
+    fig.savefig(out / "confidence_bands.png", dpi=110)
+    plt.close("all")
+
+
+def _frame_views(out: Path, data: Bunch, seed: int, n_fp_frames: int = 3) -> list[str]:
+    """Frames of the test half where VaLID (Point-GNN, both cameras) removed false positives,
+    and one where it removed a true positive: ``frame_<id>.png``."""
+    import matplotlib.pyplot as plt
+
+    from ..report import FrameDisplay
+
+    split = _Split(data, "pointgnn", seed)
+    pipe = split.pipeline(SETTINGS["both cameras"])
+    r = rescore_detections(pipe, split.X_te, drop_rejected=False)
+    rejected = ~r["accepted"].to_numpy()
+    frame = r["frame"].astype(str).to_numpy()
+    fp = pd.Series(rejected & (split.y_te == 0)).groupby(frame).sum()
+    picks = list(fp.sort_values(ascending=False, kind="stable").index[:n_fp_frames])
+    lost = np.unique(frame[rejected & (split.y_te == 1)])
+    if len(lost):
+        picks.append(str(lost[0]))
+    cams = {c: data.cameras[c] for c in SETTINGS["both cameras"]}
+    for f in picks:
+        disp = FrameDisplay.from_detections(r, data.ground_truth, f, cams, data.image_sizes)
+        what = "a true positive removed" if f in lost else f"{int(fp[f])} false positives removed"
+        disp.figure_.suptitle(f"Point-GNN + both cameras, test half (seed {seed}): {what}")
+        disp.figure_.tight_layout()
+        disp.figure_.savefig(out / f"frame_{f}.png", dpi=100)
+        plt.close(disp.figure_)
+    return picks
+
+
+def _pct(v: float) -> str:
+    return f"{100 * v:.1f}"
+
+
+def methods_table(summary: pd.DataFrame, settings=None) -> pd.DataFrame:
+    """VaLID (default), the paper's recipe and the CLOCs-style fusion side by side.
+
+    Parameters
+    ----------
+    summary : DataFrame
+        :func:`~valid_sklearn.report.summarise_splits` of :func:`run_experiment` rows.
+    settings : mapping of str to tuple, default=None
+        Camera settings (``None``: :data:`SETTINGS`).
+
+    Returns
+    -------
+    table : DataFrame
+        Index ``(lidar, class, camera, method)``; the means over the splits of 3D AP R40
+        Easy / Moderate / Hard, their gains over LiDAR only, FP removed and TP lost (%, the
+        CLOCs-style fusion at the operating point keeping as many true positives as VaLID)
+        and training CPU seconds.
+    """
+    settings = SETTINGS if settings is None else settings
+    cols = {
+        "ap3d_easy": "AP easy",
+        "ap3d_moderate": "AP mod",
+        "ap3d_hard": "AP hard",
+        "gain_easy": "gain easy",
+        "gain_moderate": "gain mod",
+        "gain_hard": "gain hard",
+        "fp_reduction": "FP removed %",
+        "tp_loss": "TP lost %",
+        "fit_s": "fit s",
+    }
+    mean = summary.xs("mean", axis=1, level=1)
+    mean = mean[[c for c in cols if c in mean.columns]].rename(columns=cols)
+    mean[["FP removed %", "TP lost %"]] *= 100
+    parts = []
+    for (lidar, cls), block in mean.groupby(level=["lidar", "class"], sort=False):
+        block = block.droplevel(["lidar", "class"])
+        for camera in settings:
+            for method in (LIDAR_ONLY, DEFAULT, PAPER, CLOCS):
+                name = method if method == LIDAR_ONLY else f"{method} {camera}"
+                if name in block.index:
+                    parts.append(
+                        block.loc[[name]].set_axis(
+                            pd.MultiIndex.from_tuples(
+                                [(lidar, cls, camera, method)],
+                                names=["lidar", "class", "camera", "method"],
+                            )
+                        )
+                    )
+    return pd.concat(parts)
+
+
+def run_demo(
+    out: Path | str = "demo_out",
+    seeds: Sequence[int] = (0, 1, 2),
+    progress: bool | None = None,
+    overwrite: bool = False,
+    n_jobs: int | None = -1,
+) -> Bunch:
+    """The paper's tables on the embedded data: print them, write tidy CSVs and figures.
+
+    For each LiDAR detector (Point-GNN, PointRCNN), camera setting and class, over the
+    frame splits of ``seeds``: the devkit's TP/FP counts (Easy, Hard) and 3D AP R40
+    before and after VaLID (the paper's Table I), the false positives removed and true
+    positives lost (Table III) with the controls, and the figures. ``out`` is written as a
+    whole (aside, then renamed).
+
+    Parameters
+    ----------
+    out : path, default='demo_out'
+    seeds : sequence of int, default=(0, 1, 2)
+    progress : bool, default=None
+    overwrite : bool, default=False
+        Replace a non-empty ``out``.
+    n_jobs : int, default=-1
+        Splits in parallel (joblib).
+
+    Returns
+    -------
+    result : Bunch
+        :func:`run_experiment`'s result.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .._atomic import atomic_folder, check_folder_target
+
+    check_folder_target(out, overwrite)  # before minutes of work, not after
+    exp = run_experiment(seeds=seeds, progress=progress, n_jobs=n_jobs)
+    pd.set_option("display.width", 220, "display.max_rows", 400, "display.max_columns", 30)
+    n = len(seeds)
+    print(
+        f"VaLID on the embedded KITTI val data: {n} frame split(s) (seeds "
+        f"{', '.join(map(str, seeds))}), each training on half of the 3769 frames and "
+        "testing on the other half; means over the splits.\n"
+    )
+    table1 = paper_table(exp.rows, settings=MAIN_SETTINGS)
+    shown = table1.drop(columns="+-") if n == 1 else table1  # one split: no spread
+    print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
+    print(shown.round(2).to_string(), "\n")
+    summary = exp.summary
+    view = pd.DataFrame(
+        {
+            "FP removed %": summary[("fp_reduction", "mean")].map(_pct),
+            "+-": summary[("fp_reduction", "std")].map(_pct),
+            "TP lost %": summary[("tp_loss", "mean")].map(lambda v: f"{100 * v:.2f}"),
+            "+- ": summary[("tp_loss", "std")].map(lambda v: f"{100 * v:.2f}"),
+            "AP mod gain": summary[("gain_moderate", "mean")].map("{:+.2f}".format),
+            "+-  ": summary[("gain_moderate", "std")].map("{:.2f}".format),
+        }
+    )
+    if n == 1:
+        view = view.drop(columns=[c for c in view.columns if c.startswith("+-")])
+    print("Table III and controls: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
+    print(view.to_string(), "\n")
+    methods = methods_table(summary)
+    print(
+        "VaLID (default), the paper's VaLID recipe and the CLOCs-style fusion, same splits: "
+        "3D AP R40, gains over LiDAR only, FP removed / TP lost (CLOCs-style at VaLID's true "
+        "positives), training CPU seconds"
+    )
+    print(methods.round(2).to_string(), "\n")
+    ted = None
+    if "TED-S" in set(exp.rows["lidar"]):
+        ted = ted_table(
+            exp.rows,
+            settings=[
+                n
+                for n in exp.rows["setting"].unique()
+                if n.startswith((f"{DEFAULT} ", f"{CLOCS} "))
+                and "," not in n
+                and "+" not in n
+                and "no camera" not in n
+            ],
+        )
+        print(
+            "TED-S, the paper's own LiDAR detector: Table I (devkit TP/FP) and Table II (3D "
+            "and 2D AP R40), ours beside the paper's published rows (its cameras are MonoDETR, "
+            "YOLO-NAS and GroundingDINO, not ours)"
+        )
+        print(ted.to_string(float_format=lambda v: f"{v:.2f}"), "\n")
+    bands = _bands(exp.data, seeds[0])
+    with atomic_folder(out, overwrite=overwrite) as tmp:
+        exp.rows.to_csv(tmp / "splits.csv", index=False)
+        _long_summary(summary).to_csv(tmp / "summary.csv", index=False)
+        table1.reset_index().to_csv(tmp / "table1.csv", index=False)
+        methods.reset_index().to_csv(tmp / "methods.csv", index=False)
+        if ted is not None:
+            ted.reset_index().to_csv(tmp / "ted_s_tables.csv", index=False)
+        exp.curves.to_csv(tmp / "pr_curves.csv", index=False)
+        bands.to_csv(tmp / "confidence_bands.csv", index=False)
+        _figures(tmp, exp, bands, seeds[0])
+        frames = _frame_views(tmp, exp.data, seeds[0])
+    print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
+    print(f"tables and figures written to {out}/")
+    return exp
