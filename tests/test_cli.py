@@ -306,3 +306,39 @@ def test_openpcdet_frames_missing_from_the_pickle_are_an_error(tmp_path, capsys,
     )
     err = capsys.readouterr().err
     assert "30 of the requested frames are not in the pickle" in err and err.count("\n") == 1
+
+
+def test_evaluate_reads_every_detection_format_the_other_commands_read(
+    tmp_path, shared, ted_s, fpointnet, gt_val, val_frames
+):
+    """``--det`` takes each prefix ``--lidar`` / ``--camera`` take: TED-S's result pickle
+    gives the devkit's numbers, COCO and list files the in-memory evaluation."""
+    gt, frames = str(KITTI / "label_2.tar.gz"), str(KITTI / "splits" / "val.txt")
+
+    def evaluate(*det):
+        csv = tmp_path / "ap.csv"
+        argv = ["evaluate", "--gt", gt, "--frames", frames, "--output", str(csv), *det]
+        assert main(argv) == 0
+        return pd.read_csv(csv).set_index(["class", "metric", "difficulty"]).sort_index()
+
+    got = evaluate("--det", f"openpcdet:{KITTI / 'lidar' / 'ted_s_val.pkl'}")
+    files = {"2d": "detection", "bev": "detection_ground", "3d": "detection_3d"}
+    files["aos"] = "orientation"
+    for metric, name in files.items():
+        ref = np.loadtxt(REFERENCE / "ted_s_val" / f"stats_car_{name}.txt")
+        want = 100 * ref[:, 1:].mean(axis=1)  # AP R40 of easy, moderate, hard
+        have = got.loc[("Car", metric), "ap_r40"].loc[["easy", "moderate", "hard"]]
+        np.testing.assert_allclose(have, want, atol=5e-5, rtol=0)  # six printed decimals
+    from valid_sklearn import kitti_evaluate
+    from valid_sklearn.io import write_coco_detections
+
+    want = kitti_evaluate(fpointnet, gt_val, frames=val_frames, metrics=["2d"])
+    want = want.set_index(["class", "metric", "difficulty"]).sort_index()["ap_r40"]
+    coco = tmp_path / "fpointnet.json"
+    write_coco_detections(fpointnet, coco)
+    listed = KITTI / "camera" / "fpointnet_rgb_val.txt.gz"
+    for det in ([f"coco:{coco}"], [f"list:{listed}"], [str(listed), "--det-format", "list"]):
+        have = evaluate("--det", *det)["ap_r40"]
+        have = have[have.index.get_level_values("metric") == "2d"]
+        np.testing.assert_allclose(have.loc[want.index], want, atol=1e-9, rtol=0)
+    assert main(["evaluate", "--gt", f"coco:{coco}", "--det", str(listed)]) == 2

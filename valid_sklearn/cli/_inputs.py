@@ -1,6 +1,7 @@
-"""The input grammar every command shares: ``PATH``, ``list:``, ``kitti:``, ``coco:``,
-``yolo:`` and ``openpcdet:`` detections, ``--class-map``, and the checks of inputs and
-outputs (one-line errors through :class:`Fail`)."""
+"""The input grammar every command shares: ``PATH``, ``kitti:``, ``list:``, ``coco:``,
+``yolo:`` and ``openpcdet:`` detections (``--det``, ``--lidar``, ``--camera``), KITTI labels
+(``--gt``), ``--class-map``, and the checks of inputs and outputs (one-line errors through
+:class:`Fail`)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import pandas as pd
 
 __all__ = [
+    "FORMATS",
     "Fail",
     "check_camera_classes",
     "check_out",
@@ -19,7 +21,8 @@ __all__ = [
     "parse_class_map",
     "print_table",
     "read_detections",
-    "read_lidar",
+    "read_ground_truth",
+    "split_format",
 ]
 
 
@@ -42,7 +45,22 @@ def parse_class_map(spec: str | None) -> dict[int, str] | None:
     return out
 
 
-def read_detections(path: str, fmt: str, frames, class_map=None, image_sizes=None):
+#: The format prefixes of every detection input (``FORMAT:PATH``); without one, a single
+#: .txt / .txt.gz file is a one-list file and anything else KITTI per-frame files.
+FORMATS = ("kitti", "list", "coco", "yolo", "openpcdet")
+
+
+def split_format(spec: str) -> tuple[str, str]:
+    """``'coco:results.json'`` -> ``('coco', 'results.json')``; no known prefix: ``'auto'``."""
+    fmt, colon, rest = spec.partition(":")
+    return (fmt, rest) if colon and fmt in FORMATS else ("auto", spec)
+
+
+def read_detections(spec: str, frames, class_map=None, image_sizes=None, default="auto"):
+    """Any detection input, as every command reads it: ``PATH`` or ``FORMAT:PATH``.
+
+    ``default`` is the format of a ``PATH`` without prefix (``'auto'``: by its name).
+    """
     from ..io import (
         read_coco_detections,
         read_frame_list_detections,
@@ -50,8 +68,11 @@ def read_detections(path: str, fmt: str, frames, class_map=None, image_sizes=Non
         read_yolo_detections,
     )
 
+    fmt, path = split_format(spec)
     if fmt == "auto":
-        fmt = detection_format(path)
+        fmt = detection_format(path) if default == "auto" else default
+    if fmt == "openpcdet":
+        return _read_result_pickle(path, frames)
     if fmt == "list":
         return read_frame_list_detections(path, class_map=class_map, frames=frames)
     if fmt == "coco":  # category ids through --class-map, image ids are frame numbers
@@ -65,21 +86,32 @@ def read_detections(path: str, fmt: str, frames, class_map=None, image_sizes=Non
     return read_kitti_detections(path, frames=frames)
 
 
-def read_lidar(spec: str, frames):
-    """``PATH`` (KITTI result files) or ``openpcdet:PATH`` (a result pickle)."""
-    from ..io import read_kitti_detections, read_openpcdet_results
+def read_ground_truth(spec: str, frames):
+    """KITTI labels, ``PATH`` or ``kitti:PATH`` (the only format that says how truncated and
+    occluded every object is, which the difficulties need)."""
+    from ..io import read_kitti_labels
 
-    fmt, colon, rest = spec.partition(":")
-    if not (colon and fmt == "openpcdet"):
-        return read_kitti_detections(spec, frames=frames)
-    table = read_openpcdet_results(rest)
+    fmt, path = split_format(spec)
+    if fmt not in ("auto", "kitti"):
+        raise Fail(
+            f"--gt {spec!r}: ground truth is read from KITTI label files (PATH or kitti:PATH); "
+            f"{fmt} files carry no truncation or occlusion"
+        )
+    return read_kitti_labels(path, frames=frames)
+
+
+def _read_result_pickle(path: str, frames):
+    """An OpenPCDet / mmdetection3d result pickle, restricted to ``frames``."""
+    from ..io import read_openpcdet_results
+
+    table = read_openpcdet_results(path)
     if frames is not None:
         known = set(table["frame"].cat.categories)
         missing = sorted(set(frames) - known)
         if len(missing) > table.attrs.get("unnamed_empty_frames", 0):
             # as for KITTI folders: a frame the pickle does not hold is an error, not empty
             raise Fail(
-                f"{rest}: {len(missing)} of the requested frames are not in the pickle "
+                f"{path}: {len(missing)} of the requested frames are not in the pickle "
                 f"({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}); expected "
                 "an entry for every frame of --frames"
             )
@@ -94,9 +126,6 @@ def detection_format(path: str) -> str:
     return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
 
 
-_FORMATS = ("list", "kitti", "coco", "yolo")
-
-
 def parse_cameras(
     specs: Sequence[str], frames, class_map=None, image_sizes=None
 ) -> dict[str, pd.DataFrame]:
@@ -107,9 +136,7 @@ def parse_cameras(
             raise Fail(f"--camera {spec!r}: expected NAME=PATH or NAME=list:PATH")
         if name in cameras:
             raise Fail(f"--camera {name!r} given twice")
-        fmt, colon, rest = path.partition(":")
-        fmt, path = (fmt, rest) if colon and fmt in _FORMATS else ("auto", path)
-        cameras[name] = read_detections(path, fmt, frames, class_map, image_sizes)
+        cameras[name] = read_detections(path, frames, class_map, image_sizes)
     return cameras
 
 

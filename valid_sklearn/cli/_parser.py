@@ -10,9 +10,13 @@ from .. import __version__
 __all__ = ["add_detection_options", "add_scheduler", "build_parser", "sub_parser"]
 
 _PATHS = (
-    "PATH is a folder of NNNNNN.txt files, a .zip or a .tar.gz holding them; camera "
-    "detections may also be one list file (image_path class score x1 y1 x2 y2 a line, "
-    "plain or .gz), as Frustum-PointNets writes them."
+    "Every detection input (--det, --lidar, --camera) reads the same way: PATH is a folder "
+    "of KITTI NNNNNN.txt files, a .zip or a .tar.gz holding them, or one list file "
+    "(image_path class score x1 y1 x2 y2 a line, plain or .gz, as Frustum-PointNets writes "
+    "them); a prefix names the format: kitti:PATH, list:PATH, coco:PATH (results JSON; "
+    "image ids are frame numbers, category ids go through --class-map), yolo:PATH "
+    "(per-frame text; needs --class-map and --image-sizes), openpcdet:PATH (an OpenPCDet or "
+    "mmdetection3d result pickle, plain or .gz). --gt is KITTI labels."
 )
 
 
@@ -48,7 +52,7 @@ def add_detection_options(p) -> None:
         "--lidar",
         required=True,
         help="LiDAR detections: result PATH, or openpcdet:PATH for an OpenPCDet / "
-        "mmdetection3d result pickle",
+        "mmdetection3d result pickle (any prefix below)",
     )
     p.add_argument(
         "--camera",

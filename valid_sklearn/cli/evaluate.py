@@ -5,28 +5,39 @@ from __future__ import annotations
 import sys
 
 from ._dask import dask_client, n_partitions
-from ._inputs import detection_format, parse_class_map, print_table, read_detections
+from ._inputs import (
+    FORMATS,
+    detection_format,
+    parse_class_map,
+    print_table,
+    read_detections,
+    read_ground_truth,
+    split_format,
+)
 from ._parser import add_scheduler, sub_parser
 
 __all__ = ["add_parser", "run"]
 
 
 def run(args) -> None:
-    from ..io import read_frame_list, read_kitti_labels
+    from ..io import read_frame_list
     from ..metrics import kitti_evaluate
     from ..tables import known_frames
 
     frames = read_frame_list(args.frames) if args.frames else None
-    fmt = args.det_format
-    det = read_detections(args.det, fmt, frames, parse_class_map(args.class_map))
+    class_map = parse_class_map(args.class_map)
+    det = read_detections(args.det, frames, class_map, args.image_sizes, args.det_format)
     if frames is None:
         frames = known_frames(det)
-        if (detection_format(args.det) if fmt == "auto" else fmt) == "list":
+        fmt, path = split_format(args.det)
+        if fmt == "auto":
+            fmt = detection_format(path) if args.det_format == "auto" else args.det_format
+        if fmt in ("list", "coco"):
             print(
-                "note: without --frames, frames with no detection in the list are not evaluated",
+                "note: without --frames, frames with no detection in the file are not evaluated",
                 file=sys.stderr,
             )
-    gt = read_kitti_labels(args.gt, frames=frames)
+    gt = read_ground_truth(args.gt, frames)
     classes = args.classes.split(",") if args.classes else None
     if args.scheduler:
         from ..scale import kitti_evaluate_dask
@@ -54,17 +65,32 @@ def add_parser(sub, common) -> None:
         "KITTI AP of detections (devkit-exact)",
         "KITTI average precision (R40 and R11; 2D, BEV, 3D, AOS; easy, moderate, hard) of a "
         "detection result, computed as the official devkit's evaluate_object.cpp does.",
-        "valid-sklearn evaluate --gt label_2.tar.gz --det results/data --frames val.txt",
+        (
+            "valid-sklearn evaluate --gt label_2.tar.gz --det results/data --frames val.txt",
+            "valid-sklearn evaluate --gt label_2.tar.gz --det openpcdet:result.pkl --frames "
+            "val.txt   # an OpenPCDet / mmdetection3d result pickle",
+            "valid-sklearn evaluate --gt label_2 --det coco:results.json --class-map "
+            "1=Car --frames val.txt   # COCO results, 2D",
+        ),
     )
-    p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
-    p.add_argument("--det", required=True, help="detections: result PATH or a one-list file")
+    p.add_argument("--gt", required=True, help="ground truth: KITTI labels, PATH or kitti:PATH")
+    p.add_argument(
+        "--det",
+        required=True,
+        help="detections: PATH, or kitti:, list:, coco:, yolo: or openpcdet:PATH (as --lidar "
+        "and --camera of fit and verify read them)",
+    )
     p.add_argument(
         "--det-format",
-        choices=["auto", "kitti", "list"],
+        choices=["auto", *FORMATS],
         default="auto",
-        help="auto: a single .txt/.txt.gz file is a one-list file, anything else KITTI files",
+        help="the format of a --det PATH without prefix; auto: a single .txt/.txt.gz file is "
+        "a one-list file, anything else KITTI files",
     )
-    p.add_argument("--class-map", metavar="ID=NAME,...", help="class ids of a one-list file")
+    p.add_argument(
+        "--class-map", metavar="ID=NAME,...", help="class ids of one-list, COCO or YOLO files"
+    )
+    p.add_argument("--image-sizes", help="'frame width height' file (for yolo: detections)")
     p.add_argument(
         "--frames",
         help="split file: the evaluated frames (default: the frames the detections cover)",

@@ -5,24 +5,31 @@ from __future__ import annotations
 from pathlib import Path
 
 from .._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
-from ._inputs import Fail, check_camera_classes, parse_cameras, parse_class_map, read_lidar
+from ._inputs import (
+    Fail,
+    check_camera_classes,
+    parse_cameras,
+    parse_class_map,
+    read_detections,
+    read_ground_truth,
+)
 from ._parser import add_detection_options, sub_parser
 
 __all__ = ["add_parser", "run"]
 
 
 def run(args) -> None:
-    from ..io import read_frame_list, read_image_sizes, read_kitti_labels
+    from ..io import read_frame_list, read_image_sizes
     from ..tables import known_frames
     from ..training import fit_model
 
     frames = read_frame_list(args.frames) if args.frames else None
-    lidar = read_lidar(args.lidar, frames)
+    lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
     if Path(args.model).exists() and not args.overwrite:
         raise Fail(f"{args.model}: exists; pass --overwrite to replace it")
-    gt = read_kitti_labels(args.gt, frames=frames)
+    gt = read_ground_truth(args.gt, frames)
     uncovered = sorted(set(known_frames(lidar, with_rows=True)) - set(known_frames(gt)))
     if uncovered:  # their boxes would all be labelled false
         raise Fail(

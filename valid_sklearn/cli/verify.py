@@ -11,7 +11,7 @@ from ._inputs import (
     input_paths,
     parse_cameras,
     parse_class_map,
-    read_lidar,
+    read_detections,
 )
 from ._parser import add_detection_options, add_scheduler, sub_parser
 
@@ -31,7 +31,7 @@ def run(args) -> None:
     check_out(out, input_paths(args, ("model", "lidar", "image_sizes", "frames")))
     frames = read_frame_list(args.frames) if args.frames else None
     model = SavedModel.load(args.model)
-    lidar = read_lidar(args.lidar, frames)
+    lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
     sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
