@@ -78,15 +78,15 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, verifier: str) ->
 def summary(rows: pd.DataFrame) -> pd.DataFrame:
     """Per verifier and rule: mean gain, worst split and worst pair mean per difficulty."""
     rules = {
-        "chosen (b='auto')": rows["chosen"],
-        "score * p**0.25 (b=0.2, round 3)": np.isclose(rows["b"], 0.2),
-        "s*p ranking (b=0.5)": np.isclose(rows["b"], 0.5),
-        "p alone (b=1)": np.isclose(rows["b"], 1.0),
+        "chosen (b='auto')": rows["chosen"].astype(bool),
+        "score * p**0.25 (b=0.2, round 3)": pd.Series(np.isclose(rows["b"], 0.2), rows.index),
+        "s*p ranking (b=0.5)": pd.Series(np.isclose(rows["b"], 0.5), rows.index),
+        "p alone (b=1)": pd.Series(np.isclose(rows["b"], 1.0), rows.index),
     }
     out = []
     for verifier, own in rows.groupby("verifier"):
         for name, pick in rules.items():
-            g = own[pick[own.index]].pivot_table(
+            g = own[pick.loc[own.index]].pivot_table(
                 index=["lidar", "class", "setting", "split", "seed"],
                 columns="difficulty",
                 values="gain",
@@ -109,7 +109,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--verifiers", nargs="+", default=["hgb", "mlp"])
     parser.add_argument("--n-jobs", type=int, default=2)
+    parser.add_argument(
+        "--summarise", action="store_true", help="only print the summary of the saved rows"
+    )
     args = parser.parse_args()
+    if args.summarise:
+        return report(pd.read_csv(OUT / "final_score.csv"))
     print(f"machine: {machine()}")
     data = load_kitti_val()
     jobs = [
@@ -121,10 +126,16 @@ def main() -> None:
         for setting in SETTINGS
     ]
     t = time.perf_counter()
-    rows = pd.concat(Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs))
+    parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs)
+    rows = pd.concat(parts, ignore_index=True)
     print(f"{len(jobs)} fits in {time.perf_counter() - t:.0f} s")
     OUT.mkdir(exist_ok=True)
     rows.to_csv(OUT / "final_score.csv", index=False)
+    report(rows)
+
+
+def report(rows: pd.DataFrame) -> None:
+    """The summary, then per pair and class the chosen rule's mean and worst split."""
     pd.set_option("display.width", 250, "display.max_rows", 500)
     print(summary(rows).round(2).to_string())
     chosen = rows[rows["chosen"]].pivot_table(
