@@ -47,7 +47,9 @@ def halves(frames, kind: str, seed: int) -> tuple[list[str], list[str]]:
     return sorted(shuffled[:half]), sorted(shuffled[half:])
 
 
-def _one(data, lidar: str, setting: str, kind: str, seed: int, verifier: str) -> pd.DataFrame:
+def _one(
+    data, lidar: str, setting: str, kind: str, seed: int, verifier: str, params: dict
+) -> pd.DataFrame:
     det, gt = data.lidar[lidar], data.ground_truth
     train, _ = halves(known_frames(det), kind, seed)
     on_train = det["frame"].isin(train).to_numpy()
@@ -59,6 +61,7 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, verifier: str) ->
         verifier=verifier,
         ground_truth=gt,
         random_state=seed,
+        **params,
     )
     start = time.process_time()
     pipe.fit(X_tr, y[on_train])
@@ -71,7 +74,13 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, verifier: str) ->
     test = test.join(oof[["gain", "gain_se"]].add_prefix("oof_"), on=["class", "b", "difficulty"])
     test["chosen"] = test["b"] == test["class"].map(v.fusion_b_)
     return test.drop(columns="gain_se").assign(
-        lidar=LIDARS[lidar], setting=setting, split=kind, seed=seed, verifier=verifier, fit_s=fit_s
+        lidar=LIDARS[lidar],
+        setting=setting,
+        split=kind,
+        seed=seed,
+        verifier=verifier,
+        lidar_3d=bool(pipe.named_steps["features"].lidar_3d),
+        fit_s=fit_s,
     )
 
 
@@ -110,11 +119,19 @@ def main() -> None:
     parser.add_argument("--verifiers", nargs="+", default=["hgb", "mlp"])
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument(
+        "--lidar-3d",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="FeatureBuilder's LiDAR-3D features on or off (default: the pipeline's)",
+    )
+    parser.add_argument("--out", default="final_score.csv", help="rows file in results/")
+    parser.add_argument(
         "--summarise", action="store_true", help="only print the summary of the saved rows"
     )
     args = parser.parse_args()
     if args.summarise:
-        return report(pd.read_csv(OUT / "final_score.csv"))
+        return report(pd.read_csv(OUT / args.out))
+    params = {} if args.lidar_3d is None else {"lidar_3d": args.lidar_3d}
     print(f"machine: {machine()}")
     data = load_kitti_val()
     jobs = [
@@ -126,11 +143,11 @@ def main() -> None:
         for setting in SETTINGS
     ]
     t = time.perf_counter()
-    parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs)
+    parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job, params) for job in jobs)
     rows = pd.concat(parts, ignore_index=True)
     print(f"{len(jobs)} fits in {time.perf_counter() - t:.0f} s")
     OUT.mkdir(exist_ok=True)
-    rows.to_csv(OUT / "final_score.csv", index=False)
+    rows.to_csv(OUT / args.out, index=False)
     report(rows)
 
 
