@@ -16,11 +16,13 @@ $(VENV)/.installed-%: setup.cfg pyproject.toml | $(BIN)/python
 	$(BIN)/pip install --quiet -e ".[$*]"
 	touch $@
 
+# the headline experiment, about 2 minutes; `valid-sklearn demo --full` is the whole study
 demo: $(VENV)/.installed-plot
-	$(BIN)/valid-sklearn demo --out $(OUT) --overwrite --seeds 0
+	$(BIN)/valid-sklearn demo --out $(OUT) --overwrite
 
+# the slowest tests are named at the end of every run, so they stay visible
 test: $(VENV)/.installed-dev
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --durations=15
 
 lint: $(VENV)/.installed-dev
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .

@@ -27,7 +27,7 @@ CONTROLS = [
     "LiDAR score cut, same TPs",
     "MatchVerifier both cameras",
     "VaLIDVerifier (MLP) both cameras",
-    "VaLID both cameras + LiDAR 3D",
+    "VaLID both cameras, paper's features",
 ]
 
 

@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from valid_sklearn.datasets import load_kitti_val
@@ -74,3 +75,24 @@ def image_sizes(shared):
 @pytest.fixture(scope="session")
 def kitti_val():
     return load_kitti_val()
+
+
+def frames_subset(data, frames):
+    """The embedded data restricted to ``frames`` (every table, and the frames it knows)."""
+    from sklearn.utils import Bunch
+
+    frames = sorted(frames)
+
+    def cut(table):
+        table = table[table["frame"].astype(str).isin(frames)].copy()
+        table["frame"] = table["frame"].astype(str).astype(pd.CategoricalDtype(frames))
+        return table
+
+    return Bunch(
+        ground_truth=cut(data.ground_truth),
+        lidar={k: cut(v) for k, v in data.lidar.items()},
+        cameras={k: cut(v) for k, v in data.cameras.items()},
+        image_sizes=data.image_sizes[data.image_sizes["frame"].isin(frames)],
+        frames=frames,
+        DESCR=data.DESCR,
+    )

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import KITTI, REFERENCE
 
+from conftest import KITTI, REFERENCE
 from valid_sklearn.cli import main
 from valid_sklearn.io import read_kitti_detections
 from valid_sklearn.tables import known_frames
@@ -134,7 +134,7 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
                 "--verifier",
                 "mlp",
                 "--epochs",
-                "5",
+                "20",
                 "--max-tp-loss",
                 "0.02",
                 "--rejected",
@@ -147,7 +147,7 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
     from valid_sklearn.persistence import SavedModel
 
     saved = SavedModel.load(model)
-    assert f"threshold {saved.threshold:.4f}" in fitted and "5 epochs" in fitted
+    assert f"threshold {saved.threshold:.4f}" in fitted and "20 epochs" in fitted
     out = tmp_path / "rescored"
     assert main(["verify", "--model", str(model), *common, "--out", str(out)]) == 0
     said = capsys.readouterr().out

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 
 #: The data flow, bottom up: a module imports only from its floor or the ones below.
 FLOORS = [
-    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs",
+    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs", "_threads",
                      "tables", "geometry"]),
     ("files", ["io", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._frames", "metrics._matching",

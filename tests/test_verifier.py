@@ -209,3 +209,78 @@ def test_tp_loss_needs_enough_groups():
     X, y = _data(50)
     with pytest.raises(ValueError, match="at least cv=3 groups"):
         VaLIDVerifier(max_tp_loss=0.01).fit(X, y, groups=np.zeros(50) + (np.arange(50) > 25))
+
+
+def test_tree_threads_fit_the_load(monkeypatch):
+    """Inside fit and prediction the OpenMP and BLAS pools hold ``n_threads``; outside,
+    the caller's limits are back."""
+    from threadpoolctl import threadpool_info
+
+    from valid_sklearn.verifiers import _hgb
+
+    def pools():
+        return {p["user_api"]: p["num_threads"] for p in threadpool_info()}
+
+    seen = []
+    fit_one = _hgb.HGBVerifier._fit_one
+
+    def spy(self, *args):
+        seen.append(pools())
+        return fit_one(self, *args)
+
+    monkeypatch.setattr(_hgb.HGBVerifier, "_fit_one", spy)
+    before = pools()
+    rng = np.random.RandomState(0)
+    X, y = rng.normal(size=(300, 3)), rng.randint(0, 2, 300)
+    one = HGBVerifier(max_iter=5, max_tp_loss=0.01, random_state=0).fit(X, y)
+    assert len(seen) == 4 and all(p["openmp"] == 1 for p in seen)  # the model, 3 folds
+    assert pools() == before
+    seen.clear()
+    free = HGBVerifier(max_iter=5, max_tp_loss=0.01, random_state=0, n_threads=None).fit(X, y)
+    assert all(p == before for p in seen)
+    np.testing.assert_array_equal(one.predict_proba(X), free.predict_proba(X))
+
+
+def test_pipeline_names_the_verifier_a_parameter_belongs_to():
+    from valid_sklearn import make_valid_pipeline
+
+    with pytest.raises(TypeError, match="no parameter 'max_epochs'; it is a parameter of "):
+        make_valid_pipeline({}, max_epochs=50)
+    with pytest.raises(TypeError, match="'mlp' .* no parameter 'max_iterations'$"):
+        make_valid_pipeline({}, verifier="mlp", max_iterations=5)
+
+
+def test_one_call_bin_edges_are_scikit_learns_bit_for_bit(kitti_val):
+    """The verifier's weighted bins come from one call per feature; the edges, and so the
+    trees, are scikit-learn's own."""
+    from sklearn.ensemble import HistGradientBoostingClassifier
+    from sklearn.ensemble._hist_gradient_boosting import binning
+
+    from valid_sklearn import FeatureBuilder, label_detections
+    from valid_sklearn.verifiers._binning import one_call_bin_edges
+
+    lidar = kitti_val.lidar["pointrcnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:1200])]
+    X = FeatureBuilder(kitti_val.cameras, kitti_val.image_sizes, lidar_3d=True).fit_transform(part)
+    y = label_detections(part, kitti_val.ground_truth)
+    w = np.where(y == 1, 10.0, 1.0)
+    own = binning._find_binning_thresholds
+    rng = np.random.default_rng(0)
+    ties = np.round(rng.normal(size=(5000, 3)), 2)  # ~600 values, ties; a few zero weights
+    uneven = rng.uniform(0, 3, 5000) * (rng.random(5000) > 0.05)
+    with one_call_bin_edges():
+        assert binning._find_binning_thresholds is not own
+        for col, weights in [*((X[:, j], w) for j in range(X.shape[1])),
+                             *((ties[:, j], uneven) for j in range(3))]:  # fmt: skip
+            col = np.ascontiguousarray(col)
+            for bins in (255, 63):
+                np.testing.assert_array_equal(
+                    binning._find_binning_thresholds(col, bins, weights),
+                    own(col, bins, weights),
+                )
+    assert binning._find_binning_thresholds is own  # restored
+    params = {"max_iter": 20, "early_stopping": False, "random_state": 0}
+    with one_call_bin_edges():
+        fast = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
+    slow = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
+    np.testing.assert_array_equal(fast.predict_proba(X), slow.predict_proba(X))

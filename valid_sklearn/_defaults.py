@@ -35,6 +35,13 @@ DEFAULT_VERIFIER = "hgb"
 DEFAULT_FUSION = "blend"
 DEFAULT_B = "auto"
 DEFAULT_REJECTED = "demote"
+#: The LiDAR-side features of FeatureBuilder (range, 3D size, yaw, crowding) are on in the
+#: pipeline: with the final score chosen by KITTI AP they lifted every shared pair's mean
+#: Moderate gain (+0.54 on average over 15 pairs x 7 splits) and lowered no pair's mean by
+#: more than 0.09 at any difficulty (``benchmarks/measure_final_score.py``). FeatureBuilder
+#: alone keeps the paper's feature vector.
+DEFAULT_LIDAR_3D = True
+
 #: Without ground truth at fit time the final score falls back to ``score * p**gamma``:
 #: the largest exponents that lowered no difficulty of any shared pair and class on any of
 #: three frame splits, per verifier (round 3's measurement).

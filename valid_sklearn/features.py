@@ -75,7 +75,9 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
     lidar_3d : bool, default=False
         Append LiDAR-side features the paper does not use: range ``sqrt(x^2 + z^2)``, the
         3D size ``h, w, l``, ``sin`` and ``cos`` of the yaw, and the largest 2D IoU with
-        another LiDAR box of the frame (an ablation; off by default).
+        another LiDAR box of the frame. Off here (the paper's feature vector);
+        :func:`~valid_sklearn.make_valid_pipeline` turns it on, where it was measured to
+        gain.
 
     Attributes
     ----------

@@ -93,7 +93,7 @@ class SavedModel:
     >>> loaded.camera_names, loaded.feature_names[-2], type(loaded.verifier).__name__
     (['rgb'], 'rgb_iou', 'HGBVerifier')
     >>> loaded.fusion
-    'Car score**0.3 * p**0.7; rejected demoted'
+    'Car score**0.5 * p**0.5; rejected demoted'
     >>> 0 < loaded.class_thresholds["Car"] < 0.5  # 0.25% TP loss, out of fold
     True
     >>> loaded.rescore(part, {"yolo": data.cameras["yolo"]}, data.image_sizes)

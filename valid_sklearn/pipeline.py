@@ -9,7 +9,7 @@ import pandas as pd
 from sklearn.pipeline import Pipeline
 from sklearn.utils.validation import has_fit_parameter
 
-from ._defaults import DEFAULT_MAX_TP_LOSS, DEFAULT_VERIFIER
+from ._defaults import DEFAULT_LIDAR_3D, DEFAULT_MAX_TP_LOSS, DEFAULT_VERIFIER
 from .features import FeatureBuilder
 
 __all__ = [
@@ -95,13 +95,34 @@ def build_verifier(name: str, **params):
     >>> from valid_sklearn.pipeline import build_verifier
     >>> type(build_verifier("hgb", max_tp_loss=0.01)).__name__
     'HGBVerifier'
+    >>> try:
+    ...     build_verifier("hgb", max_epochs=50)
+    ... except TypeError as err:
+    ...     print(err)
+    verifier='hgb' (HGBVerifier) has no parameter 'max_epochs'; it is a parameter of
+    verifier='mlp' (VaLIDVerifier)
     """
     import importlib
 
     if name not in VERIFIERS:
         raise ValueError(f"verifier must be one of {sorted(VERIFIERS)}; got {name!r}")
     module, cls = VERIFIERS[name]  # torch only when the MLP is built
-    return getattr(importlib.import_module(module, __package__), cls)(**params)
+    estimator = getattr(importlib.import_module(module, __package__), cls)
+    unknown = sorted(set(params) - set(estimator._get_param_names()))
+    if unknown:
+        elsewhere = {
+            other: getattr(importlib.import_module(m, __package__), c)
+            for other, (m, c) in VERIFIERS.items()
+            if other != name
+        }
+        owners = [o for o, e in elsewhere.items() if unknown[0] in e._get_param_names()]
+        hint = (
+            f"; it is a parameter of verifier={owners[0]!r} ({elsewhere[owners[0]].__name__})"
+            if owners
+            else ""
+        )
+        raise TypeError(f"verifier={name!r} ({cls}) has no parameter {unknown[0]!r}{hint}")
+    return estimator(**params)
 
 
 def make_valid_pipeline(
@@ -112,7 +133,7 @@ def make_valid_pipeline(
     verifier=None,
     *,
     class_feature: bool = True,
-    lidar_3d: bool = False,
+    lidar_3d: bool = DEFAULT_LIDAR_3D,
     max_tp_loss: float | None = DEFAULT_MAX_TP_LOSS,
     ground_truth: pd.DataFrame | None = None,
     **verifier_params,
@@ -123,8 +144,12 @@ def make_valid_pipeline(
 
     Parameters
     ----------
-    cameras, image_sizes, iou_threshold, matched_flag, class_feature, lidar_3d
+    cameras, image_sizes, iou_threshold, matched_flag, class_feature
         :class:`~valid_sklearn.FeatureBuilder` parameters.
+    lidar_3d : bool, default=True
+        FeatureBuilder's LiDAR-side block (range, 3D size, yaw, crowding), on here: with
+        the final score chosen by KITTI AP it gained on every shared pair
+        (``benchmarks/README.md``). ``False`` is the paper's feature vector.
     verifier : classifier, 'hgb' or 'mlp', default=None
         The final step. ``None`` or ``'hgb'`` builds
         :class:`~valid_sklearn.HGBVerifier` (a gradient-boosted tree ensemble)

@@ -4,6 +4,7 @@ subcommand per module."""
 from __future__ import annotations
 
 import argparse
+import textwrap
 
 from .. import __version__
 
@@ -32,12 +33,24 @@ class _Formatter(argparse.RawDescriptionHelpFormatter):
         return f"{text} (default: {shown})".strip()
 
 
-def sub_parser(sub, name: str, parents, help: str, description: str, example: str | tuple):
+def sub_parser(
+    sub,
+    name: str,
+    parents,
+    help: str,
+    description: str,
+    example: str | tuple,
+    reads_files: bool = True,
+):
+    """A subcommand whose help ends with its examples (and, if it reads files, the input
+    grammar every command shares)."""
     return sub.add_parser(
         name,
         parents=parents,
         help=help,
-        description=f"{description}\n\n{_PATHS}",
+        description="\n\n".join(
+            textwrap.fill(text, 88) for text in (description, _PATHS)[: 2 if reads_files else 1]
+        ),
         epilog="example"
         + ("s" if isinstance(example, tuple) else "")
         + ":\n  "

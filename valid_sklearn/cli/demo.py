@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from ._parser import sub_parser
 
 __all__ = ["add_parser", "run"]
+
+#: ``--settings`` names -> the experiment's camera settings
+_SETTINGS = {"fpointnet": "Frustum-PointNets", "yolo": "YOLO (saw val)", "both": "both cameras"}
 
 
 def run(args) -> None:
@@ -15,9 +19,14 @@ def run(args) -> None:
     run_demo(
         out=Path(args.out),
         seeds=args.seeds,
+        full=args.full,
+        lidars=args.lidars,
+        settings=None if args.settings is None else [_SETTINGS[s] for s in args.settings],
+        controls=args.controls,
+        frame_views=args.frame_views,
         progress=args.progress,
         overwrite=args.overwrite,
-        n_jobs=args.n_jobs,
+        n_jobs=args.jobs,
     )
 
 
@@ -27,18 +36,69 @@ def add_parser(sub, common) -> None:
         sub,
         "demo",
         [common],
-        "the VaLID experiment on the embedded KITTI val data: tables and figures",
-        "Train on one half of the 3769 embedded KITTI val frames and test on the other, for "
-        "each LiDAR detector (Point-GNN, PointRCNN), camera setting and class, over several "
-        "frame splits; print the tables and write tidy CSV tables and PNG figures.",
-        "valid-sklearn demo --out demo_out --seeds 0 1 2",
+        "does VaLID help, and against what? The experiment on the embedded KITTI val data",
+        "Train on one half of the 3769 embedded KITTI val frames and test on the other: for "
+        "each LiDAR detector (Point-GNN; PointRCNN, Car + Pedestrian + Cyclist; TED-S, the "
+        "paper's), LiDAR only, VaLID, the paper's VaLID recipe and the CLOCs-style peer side "
+        "by side with both cameras, the paper's Tables I and III and its TED-S rows beside "
+        "ours; prints the tables and writes CSV tables and PNG figures. About 2 minutes on 2 "
+        "cores. --full is the whole study (every camera setting, the controls, three frame "
+        "splits, frame views): about 30 minutes there.",
+        (
+            "valid-sklearn demo --out demo_out",
+            "valid-sklearn demo --full --out study   # the README's tables",
+            "valid-sklearn demo --lidars ted_s --settings fpointnet yolo --seeds 1 2",
+        ),
+        reads_files=False,
     )
     p.add_argument("--out", default="demo_out", help="folder for CSV tables and figures")
     p.add_argument(
-        "--seeds", type=int, nargs="+", default=[0, 1, 2], help="one frame split per seed"
+        "--full",
+        action="store_true",
+        help="the whole study: --settings fpointnet yolo both --controls --frame-views "
+        "--seeds 0 1 2 (about 15x the default's time)",
+    )
+    p.add_argument(
+        "--lidars",
+        nargs="+",
+        choices=["pointgnn", "pointrcnn", "ted_s"],
+        default=None,
+        help="LiDAR detectors (default: all three; PointRCNN's three classes cost most)",
+    )
+    p.add_argument(
+        "--settings",
+        nargs="+",
+        choices=list(_SETTINGS),
+        default=None,
+        help="camera settings, each a third of the fits (default: both; --full: all three)",
+    )
+    p.add_argument(
+        "--controls",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the controls: no camera, a LiDAR score cut, MatchVerifier, the MLP, the paper's "
+        "features (about 2x the fits; default: with --full)",
+    )
+    p.add_argument(
+        "--frame-views",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="draw a few test frames (one more fit; default: with --full)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        nargs="+",
+        default=None,
+        help="one frame split per seed, each the whole cost again (default: 0; --full: 0 1 2)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out")
     p.add_argument(
-        "--n-jobs", type=int, default=-1, help="frame splits in parallel (-1: every core)"
+        "--jobs",
+        "--n-jobs",
+        dest="jobs",
+        type=int,
+        default=-1,
+        help="fits in parallel (-1: every core)",
     )
     p.set_defaults(func=run)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from .._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
@@ -73,7 +74,7 @@ def run(args) -> None:
         }
         raise Fail(f"{flag[next(iter(given))]} applies to --verifier mlp only")
     params.update(given)
-    for name in ("fusion", "rejected"):
+    for name in ("fusion", "rejected", "lidar_3d"):
         if getattr(args, name) is not None:
             params[name] = getattr(args, name)
     if args.gamma is not None and args.blend is not None:
@@ -128,7 +129,7 @@ def add_parser(sub, common) -> None:
         "the operating point. The paper's recipe: --verifier mlp --lr "
         f"{PAPER_RECIPE['lr']} --epochs {PAPER_RECIPE['max_epochs']} --batch-size "
         f"{PAPER_RECIPE['batch_size']} --early-stopping off --threshold 0.5 --fusion product "
-        "--rejected drop.",
+        "--rejected drop --no-lidar-3d.",
         (
             "valid-sklearn fit --lidar lidar/data --camera rgb=rgb_detection_train.txt "
             "--gt label_2 --image-sizes image_sizes.txt --frames train.txt --model model.skops",
@@ -149,6 +150,13 @@ def add_parser(sub, common) -> None:
         default=0.5,
         help="camera matching: the minimum 2D IoU between a LiDAR box and a camera box "
         "(not the 3D label rule)",
+    )
+    p.add_argument(
+        "--lidar-3d",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="the LiDAR-side features (range, 3D size, yaw, crowding) beside the paper's "
+        "vector (default: on; --no-lidar-3d is the paper's features)",
     )
     p.add_argument(
         "--max-tp-loss",

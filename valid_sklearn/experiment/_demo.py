@@ -66,16 +66,17 @@ def _bands(data: Bunch, seed: int) -> pd.DataFrame:
     ]
 
 
-def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
+def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int, settings) -> None:
     import matplotlib.pyplot as plt
 
     from ..report import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
 
-    disp = FPReductionDisplay.from_summary(exp.summary, settings=MAIN_SETTINGS)
+    main = [f"{DEFAULT} {name}" for name in settings]
+    disp = FPReductionDisplay.from_summary(exp.summary, settings=main)
     n = int(exp.summary[("n_splits", "")].max())
     disp.figure_.suptitle(
-        f"VaLID on KITTI val, test halves of {n} frame split{'s' if n > 1 else ''} "
-        "(mean; error bars: lowest to highest split)"
+        f"VaLID on KITTI val, test halves of {n} frame split{'s' if n > 1 else ''}"
+        + (" (mean; error bars: lowest to highest split)" if n > 1 else "")
     )
     disp.figure_.tight_layout()
     disp.figure_.savefig(out / "fp_reduction.png", dpi=110)
@@ -87,7 +88,7 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int) -> None:
         pick = curves[(curves["lidar"] == lidar) & (curves["class"] == cls)]
         shown = {
             name: pick.loc[pick["setting"] == name, "precision"].to_numpy()
-            for name in (LIDAR_ONLY, "VaLID both cameras")
+            for name in (LIDAR_ONLY, main[-1])
             if (pick["setting"] == name).any()
         }
         KittiPRCurveDisplay(shown, f"{lidar} {cls}, 3D moderate\n(test half, seed {seed})").plot(
@@ -189,30 +190,61 @@ def methods_table(summary: pd.DataFrame, settings=None) -> pd.DataFrame:
     return pd.concat(parts)
 
 
+#: What ``valid-sklearn demo`` runs by default (minutes on 2 cores) and with ``--full``.
+QUICK = {"seeds": (0,), "settings": ("both cameras",), "controls": False, "frame_views": False}
+FULL = {"seeds": (0, 1, 2), "settings": tuple(SETTINGS), "controls": True, "frame_views": True}
+
+
 def run_demo(
     out: Path | str = "demo_out",
-    seeds: Sequence[int] = (0, 1, 2),
+    seeds: Sequence[int] | None = None,
+    *,
+    full: bool = False,
+    lidars: Sequence[str] | None = None,
+    settings: Sequence[str] | None = None,
+    controls: bool | None = None,
+    frame_views: bool | None = None,
     progress: bool | None = None,
     overwrite: bool = False,
     n_jobs: int | None = -1,
+    data: Bunch | None = None,
 ) -> Bunch:
-    """The paper's tables on the embedded data: print them, write tidy CSVs and figures.
+    """Does VaLID help, and against what? The paper's tables on the embedded data: print
+    them, write CSV tables and figures.
 
-    For each LiDAR detector (Point-GNN, PointRCNN), camera setting and class, over the
-    frame splits of ``seeds``: the devkit's TP/FP counts (Easy, Hard) and 3D AP R40
-    before and after VaLID (the paper's Table I), the false positives removed and true
-    positives lost (Table III) with the controls, and the figures. ``out`` is written as a
-    whole (aside, then renamed).
+    For each LiDAR detector (Point-GNN, PointRCNN, TED-S), camera setting and class, over
+    the frame splits of ``seeds``: LiDAR only, VaLID, the paper's recipe and the CLOCs-style
+    peer side by side (3D AP R40 Easy / Moderate / Hard), the devkit's TP/FP counts (the
+    paper's Table I), the false positives removed and true positives lost (Table III), the
+    paper's TED-S tables beside ours, and the figures. By default one split with both
+    cameras (a few minutes); ``full=True`` is the study: every camera setting, the controls,
+    three splits and frame views. ``out`` is written as a whole (aside, then renamed).
 
     Parameters
     ----------
     out : path, default='demo_out'
-    seeds : sequence of int, default=(0, 1, 2)
+    seeds : sequence of int, default=None
+        One frame split each; ``None``: ``(0,)``, or ``(0, 1, 2)`` with ``full``.
+    full : bool, default=False
+        The defaults of :data:`FULL` in place of :data:`QUICK` for the options left None.
+    lidars : sequence of str, default=None
+        Keys of ``load_kitti_val().lidar``; ``None``: all three.
+    settings : sequence of str, default=None
+        Camera settings (keys of :data:`SETTINGS`); ``None``: both cameras, or all three
+        with ``full``.
+    controls : bool, default=None
+        Also the controls (no camera, a LiDAR score cut, the MatchVerifier, the MLP, the
+        paper's features without the LiDAR-side block); ``None``: with ``full``.
+    frame_views : bool, default=None
+        Draw a few test frames (Point-GNN, both cameras; one more fit); ``None``: with
+        ``full``.
     progress : bool, default=None
     overwrite : bool, default=False
         Replace a non-empty ``out``.
     n_jobs : int, default=-1
-        Splits in parallel (joblib).
+        Fits in parallel (joblib; -1: every core).
+    data : Bunch, default=None
+        As :func:`~valid_sklearn.datasets.load_kitti_val` returns it (the default).
 
     Returns
     -------
@@ -223,9 +255,26 @@ def run_demo(
 
     matplotlib.use("Agg")
     from .._atomic import atomic_folder, check_folder_target
+    from ..report import readable
 
+    plan = FULL if full else QUICK
+    seeds = tuple(plan["seeds"] if seeds is None else seeds)
+    settings = tuple(plan["settings"] if settings is None else settings)
+    unknown = [s for s in settings if s not in SETTINGS]
+    if unknown:
+        raise ValueError(f"settings: got {unknown[0]!r}; expected some of {list(SETTINGS)}")
+    controls = plan["controls"] if controls is None else controls
+    frame_views = plan["frame_views"] if frame_views is None else frame_views
     check_folder_target(out, overwrite)  # before minutes of work, not after
-    exp = run_experiment(seeds=seeds, progress=progress, n_jobs=n_jobs)
+    exp = run_experiment(
+        data,
+        lidars=lidars,
+        seeds=seeds,
+        settings={name: SETTINGS[name] for name in settings},
+        controls=controls,
+        progress=progress,
+        n_jobs=n_jobs,
+    )
     pd.set_option("display.width", 220, "display.max_rows", 400, "display.max_columns", 30)
     n = len(seeds)
     print(
@@ -233,10 +282,22 @@ def run_demo(
         f"{', '.join(map(str, seeds))}), each training on half of the 3769 frames and "
         "testing on the other half; means over the splits.\n"
     )
-    table1 = paper_table(exp.rows, settings=MAIN_SETTINGS)
+    main = [f"{DEFAULT} {name}" for name in settings]
+    methods = methods_table(exp.summary, settings={name: SETTINGS[name] for name in settings})
+    print(
+        "Does it help, and against what? LiDAR only, VaLID (the package's default), the paper's "
+        "VaLID recipe and the CLOCs-style fusion: 3D AP R40 and gains over LiDAR only, FP "
+        "removed / TP lost (CLOCs-style at VaLID's true positives), training CPU seconds"
+    )
+    print(readable(methods).to_string(), "\n")
+    finals = _final_scores(exp.rows)
+    if len(finals):
+        print("VaLID's final score per class, as each fit chose it (b of score**(1-b) * p**b):")
+        print(finals.to_string(), "\n")
+    table1 = paper_table(exp.rows, settings=main)
     shown = table1.drop(columns="+-") if n == 1 else table1  # one split: no spread
     print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
-    print(shown.round(2).to_string(), "\n")
+    print(readable(shown).to_string(), "\n")
     summary = exp.summary
     view = pd.DataFrame(
         {
@@ -250,15 +311,9 @@ def run_demo(
     )
     if n == 1:
         view = view.drop(columns=[c for c in view.columns if c.startswith("+-")])
-    print("Table III and controls: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
+    title = "Table III" + (" and controls" if controls else "")
+    print(f"{title}: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
     print(view.to_string(), "\n")
-    methods = methods_table(summary)
-    print(
-        "VaLID (default), the paper's VaLID recipe and the CLOCs-style fusion, same splits: "
-        "3D AP R40, gains over LiDAR only, FP removed / TP lost (CLOCs-style at VaLID's true "
-        "positives), training CPU seconds"
-    )
-    print(methods.round(2).to_string(), "\n")
     ted = None
     if "TED-S" in set(exp.rows["lidar"]):
         ted = ted_table(
@@ -277,19 +332,36 @@ def run_demo(
             "and 2D AP R40), ours beside the paper's published rows (its cameras are MonoDETR, "
             "YOLO-NAS and GroundingDINO, not ours)"
         )
-        print(ted.to_string(float_format=lambda v: f"{v:.2f}"), "\n")
+        print(readable(ted).to_string(), "\n")
     bands = _bands(exp.data, seeds[0])
     with atomic_folder(out, overwrite=overwrite) as tmp:
         exp.rows.to_csv(tmp / "splits.csv", index=False)
         _long_summary(summary).to_csv(tmp / "summary.csv", index=False)
-        table1.reset_index().to_csv(tmp / "table1.csv", index=False)
-        methods.reset_index().to_csv(tmp / "methods.csv", index=False)
+        readable(table1).reset_index().to_csv(tmp / "table1.csv", index=False)
+        readable(methods).reset_index().to_csv(tmp / "methods.csv", index=False)
+        if len(finals):
+            finals.reset_index().to_csv(tmp / "final_scores.csv", index=False)
         if ted is not None:
-            ted.reset_index().to_csv(tmp / "ted_s_tables.csv", index=False)
+            readable(ted).reset_index().to_csv(tmp / "ted_s_tables.csv", index=False)
         exp.curves.to_csv(tmp / "pr_curves.csv", index=False)
         bands.to_csv(tmp / "confidence_bands.csv", index=False)
-        _figures(tmp, exp, bands, seeds[0])
-        frames = _frame_views(tmp, exp.data, seeds[0])
-    print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
+        _figures(tmp, exp, bands, seeds[0], settings)
+        frames = _frame_views(tmp, exp.data, seeds[0]) if frame_views else []
+    if frames:
+        print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
     print(f"tables and figures written to {out}/")
     return exp
+
+
+def _final_scores(rows: pd.DataFrame) -> pd.DataFrame:
+    """The blend weight b each VaLID fit chose per class, over the splits."""
+    if "final_b" not in rows:
+        return pd.DataFrame()
+    own = rows[rows["setting"].str.startswith(f"{DEFAULT} ") & rows["final_b"].notna()]
+    own = own[~own["setting"].str.contains("paper recipe|rescore only|@", regex=True)]
+    return (
+        own.groupby(["lidar", "class", "setting"], sort=False)["final_b"]
+        .agg(lambda b: " ".join(f"{x:g}" for x in b))
+        .rename("b per split")
+        .to_frame()
+    )

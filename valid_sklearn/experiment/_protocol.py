@@ -40,8 +40,8 @@ DEFAULT_PIPELINE: dict = {}
 #: recipe, and the CLOCs-style pair fusion.
 DEFAULT, PAPER, CLOCS = "VaLID", "VaLID paper recipe", "CLOCs-style"
 EVAL_METRICS = ("2d", "bev", "3d")
-#: The paper's pipeline: its MLP recipe (threshold 0.5, ``score * p``, drop).
-PAPER_PIPELINE: dict = {"verifier": "mlp", **PAPER_RECIPE}
+#: The paper's pipeline: its features and MLP recipe (threshold 0.5, ``score * p``, drop).
+PAPER_PIPELINE: dict = {"verifier": "mlp", "lidar_3d": False, **PAPER_RECIPE}
 MATCH_GRID = {
     "verifier__min_iou": [0.5, 0.6, 0.7],
     "verifier__min_score": [0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7],
@@ -100,6 +100,7 @@ class _Split:
         self.scores: dict[str, np.ndarray] = {}
         self.accepted: dict[str, np.ndarray] = {}
         self.fit_s: dict[str, float] = {}
+        self.final_b: dict[str, dict[str, float]] = {}  # the blend each fit chose per class
         self.fit_s_ = float("nan")
 
     def add(
@@ -143,6 +144,8 @@ class _Split:
             product = self.X_te["score"].to_numpy() * p
             self.add(f"{name}, rescore only", np.ones(len(p), bool), product, fit_s=fit_s)
         verifier = pipe.named_steps["verifier"]
+        if getattr(verifier, "fusion_", None) == "blend":
+            self.final_b[name] = dict(verifier.fusion_b_)
         for target in operating_points:
             cuts = _class_cut(verifier.oof_proba_, self.y_tr, self.types_tr, target)
             kept = _apply_cut(p, self.types_te, cuts)
@@ -209,6 +212,7 @@ class _Split:
                     "tp_loss": 1 - (accepted & pos).sum() / max(pos.sum(), 1),
                     "fp_reduction": 1 - (accepted & neg).sum() / max(neg.sum(), 1),
                     "fit_s": self.fit_s[name],
+                    "final_b": self.final_b.get(name, {}).get(cls, np.nan),
                 }
                 mine = res[res["class"] == cls]
                 ev2d = mine[mine["metric"] == "2d"].set_index("difficulty")
@@ -268,7 +272,7 @@ def run_split(
         Also run the controls on both cameras: no camera, a LiDAR score cut keeping as many
         true positives, the grid-searched :class:`~valid_sklearn.verifiers.MatchVerifier`,
         the MLP verifier (:class:`~valid_sklearn.VaLIDVerifier`) in place of the default
-        tree ensemble, and the LiDAR-3D features.
+        tree ensemble, and the paper's feature vector (no LiDAR-side block).
     operating_points : sequence of float, default=()
         Extra TP-loss targets evaluated from the same fit (out-of-fold thresholds).
     methods : bool, default=True
@@ -325,9 +329,12 @@ def run_split(
         split.add_verifier(
             "VaLIDVerifier (MLP) both cameras", split.pipeline(both, **mlp), rescore=False
         )
-        pipe = split.pipeline(both, lidar_3d=True, **params)
+        paper_features = {**params, "lidar_3d": False}
+        pipe = split.pipeline(both, **paper_features)
         r = rescore_detections(pipe, split.X_te, drop_rejected=False)
-        split.add("VaLID both cameras + LiDAR 3D", r["accepted"].to_numpy(), r["score"].to_numpy())
+        split.add(
+            "VaLID both cameras, paper's features", r["accepted"].to_numpy(), r["score"].to_numpy()
+        )
     return split.evaluate()
 
 
@@ -338,6 +345,7 @@ def run_experiment(
     controls: bool = True,
     progress: bool | None = None,
     n_jobs: int | None = None,
+    settings: Mapping[str, Sequence[str]] | None = None,
     **pipeline_params,
 ) -> Bunch:
     """:func:`run_split` for every LiDAR table and seed, and the summary over seeds.
@@ -356,6 +364,8 @@ def run_experiment(
         Progress bar over the splits; ``None``: on a terminal only.
     n_jobs : int, default=None
         Splits run in parallel with joblib (each network trains on one thread).
+    settings : dict of str to tuple of str, default=None
+        Camera settings (see :func:`run_split`); ``None``: :data:`SETTINGS`.
     **pipeline_params
         :func:`~valid_sklearn.pipeline.make_valid_pipeline` parameters.
 
@@ -373,7 +383,9 @@ def run_experiment(
     bar = progress_bar(total=len(jobs), show=progress, desc="frame splits")
     parts = []
     for part in Parallel(n_jobs=n_jobs, return_as="generator")(
-        delayed(run_split)(data, lidar, seed, controls=controls, **pipeline_params)
+        delayed(run_split)(
+            data, lidar, seed, settings=settings, controls=controls, **pipeline_params
+        )
         for lidar, seed in jobs
     ):
         parts.append(part)

@@ -238,11 +238,13 @@ class FPReductionDisplay:
                 high = np.array(
                     [100 * r[(measure, "max")] if r is not None else np.nan for r in rows]
                 )
+                spread = int(np.nanmax([r[("n_splits", "")] for r in rows if r is not None]))
                 ax.bar(
                     x - 0.4 + width * (k + 0.5),
                     mean,
                     width,
-                    yerr=np.nan_to_num([mean - low, high - mean]),
+                    # one split has no range to show
+                    yerr=np.nan_to_num([mean - low, high - mean]) if spread > 1 else None,
                     capsize=2,
                     label=setting,
                 )

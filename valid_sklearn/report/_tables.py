@@ -13,6 +13,7 @@ __all__ = [
     "confidence_bands",
     "difficulty_counts",
     "paper_table",
+    "readable",
     "summarise_splits",
     "tp_fp_counts",
 ]
@@ -397,3 +398,46 @@ def ted_table(rows: pd.DataFrame, settings=None) -> pd.DataFrame:
     ours = ours.droplevel(["lidar", "class"]).drop(columns=["gain moderate", "+-"])
     paper = pd.DataFrame.from_dict(PAPER_TED, orient="index").reindex(columns=ours.columns)
     return pd.concat({"ours": ours.astype(object), "paper": paper}, names=["source", "setting"])
+
+
+#: Columns that hold counts of boxes (the devkit's and the labels').
+_COUNT_PREFIXES = ("TP ", "FP ", "FN ")
+_COUNT_NAMES = ("tp", "fp", "fn", "n_gt", "n_splits")
+
+
+def readable(table: pd.DataFrame, decimals: int = 2) -> pd.DataFrame:
+    """A table for people, as text: counts as whole numbers, other numbers with
+    ``decimals`` decimals, nothing where there is no value.
+
+    Count columns (``TP easy``, ``FP hard``, ``tp``, ``n_gt`` ...; means over splits are
+    rounded) print as integers. The demo prints these tables and writes them as CSV the same
+    way; its tidy tables (``splits.csv``, ``summary.csv``) keep every digit.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import readable
+    >>> t = pd.DataFrame({"TP easy": [1436.0, np.nan], "AP easy": [91.5, 92.125]})
+    >>> print(readable(t).to_string())
+      TP easy AP easy
+    0    1436   91.50
+    1           92.12
+    """
+    out = table.astype(object).copy()
+    for col in table.columns:
+        name = col if isinstance(col, str) else " ".join(map(str, col)).strip()
+        count = (name.startswith(_COUNT_PREFIXES) and not name.endswith("%")) or (
+            name in _COUNT_NAMES
+        )
+        whole = count or table[col].dtype.kind in "iub"
+        out[col] = [_cell(v, whole, decimals) for v in table[col]]
+    return out
+
+
+def _cell(value, whole: bool, decimals: int) -> str:
+    if isinstance(value, str):
+        return value
+    if value is None or pd.isna(value):
+        return ""
+    return f"{value:.0f}" if whole else f"{value:.{decimals}f}"

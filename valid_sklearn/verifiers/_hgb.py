@@ -14,6 +14,8 @@ from sklearn.utils.multiclass import check_classification_targets, type_of_targe
 from sklearn.utils.validation import _check_sample_weight, validate_data
 
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
+from .._threads import native_threads
+from ._binning import one_call_bin_edges
 from ._operating_point import OperatingPointMixin
 
 __all__ = ["HGBVerifier"]
@@ -48,6 +50,11 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         largest that lowered no difficulty of any shared pair, class and frame split with
         this ensemble (``benchmarks/README.md``).
     random_state : int, RandomState instance or None, default=None
+    n_threads : int or None, default=1
+        OpenMP and BLAS threads during ``fit`` and prediction (the caller's limits are
+        restored afterwards): scikit-learn's gradient boosting otherwise starts one thread
+        per core whatever the machine's load. ``None`` leaves the pools alone. Run fits in
+        parallel with joblib (``n_jobs``) instead.
 
     Attributes
     ----------
@@ -90,6 +97,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         "pos_weight": [Interval(Real, 0, None, closed="neither")],
         **OperatingPointMixin._operating_point_constraints,
         "random_state": ["random_state"],
+        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
     }
 
     def __init__(
@@ -110,6 +118,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         ground_truth=None,
         metric="3d",
         random_state=None,
+        n_threads=1,
     ):
         self.max_iter = max_iter
         self.learning_rate = learning_rate
@@ -127,6 +136,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.ground_truth = ground_truth
         self.metric = metric
         self.random_state = random_state
+        self.n_threads = n_threads
 
     def _fit_one(self, X, y, sw, weighted, groups, seed) -> HistGradientBoostingClassifier:
         model = HistGradientBoostingClassifier(
@@ -138,7 +148,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             early_stopping=False,
             random_state=seed,
         )
-        return model.fit(X, y, sample_weight=sw * np.where(y == 1, self.pos_weight, 1.0))
+        with one_call_bin_edges():  # the same bins, found in one call per feature
+            return model.fit(X, y, sample_weight=sw * np.where(y == 1, self.pos_weight, 1.0))
 
     @staticmethod
     def _proba_one(model, X) -> np.ndarray:
@@ -187,20 +198,13 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         heights = self._row_values(heights, n, "heights", dtype=np.float64)
         sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
         seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
-        self.model_ = self._fit_one(X, y_index, sw, sample_weight is not None, groups, seed)
-        self.n_iter_ = int(self.model_.n_iter_)
-        self._fit_operating_point(
-            X,
-            y_index,
-            sw,
-            sample_weight is not None,
-            groups,
-            classes,
-            scores,
-            heights,
-            seed,
-            detections,
-        )
+        weighted = sample_weight is not None
+        with native_threads(self.n_threads):
+            self.model_ = self._fit_one(X, y_index, sw, weighted, groups, seed)
+            self.n_iter_ = int(self.model_.n_iter_)
+            self._fit_operating_point(
+                X, y_index, sw, weighted, groups, classes, scores, heights, seed, detections
+            )
         return self
 
     _KIND = "hgb"
@@ -222,7 +226,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.model_ = model
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
-        return self._proba_one(self.model_, X)
+        with native_threads(self.n_threads):
+            return self._proba_one(self.model_, X)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

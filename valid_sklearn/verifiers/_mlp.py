@@ -17,6 +17,7 @@ from skorch.helper import predefined_split
 
 from .. import _schema
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
+from .._threads import native_threads
 from ._nn import _DTYPE, MLP, _EpochBar, _Net, frame_early_stopping, torch_threads
 from ._operating_point import (
     OperatingPointMixin,
@@ -115,8 +116,9 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     device : str, default='cpu'
         Torch device of the network.
     n_threads : int or None, default=1
-        Torch intra-op threads during ``fit`` and ``predict_proba`` (the caller's setting is
-        restored afterwards); ``None`` leaves torch's setting alone. Run fits in parallel
+        Torch intra-op threads, and OpenMP and BLAS threads, during ``fit`` and
+        ``predict_proba`` (the caller's settings are restored afterwards); ``None`` leaves
+        them alone. Run fits in parallel
         with joblib (``n_jobs``) instead.
     verbose : int, default=0
         1 shows skorch's epoch table.
@@ -431,7 +433,7 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             self.mean_, self.scale_ = np.zeros(X.shape[1]), np.ones(X.shape[1])
         seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
         weighted = sample_weight is not None
-        with torch_threads(self.n_threads):
+        with torch_threads(self.n_threads), native_threads(self.n_threads):
             self.net_, self.n_epochs_, self.best_epoch_ = self._train(
                 X, y_index, sw, weighted, groups, seed
             )
@@ -441,7 +443,7 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         return self
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
-        with torch_threads(self.n_threads):
+        with torch_threads(self.n_threads), native_threads(self.n_threads):
             return self._proba(self.net_, X)
 
     _KIND = "mlp"
