@@ -67,15 +67,15 @@ def _crowd(rng, n_frames=16, n_gt=14, n_noise=10):
     return det, gt
 
 
-def _clean(gt, det, cls, d):
-    """The devkit's cleanData for one frame."""
+def _clean(gt, det, cls, d, gt_in=None):
+    """The devkit's cleanData for one frame (ground truth outside a stratum: neutral)."""
     neighbour = NEIGHBOUR_CLASS.get(cls, "").lower()
     ignored_gt, n_gt = [], 0
-    for g in gt.itertuples():
+    for k, g in enumerate(gt.itertuples()):
         t = g.type.lower()
         valid = 1 if t == cls.lower() else (0 if t == neighbour else -1)
         hard = g.occluded > MAX_OCCLUSION[d] or g.truncated > MAX_TRUNCATION[d]
-        hard = hard or (g.y2 - g.y1) <= MIN_HEIGHT[d]
+        hard = hard or (g.y2 - g.y1) <= MIN_HEIGHT[d] or (gt_in is not None and not gt_in[k])
         if valid == 1 and not hard:
             ignored_gt.append(0)
             n_gt += 1
@@ -92,9 +92,11 @@ def _clean(gt, det, cls, d):
     return ignored_gt, ignored_det, n_gt
 
 
-def _statistics(gt, det, dontcare, ig, idt, cls, overlap, compute_fp, thresh, metric):
-    """The devkit's computeStatistics for one frame: tp, fp, fn, similarity, TP scores."""
+def _statistics(gt, det, dontcare, ig, idt, cls, overlap, compute_fp, thresh, metric, det_in=None):
+    """The devkit's computeStatistics for one frame: tp, fp, fn, similarity, TP scores
+    (false positives only among the detections of a stratum)."""
     n = len(det)
+    det_in = [True] * n if det_in is None else det_in
     score, alpha_d, alpha_g = det["score"].to_numpy(), det["alpha"].to_numpy(), gt["alpha"]
     assigned = [False] * n
     below = [compute_fp and score[j] < thresh for j in range(n)]
@@ -130,12 +132,12 @@ def _statistics(gt, det, dontcare, ig, idt, cls, overlap, compute_fp, thresh, me
             assigned[det_idx] = True
     if compute_fp:
         for j in range(n):
-            if not (assigned[j] or idt[j] != 0 or below[j]):
+            if not (assigned[j] or idt[j] != 0 or below[j]) and det_in[j]:
                 fp += 1
         if metric == "2d":
             for k in range(dontcare.shape[1]):
                 for j in range(n):
-                    if assigned[j] or idt[j] != 0 or below[j]:
+                    if assigned[j] or idt[j] != 0 or below[j] or not det_in[j]:
                         continue
                     if dontcare[j, k] > MIN_OVERLAP[cls]:
                         assigned[j] = True
@@ -144,8 +146,9 @@ def _statistics(gt, det, dontcare, ig, idt, cls, overlap, compute_fp, thresh, me
     return tp, fp, fn, sim, tp_scores
 
 
-def _devkit_curves(det, gt, cls, metric, d):
-    """Precision (and AOS) at the 41 thresholds, and the counts with every box kept."""
+def _devkit_curves(det, gt, cls, metric, d, stratum=None):
+    """Precision (and AOS) at the 41 thresholds, and the counts with every box kept; with
+    ``stratum`` (a function of a frame's table: in it or not), of that stratum only."""
     frames = []
     for f in sorted(set(gt["frame"])):
         g = gt[gt["frame"] == f].reset_index(drop=True)
@@ -159,17 +162,19 @@ def _devkit_curves(det, gt, cls, metric, d):
             ov[:, (g["type"] == "DontCare").to_numpy()] = 0.0  # no 3D extent
         dc = g[g["type"] == "DontCare"]
         dco = iou_2d(b[box].to_numpy()[:, None], dc[box].to_numpy()[None], criterion="a")
-        ig, idt, n_gt = _clean(g, b, cls, d)
-        frames.append((g, b, dco, ig, idt, n_gt, np.nan_to_num(ov)))
+        gt_in = None if stratum is None else stratum(g)
+        di = None if stratum is None else stratum(b)
+        ig, idt, n_gt = _clean(g, b, cls, d, gt_in)
+        frames.append((g, b, dco, ig, idt, n_gt, np.nan_to_num(ov), di))
     scores, n_gt = [], 0
-    for g, b, dco, ig, idt, n, ov in frames:
-        scores += _statistics(g, b, dco, ig, idt, cls, ov, False, 0.0, metric)[4]
+    for g, b, dco, ig, idt, n, ov, di in frames:
+        scores += _statistics(g, b, dco, ig, idt, cls, ov, False, 0.0, metric, di)[4]
         n_gt += n
     out = []
     for t in list(_thresholds(np.array(scores), n_gt)) + [-np.inf]:
         s = [
-            _statistics(g, b, dco, ig, idt, cls, ov, True, t, metric)[:4]
-            for g, b, dco, ig, idt, _, ov in frames
+            _statistics(g, b, dco, ig, idt, cls, ov, True, t, metric, di)[:4]
+            for g, b, dco, ig, idt, _, ov, di in frames
         ]
         out.append(np.sum(s, axis=0))
     return np.array(out), n_gt
@@ -199,3 +204,37 @@ def test_matching_equals_a_loop_over_boxes(seed):
         assert (row.n_gt, row.tp, row.fp, row.fn) == (n_gt, *stats[-1, :3].astype(int))
         checked += row.tp > 0
     assert checked >= 12  # every row found something to match
+
+
+def test_strata_equal_a_loop_over_boxes():
+    """Distance bands whose edge runs through the crowd (most pairs near it): every
+    stratum's curve and counts equal the box-by-box loop with ground truth outside the band
+    neutral and false positives counted in a detection's own band."""
+    det, gt = _crowd(np.random.default_rng(2))
+    edges = (0.0, 16.8, 17.2, np.inf)
+    res = kitti_evaluate(
+        det, gt, classes=["Car"], metrics=["2d", "bev"], by="distance", bands=edges
+    )
+    assert list(res["stratum"].cat.categories) == ["0-16.8 m", "16.8-17.2 m", "17.2+ m"]
+    crossing = 0
+    for row in res.itertuples():
+        d = ["easy", "moderate", "hard"].index(row.difficulty)
+        k = list(res["stratum"].cat.categories).index(row.stratum)
+
+        def band(t, k=k):
+            code = np.searchsorted(edges, np.hypot(t["x"], t["z"]).to_numpy(), side="right") - 1
+            return list(code == k)
+
+        stats, n_gt = _devkit_curves(det, gt, "Car", row.metric, d, band)
+        tp, fp = stats[:-1, 0], stats[:-1, 1]
+        with np.errstate(invalid="ignore"):
+            want = _interpolate(np.nan_to_num(tp / (tp + fp)))
+        np.testing.assert_allclose(row.precision, want, rtol=0, atol=1e-12)
+        assert (row.n_gt, row.tp, row.fp, row.fn) == (n_gt, *stats[-1, :3].astype(int))
+        crossing += row.tp > 0
+    assert crossing >= 6
+    whole = kitti_evaluate(det, gt, classes=["Car"], metrics=["2d", "bev"])
+    sums = res.groupby(["metric", "difficulty"], observed=True)[["n_gt", "tp", "fp", "fn"]].sum()
+    pd.testing.assert_frame_equal(
+        sums, whole.set_index(["metric", "difficulty"])[["n_gt", "tp", "fp", "fn"]].sort_index()
+    )

@@ -7,6 +7,7 @@ import sys
 from ._dask import dask_client, n_partitions
 from ._inputs import (
     FORMATS,
+    Fail,
     detection_format,
     parse_class_map,
     print_table,
@@ -39,14 +40,27 @@ def run(args) -> None:
             )
     gt = read_ground_truth(args.gt, frames)
     classes = args.classes.split(",") if args.classes else None
+    bands = _bands(args.bands) if args.bands else None
+    if bands is not None and args.by is None:
+        raise Fail("--bands applies to --by distance, truncation or height")
     if args.scheduler:
+        if args.by is not None:
+            raise Fail("--by is evaluated in memory; drop --scheduler")
         from ..scale import kitti_evaluate_dask
 
         with dask_client(args.scheduler) as client:
             n = n_partitions(client)
             res = kitti_evaluate_dask(det, gt, frames=frames, classes=classes, npartitions=n)
     else:
-        res = kitti_evaluate(det, gt, frames=frames, classes=classes, progress=args.progress)
+        res = kitti_evaluate(
+            det,
+            gt,
+            frames=frames,
+            classes=classes,
+            progress=args.progress,
+            by=args.by,
+            bands=bands,
+        )
     table = res.drop(columns="precision")
     print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
     if args.output:
@@ -54,6 +68,17 @@ def run(args) -> None:
 
         with atomic_file(args.output, "w") as f:
             table.to_csv(f, index=False)
+
+
+def _bands(spec: str) -> list[float]:
+    """``0,20,40`` -> band edges ``[0, 20, 40, inf]`` (an open last band)."""
+    try:
+        edges = [float(v) for v in spec.split(",")]
+    except ValueError:
+        raise Fail(f"--bands {spec!r}: expected increasing numbers, e.g. 0,20,40") from None
+    if edges[-1] != float("inf"):
+        edges.append(float("inf"))
+    return edges
 
 
 def add_parser(sub, common) -> None:
@@ -96,6 +121,18 @@ def add_parser(sub, common) -> None:
         help="split file: the evaluated frames (default: the frames the detections cover)",
     )
     p.add_argument("--classes", help="comma-separated, e.g. Car,Pedestrian (default: all)")
+    p.add_argument(
+        "--by",
+        help="AP per stratum too: distance (0-20 / 20-40 / 40+ m), occlusion, truncation, "
+        "height, or a ground-truth column; ground truth outside a stratum is neutral, as for "
+        "the devkit's difficulties",
+    )
+    p.add_argument(
+        "--bands",
+        metavar="EDGES",
+        help="band edges of --by distance / truncation / height, e.g. 0,30,50 (Waymo's "
+        "range bands; the last band is open)",
+    )
     p.add_argument("--output", help="CSV with class, metric, difficulty, AP and counts")
     add_scheduler(p)
     p.set_defaults(func=run)

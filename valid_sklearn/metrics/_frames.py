@@ -36,12 +36,21 @@ class _Frames:
     dontcare: np.ndarray  # 2D overlap over the detection's area with DontCare rows, per pair
     names: dict[str, int]  # lower-case class name -> code in gt_type and det_type
     det_order: np.ndarray  # row of the detection table behind each detection here
+    gt_stratum: np.ndarray | None = None  # stratum codes (see ._strata), when stratified
+    det_stratum: np.ndarray | None = None
     # memo of derived arrays (candidate sets, matching orders): both passes share them
     cache: dict = field(default_factory=dict)
 
     def code(self, name: str) -> int:
         """The code of a class name (any case); -1, which no box has, when absent."""
         return self.names.get(name.lower(), -1)
+
+    def in_stratum(self, stratum: int | None):
+        """Which ground truth and detections belong to ``stratum`` (``None``: all);
+        detections without the attribute (code -1) belong to every stratum."""
+        if stratum is None:
+            return np.ones(len(self.gt_type), bool), np.ones(len(self.det_type), bool)
+        return self.gt_stratum == stratum, (self.det_stratum == stratum) | (self.det_stratum == -1)
 
 
 def _type_codes(*columns: pd.Series) -> tuple[list[np.ndarray], dict[str, int]]:
@@ -149,6 +158,8 @@ def _prepare(
         dontcare=joined["dc"],
         names=names,
         det_order=det_order,
+        gt_stratum=gt_rows(["_stratum"])[:, 0].astype(np.int64) if "_stratum" in gt else None,
+        det_stratum=(det_rows(["_stratum"])[:, 0].astype(np.int64) if "_stratum" in det else None),
     )
 
 

@@ -9,7 +9,7 @@ once, so Python loops over ranks (a few dozen), never over boxes or frames.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,6 +31,7 @@ from ._devkit import (
 )
 from ._frames import _Frames, _in_scope, _prepare, _rescored, _type_codes
 from ._matching import _curves, _threshold_counts, _thresholds, _tp_scores
+from ._strata import strata
 
 __all__ = ["kitti_evaluate", "kitti_evaluate_scorings", "METRICS", "CLASSES", "DIFFICULTIES"]
 
@@ -39,14 +40,16 @@ __all__ = ["kitti_evaluate", "kitti_evaluate_scorings", "METRICS", "CLASSES", "D
 class _Plan:
     """What one evaluation computes: the requested rows and the matchings behind them.
 
-    A unit ``(class, metric, difficulty, aos)`` is one matching; AOS matches exactly as 2D
-    does, so a 2D unit with ``aos`` gives both curves.
+    A unit ``(class, metric, difficulty, aos, stratum)`` is one count of one matching; AOS
+    matches exactly as 2D does, so a 2D unit with ``aos`` gives both curves. ``stratum`` is
+    an index into ``strata`` (``None`` without strata).
     """
 
     classes: list[str]
-    jobs: list[tuple[str, str, int]]
-    units: list[tuple[str, str, int, bool]]
+    jobs: list[tuple[str, str, int, int | None]]
+    units: list[tuple[str, str, int, bool, int | None]]
     geometric: list[str]
+    strata: list[str] | None = None
 
 
 def _detection_flags(det: pd.DataFrame, classes: Sequence[str]) -> dict:
@@ -71,35 +74,38 @@ def _merge_flags(parts: Sequence[dict]) -> dict:
     }
 
 
-def _plan(flags: dict, classes: Sequence[str], metrics: Sequence[str]) -> _Plan:
+def _plan(
+    flags: dict, classes: Sequence[str], metrics: Sequence[str], strata: list[str] | None = None
+) -> _Plan:
     compute_aos = flags["alpha_finite"] and flags["n_det"] > 0
+    levels = [None] if strata is None else list(range(len(strata)))
     jobs = []
     for cls in classes:
         for m in metrics:
             wanted = flags["wanted"][cls]
             if (wanted["2d"] and compute_aos) if m == "aos" else wanted[m]:
-                jobs.extend((cls, m, d) for d in range(len(DIFFICULTIES)))
+                jobs.extend((cls, m, d, s) for d in range(len(DIFFICULTIES)) for s in levels)
     asked = set(jobs)
     units = []
-    for cls, m, d in jobs:
-        both = (cls, "2d", d) in asked and (cls, "aos", d) in asked
+    for cls, m, d, s in jobs:
+        both = (cls, "2d", d, s) in asked and (cls, "aos", d, s) in asked
         if m == "aos" and both:
             continue  # computed with 2D
-        units.append((cls, m, d, m == "aos" or (m == "2d" and both)))
+        units.append((cls, m, d, m == "aos" or (m == "2d" and both), s))
     geometric = [m for m in ("bev", "3d") if any(j[1] == m for j in jobs)]
-    return _Plan(list(classes), jobs, units, geometric)
+    return _Plan(list(classes), jobs, units, geometric, strata)
 
 
 def _pass1(data: _Frames, plan: _Plan) -> list[tuple[np.ndarray, int]]:
-    return [_tp_scores(data, cls, m, d) for cls, m, d, _ in plan.units]
+    return [_tp_scores(data, cls, m, d, s) for cls, m, d, _, s in plan.units]
 
 
 def _pass2(
     data: _Frames, plan: _Plan, thresholds: Sequence[np.ndarray], n_frames: int | None = None
 ) -> list[dict]:
     return [
-        _threshold_counts(data, cls, m, d, t, aos, n_frames)
-        for (cls, m, d, aos), t in zip(plan.units, thresholds)
+        _threshold_counts(data, cls, m, d, t, aos, n_frames, s)
+        for (cls, m, d, aos, s), t in zip(plan.units, thresholds)
     ]
 
 
@@ -115,7 +121,7 @@ def _frame_counts(plan: _Plan, thresholds, totals, frames: Sequence[str]) -> dic
     """Per-frame TP/FP counts of every non-AOS row: (class, metric, difficulty) ->
     ``{'tp', 'fp'}`` of shape (T + 1, n_frames) and the evaluated ``frames``."""
     out = {}
-    for (cls, m, d, _), t, tot in zip(plan.units, thresholds, totals):
+    for (cls, m, d, _, _), t, tot in zip(plan.units, thresholds, totals):
         if m != "aos" and "tp_frame" in tot:
             out[(cls, m, DIFFICULTIES[d])] = {
                 "tp": tot["tp_frame"],
@@ -137,18 +143,20 @@ def _thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.nda
 
 def _results(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dict]):
     done = {}
-    for (cls, m, d, _), t, tot in zip(plan.units, thresholds, totals):
+    for (cls, m, d, _, s), t, tot in zip(plan.units, thresholds, totals):
         res = _curves(tot, m, len(t))
         for metric, curve in res["curves"].items():
-            done[(cls, metric, d)] = (curve, res["n_gt"], res["counts"])
+            done[(cls, metric, d, s)] = (curve, res["n_gt"], res["counts"])
     rows = []
-    for cls, m, d in plan.jobs:
-        curve, n_gt, counts = done[(cls, m, d)]
+    for cls, m, d, s in plan.jobs:
+        curve, n_gt, counts = done[(cls, m, d, s)]
+        stratum = {} if plan.strata is None else {"stratum": plan.strata[s]}
         rows.append(
             {
                 "class": cls,
                 "metric": m,
                 "difficulty": DIFFICULTIES[d],
+                **stratum,
                 "ap_r11": 100.0 * curve[R11].mean(),
                 "ap_r40": 100.0 * curve[R40].mean(),
                 "n_gt": n_gt,
@@ -156,7 +164,13 @@ def _results(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dic
                 "precision": curve,
             }
         )
-    return pd.DataFrame(rows, columns=RESULT_COLUMNS)
+    columns = list(RESULT_COLUMNS)
+    if plan.strata is not None:
+        columns.insert(3, "stratum")
+    table = pd.DataFrame(rows, columns=columns)
+    if plan.strata is not None:
+        table["stratum"] = pd.Categorical(table["stratum"], categories=plan.strata)
+    return table
 
 
 def _evaluated_classes(det: pd.DataFrame, classes: Sequence[str]) -> dict[str, dict[str, bool]]:
@@ -186,6 +200,8 @@ def kitti_evaluate(
     *,
     progress: bool | None = None,
     max_boxes: int | None = 500_000,
+    by: str | Callable | None = None,
+    bands: Sequence[float] | None = None,
 ) -> pd.DataFrame:
     """KITTI average precision of detections, as the official devkit computes it.
 
@@ -215,6 +231,22 @@ def kitti_evaluate(
         single frame with millions of boxes therefore runs in bounded memory too. The
         result is the same as in one piece (integer counts; AOS similarity sums may differ
         in the last bits). ``None``: one piece.
+    by : {'distance', 'occlusion', 'truncation', 'height'}, str or callable, default=None
+        AP per stratum as well as per difficulty: ``'distance'`` (the box centre's range
+        ``sqrt(x**2 + z**2)`` in the camera frame, bands of ``bands``: 0-20 / 20-40 / 40+ m
+        by default), ``'occlusion'`` (KITTI's levels 0-3), ``'truncation'`` (0-0.15 /
+        0.15-0.3 / 0.3-0.5 / 0.5-1), ``'height'`` (2D box height: 0-25 / 25-40 / 40+ px), a
+        ground-truth column (its values; detections carry the column or fall in every
+        stratum), or a function of a box table giving one label per row (``None`` for
+        unknown). A stratum is a difficulty level of its own, the devkit's way: ground
+        truth outside it is neutral (a detection matched to it is neither a true nor a false
+        positive), a detection is a false positive only in the stratum its own box falls in
+        (every stratum when it lacks the attribute), and the matching, the 41 thresholds of
+        its own true positives and every other rule are as without strata. So a
+        ground-truth box matched across a band edge counts once, in its own band: the
+        strata's true positives and ground-truth counts add up to the whole.
+    bands : sequence of float, default=None
+        Increasing band edges for ``by='distance'``, ``'truncation'`` or ``'height'``.
 
     Returns
     -------
@@ -223,7 +255,9 @@ def kitti_evaluate(
         difficulty, ap_r11, ap_r40`` (percent, as the devkit prints), ``n_gt`` (the
         ground-truth count behind the recall), ``tp, fp, fn`` (the devkit's counts with every
         detection kept, whatever its score) and ``precision`` (the 41 interpolated
-        precisions, or orientation similarities for AOS, at recall 0, 1/40, ..., 1).
+        precisions, or orientation similarities for AOS, at recall 0, 1/40, ..., 1). With
+        ``by``, one row per (class, metric, difficulty, stratum), the categorical column
+        ``stratum`` after ``difficulty``.
 
     Raises
     ------
@@ -256,8 +290,17 @@ def kitti_evaluate(
     0   Car     3d       easy   87.89   90.85
     1   Car     3d   moderate   78.34   82.29
     2   Car     3d       hard   77.38   77.72
+    >>> far = kitti_evaluate(data.lidar["pointgnn"], data.ground_truth, metrics=["3d"],
+    ...                      by="distance")
+    >>> far[far["difficulty"] == "moderate"][["stratum", "ap_r40", "n_gt", "tp"]].round(2)
+       stratum  ap_r40  n_gt    tp
+    3   0-20 m   95.71  2875  2756
+    4  20-40 m   82.71  3822  3346
+    5    40+ m   35.15  1177   625
     """
-    return _evaluate(detections, ground_truth, frames, classes, metrics, progress, max_boxes)[0][0]
+    return _evaluate(
+        detections, ground_truth, frames, classes, metrics, progress, max_boxes, by=by, bands=bands
+    )[0][0]
 
 
 def kitti_evaluate_scorings(
@@ -326,6 +369,8 @@ def _evaluate(
     scorings: Sequence[np.ndarray] | None = None,
     validated: bool = False,
     by_frame: bool = False,
+    by=None,
+    bands=None,
 ) -> list[tuple[pd.DataFrame, dict | None]]:
     """The evaluation behind :func:`kitti_evaluate` (``scorings=None``: the table's scores)
     and :func:`kitti_evaluate_scorings`: a result table per scoring, with the per-frame
@@ -345,7 +390,13 @@ def _evaluate(
     det, gt = _in_scope(det, scope), _in_scope(gt, scope)
     if scorings is not None:
         scorings = [s[inside] for s in scorings]
-    plan = _plan(_detection_flags(det, classes), classes, metrics)
+    names = None
+    if by is not None:
+        if by_frame:
+            raise ValueError("per-frame counts are not kept for a stratified evaluation")
+        cut = strata(by, det, gt, bands)
+        det, gt, names = det.assign(_stratum=cut.det), gt.assign(_stratum=cut.gt), cut.names
+    plan = _plan(_detection_flags(det, classes), classes, metrics, names)
     chunks = _frame_chunks(det, gt, frames, max_boxes)
 
     def done(thresholds, totals):
@@ -372,6 +423,8 @@ def _evaluate(
                 progress,
                 max_boxes,
                 by_frame=by_frame,
+                by=by,
+                bands=bands,
             )[0]
             for s in scorings
         ]

@@ -240,13 +240,18 @@ def _at_levels(lo: np.ndarray, hi: np.ndarray, n_levels: int) -> np.ndarray:
     return (lo[None, :] <= j) & (j < hi[None, :])
 
 
-def _tp_scores(data: _Frames, cls: str, metric: str, difficulty: int) -> tuple[np.ndarray, int]:
+def _tp_scores(
+    data: _Frames, cls: str, metric: str, difficulty: int, stratum: int | None = None
+) -> tuple[np.ndarray, int]:
     """Pass 1: each ground truth keeps its highest-scoring candidate; the scores of the true
-    positives (they give the thresholds) and the evaluated ground-truth count."""
+    positives (they give the thresholds) and the evaluated ground-truth count (of the
+    ground truth in ``stratum``)."""
     c = _candidates(data, cls, metric, difficulty)
     _, _, gt, det = _matches(data, c, "score", np.array([-np.inf]))
-    tp = (c.ignored_gt[gt] == 0) & (c.ignored_det[det] == 0)
-    return data.det_score[det[tp]], c.n_gt
+    gt_in, _ = data.in_stratum(stratum)
+    tp = (c.ignored_gt[gt] == 0) & gt_in[gt] & (c.ignored_det[det] == 0)
+    n_gt = c.n_gt if stratum is None else int(((c.ignored_gt == 0) & gt_in).sum())
+    return data.det_score[det[tp]], n_gt
 
 
 def _threshold_counts(
@@ -257,27 +262,31 @@ def _threshold_counts(
     thresholds: np.ndarray,
     aos: bool,
     n_frames: int | None = None,
+    stratum: int | None = None,
 ) -> dict[str, np.ndarray]:
     """Pass 2 at every threshold and once more with every detection (the counts reported).
 
     Returns additive counts: ``tp``, ``fp``, ``found`` (length T + 1), ``sim`` (AOS
     similarity sums, length T) and ``n_gt``: sums over frame chunks give the whole. With
     ``n_frames``, also ``tp_frame`` and ``fp_frame``: the same ``tp`` and ``fp`` split by
-    frame, shape (T + 1, n_frames), for resampling frames.
+    frame, shape (T + 1, n_frames), for resampling frames. With ``stratum``, the counts of
+    that stratum: its ground truth is evaluated (the rest neutral) and its detections may
+    be false positives (see :mod:`._strata`); the matching is the unstratified one.
     """
     c = _candidates(data, cls, metric, difficulty)
+    gt_in, det_in = data.in_stratum(stratum)
     score = data.det_score
     levels = np.r_[thresholds, -np.inf]
     lo, hi, gt, det = _matches(data, c, "overlap", levels)
     held = _at_levels(lo, hi, len(levels))
-    evaluated = c.ignored_gt[gt] == 0
+    evaluated = (c.ignored_gt[gt] == 0) & gt_in[gt]
     is_tp = evaluated & (c.ignored_det[det] == 0)
     # DontCare regions have no 3D extent: the devkit's placeholder boxes overlap nothing in
     # BEV or 3D, so they rescue detections only on the image
     in_dontcare = np.zeros(len(score), dtype=bool)
     if metric in ("2d", "aos"):
         in_dontcare[data.pair_det[data.dontcare > MIN_OVERLAP[cls]]] = True
-    open_det = (c.ignored_det == 0) & ~in_dontcare
+    open_det = (c.ignored_det == 0) & ~in_dontcare & det_in
     # a detection goes to one ground truth at most per level: open ones not held are FPs
     falling = np.sort(-score[open_det])
     n_open = np.searchsorted(falling, -levels, side="right")
@@ -285,7 +294,7 @@ def _threshold_counts(
         "tp": (held & is_tp).sum(axis=1),
         "fp": n_open - (held & open_det[det]).sum(axis=1),
         "found": (held & evaluated).sum(axis=1),
-        "n_gt": np.int64(c.n_gt),
+        "n_gt": np.int64(c.n_gt if stratum is None else ((c.ignored_gt == 0) & gt_in).sum()),
     }
     if aos:
         with np.errstate(invalid="ignore"):

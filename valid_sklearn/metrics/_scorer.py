@@ -33,6 +33,11 @@ class KittiAPScorer:
     threshold : float or None, default=None
         ``None``: the estimator's own acceptance thresholds (0.5 for an estimator without
         one). A number overrides them for every class.
+    by, bands : default=None
+        Score one stratum (``stratum``) of :func:`kitti_evaluate`'s ``by`` (and ``bands``),
+        e.g. ``by='distance', stratum='40+ m'``: AP where the camera should help most.
+    stratum : str, default=None
+        The stratum's name, as ``kitti_evaluate(..., by=by)`` writes it; needed with ``by``.
 
     Notes
     -----
@@ -72,6 +77,9 @@ class KittiAPScorer:
         difficulty: str = "moderate",
         recall_points: int = 40,
         threshold: float | None = None,
+        by=None,
+        stratum: str | None = None,
+        bands=None,
     ):
         self.ground_truth = ground_truth
         self.class_name = class_name
@@ -79,8 +87,16 @@ class KittiAPScorer:
         self.difficulty = difficulty
         self.recall_points = recall_points
         self.threshold = threshold
+        self.by = by
+        self.stratum = stratum
+        self.bands = bands
 
     def _check(self) -> None:
+        if (self.by is None) != (self.stratum is None):
+            raise ValueError(
+                "KittiAPScorer: 'by' and 'stratum' go together (the stratum scored and what "
+                f"defines it); got by={self.by!r}, stratum={self.stratum!r}"
+            )
         for name, value, allowed in (
             ("class_name", self.class_name, CLASSES),
             ("metric", self.metric, METRICS),
@@ -135,8 +151,18 @@ class KittiAPScorer:
             classes=[self.class_name],
             metrics=[self.metric],
             progress=False,
+            by=self.by,
+            bands=self.bands,
         )
         row = res[res["difficulty"] == self.difficulty]
+        if self.by is not None:
+            names = list(res["stratum"].cat.categories) if "stratum" in res else []
+            if names and self.stratum not in names:
+                raise ValueError(
+                    f"KittiAPScorer: stratum {self.stratum!r} is not among the strata of "
+                    f"by={self.by!r}: {names}"
+                )
+            row = row[row["stratum"] == self.stratum] if len(row) else row
         if row.empty:
             return 0.0
         return float(row[f"ap_r{self.recall_points}"].iloc[0])
@@ -150,5 +176,7 @@ class KittiAPScorer:
         return (
             f"KittiAPScorer(class_name={self.class_name!r}, metric={self.metric!r}, "
             f"difficulty={self.difficulty!r}, recall_points={self.recall_points}, "
-            f"threshold={self.threshold})"
+            f"threshold={self.threshold}"
+            + ("" if self.by is None else f", by={self.by!r}, stratum={self.stratum!r}")
+            + ")"
         )
