@@ -146,3 +146,27 @@ def test_demo_refuses_a_non_empty_folder_and_unknown_settings(demo, capsys):
     assert "folder is not empty" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo", "--settings", "lidar-only"])
+
+
+def test_where_the_camera_helps(demo, small):
+    """AP by distance band and occlusion level for every setting, and the gains table."""
+    out, rows, _ = demo
+    strata = pd.read_csv(out / "strata.csv")
+    assert set(strata["by"]) == {"distance", "occlusion"}
+    assert set(strata["setting"]) == set(rows["setting"])
+    # the bands of every setting add up to its whole: one band each ground truth
+    base = strata[(strata["setting"] == "LiDAR only") & (strata["by"] == "distance")]
+    det, _, test = _test_half(small, "TED-S")
+    want = kitti_evaluate(det, small.ground_truth, frames=test, metrics=["3d"])
+    got = base[base["lidar"] == "TED-S"].groupby("difficulty")["tp"].sum()
+    assert got.to_dict() == want.set_index("difficulty")["tp"].to_dict()
+    gains = pd.read_csv(out / "distance_gains.csv")
+    assert {"n_gt", "LiDAR only AP", "VaLID gain", "CLOCs-style gain"} <= set(gains)
+    assert set(gains["stratum"]) == {"0-20 m", "20-40 m", "40+ m"}
+    assert (out / "ap_by_distance.png").stat().st_size > 10_000
+    assert set(pd.read_csv(out / "occlusion_gains.csv")["stratum"].astype(str)) <= {
+        "0",
+        "1",
+        "2",
+        "3",
+    }

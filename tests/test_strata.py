@@ -121,3 +121,34 @@ def test_scorer_and_command_line_score_a_stratum(tmp_path, pointgnn, gt_val, val
     np.testing.assert_allclose(got["ap_r40"], want["ap_r40"], atol=1e-9)
     assert got["stratum"].tolist() == want["stratum"].astype(str).tolist()
     assert main([*argv, "--bands", "0,20"]) == 2
+
+
+def test_rescored_boxes_carry_their_range_and_camera_evidence(kitti_val):
+    """``groupby`` material: every rescored box's range and the camera match behind it,
+    checked box by box against the camera tables."""
+    from valid_sklearn import label_detections, make_valid_pipeline, rescore_detections
+    from valid_sklearn.geometry import iou_2d
+
+    lidar = kitti_val.lidar["pointrcnn"]
+    part = lidar[lidar["frame"].isin(sorted(kitti_val.frames)[:300])]
+    pipe = make_valid_pipeline(kitti_val.cameras, kitti_val.image_sizes, max_iter=10)
+    pipe.set_params(verifier__fusion="power")  # no race needed here
+    out = rescore_detections(pipe.fit(part, label_detections(part, kitti_val.ground_truth)), part)
+    np.testing.assert_allclose(out["distance"], np.hypot(part["x"], part["z"]))
+    assert set(out["camera"]) == {"fpointnet", "yolo", "none"}
+    none = out["camera"] == "none"
+    assert (out.loc[none, ["camera_iou", "camera_score"]] == 0).all().all()
+    assert (out.loc[~none, "camera_iou"] >= 0.5).all()
+    box = ["x1", "y1", "x2", "y2"]
+    rows = out.sample(60, random_state=0)
+    for _, r in rows.iterrows():
+        best, best_cam, best_score = 0.0, "none", 0.0
+        for name, cam in kitti_val.cameras.items():
+            mine = cam[(cam["frame"] == r["frame"]) & (cam["type"] == r["type"])]
+            if len(mine):
+                ious = iou_2d(r[box].to_numpy(float)[None], mine[box].to_numpy(float))
+                k = int(np.argmax(ious))
+                if ious[k] >= 0.5 and ious[k] > best:
+                    best, best_cam, best_score = ious[k], name, mine["score"].iloc[k]
+        assert r["camera"] == best_cam and r["camera_iou"] == pytest.approx(best, abs=1e-9)
+        assert r["camera_score"] == pytest.approx(best_score, abs=1e-9)

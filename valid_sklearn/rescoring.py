@@ -45,19 +45,70 @@ def row_thresholds(estimator, classes: pd.Series) -> np.ndarray:
     return np.broadcast_to(np.asarray(t, dtype=np.float64), (len(classes),))
 
 
-def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes) -> np.ndarray:
-    """``predict_proba(...)[:, 1]`` over consecutive whole frames of about ``max_boxes`` rows."""
+def _features_step(estimator):
+    """The pipeline's FeatureBuilder, when the estimator is one that starts with it."""
+    from .features import FeatureBuilder
+
+    steps = getattr(estimator, "steps", None)
+    if steps and len(steps) > 1 and isinstance(steps[0][1], FeatureBuilder):
+        return steps[0][1]
+    return None
+
+
+def _proba_and_evidence(estimator, table) -> tuple[np.ndarray, np.ndarray | None]:
+    """``p`` of every row and, through a FeatureBuilder, the matched IoU and score of every
+    camera (shape (n, cameras, 2)), from one feature matrix."""
+    features = _features_step(estimator)
+    if features is None:
+        return np.asarray(estimator.predict_proba(table))[:, 1].astype(np.float64), None
+    X = estimator[:-1].transform(table)
+    p = np.asarray(estimator[-1].predict_proba(X))[:, 1].astype(np.float64)
+    names = list(estimator[:-1].get_feature_names_out())
+    cams = features.camera_names_
+    cols = [[names.index(f"{c}_iou"), names.index(f"{c}_score")] for c in cams]
+    X = np.asarray(X, dtype=np.float64)
+    return p, X[:, np.asarray(cols, dtype=int).reshape(-1)].reshape(len(X), len(cams), 2)
+
+
+def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes):
+    """``p`` (and the camera evidence) over consecutive whole frames of about ``max_boxes``
+    rows."""
     if max_boxes is None or len(detections) <= max_boxes:
-        return np.asarray(estimator.predict_proba(detections))[:, 1].astype(np.float64)
+        return _proba_and_evidence(estimator, detections)
     codes = frames.cat.codes.to_numpy() if hasattr(frames, "cat") else pd.factorize(frames)[0]
     per_frame = np.bincount(codes)
     chunk_of_frame = np.cumsum(per_frame) // max(int(max_boxes), 1)
     chunk = chunk_of_frame[codes]
-    p = np.empty(len(detections))
+    p, evidence = np.empty(len(detections)), None
     for k in np.unique(chunk):
         rows = np.flatnonzero(chunk == k)
-        p[rows] = np.asarray(estimator.predict_proba(detections.iloc[rows]))[:, 1]
-    return p
+        p[rows], part = _proba_and_evidence(estimator, detections.iloc[rows])
+        if part is not None:
+            evidence = np.empty((len(p), *part.shape[1:])) if evidence is None else evidence
+            evidence[rows] = part
+    return p, evidence
+
+
+def _with_evidence(table: pd.DataFrame, estimator, evidence) -> pd.DataFrame:
+    """Every box's range and the camera match that decided it (the best IoU of any camera):
+    ``distance``, ``camera`` (its name, ``'none'`` without a match), ``camera_iou``,
+    ``camera_score``."""
+    table["distance"] = np.hypot(table["x"].to_numpy(float), table["z"].to_numpy(float))
+    features = _features_step(estimator)
+    if features is None:
+        return table
+    cams = np.asarray([*features.camera_names_, "none"], dtype=object)
+    if evidence is None or evidence.shape[1] == 0:
+        evidence = np.zeros((len(table), 0, 2))
+    best = evidence[:, :, 0].argmax(axis=1) if evidence.shape[1] else np.zeros(len(table), int)
+    rows = np.arange(len(table))
+    iou = evidence[rows, best, 0] if evidence.shape[1] else np.zeros(len(table))
+    score = evidence[rows, best, 1] if evidence.shape[1] else np.zeros(len(table))
+    matched = iou > 0
+    table["camera"] = np.where(matched, cams[best], "none")
+    table["camera_iou"] = np.where(matched, iou, 0.0)
+    table["camera_score"] = np.where(matched, score, 0.0)
+    return table
 
 
 def check_threshold(threshold, name: str = "threshold") -> float:
@@ -110,7 +161,12 @@ def rescore_detections(
         The input rows (original index, so dropped rows can be traced) with ``score_lidar``
         (the input score), ``p_valid``, ``accepted`` and ``score``: the verifier's fusion of
         the two (its ``fuse``: ``fusion`` and ``rejected`` rules; ``score_lidar * p_valid``
-        for estimators without one). Demoted rows score below every accepted row.
+        for estimators without one). Demoted rows score below every accepted row. Then
+        what a ``groupby`` needs to ask where the camera helped: ``distance`` (the box
+        centre's range ``sqrt(x**2 + z**2)``, m) and, for a pipeline that starts with a
+        :class:`~valid_sklearn.FeatureBuilder`, the camera evidence that decided the box:
+        ``camera`` (the camera with the best match, ``'none'`` when no camera box matched),
+        ``camera_iou`` and ``camera_score`` (0 without a match).
 
     Examples
     --------
@@ -131,10 +187,10 @@ def rescore_detections(
     if threshold is not None:
         threshold = check_threshold(threshold)
     if len(table):
-        p = _proba_in_chunks(estimator, detections, table["frame"], max_boxes)
+        p, evidence = _proba_in_chunks(estimator, detections, table["frame"], max_boxes)
         cut = row_thresholds(estimator, table["type"]) if threshold is None else threshold
     else:  # nothing to verify: estimators refuse 0 samples
-        p, cut = np.zeros(0), 0.0
+        p, evidence, cut = np.zeros(0), None, 0.0
     table["score_lidar"] = table["score"]
     table["p_valid"] = p
     accepted = p >= cut
@@ -144,6 +200,7 @@ def rescore_detections(
         if len(table)
         else table["score_lidar"] * p
     )
+    table = _with_evidence(table, estimator, evidence)
     if drop_rejected is None:
         drop_rejected = rejected_rule(estimator) == "drop"
     return table[accepted] if drop_rejected else table

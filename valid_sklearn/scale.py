@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-import numpy as np
 import pandas as pd
 
 from .metrics._devkit import METRICS, check_frames, check_gt_columns, check_request
@@ -187,9 +186,9 @@ def rescore_detections_dask(
     n = table.npartitions
     cam_parts = [by_frame(c, n).to_delayed() for c in (cameras or {}).values()]
     est = _ship(dask, estimator)
-    meta = _rescore_part(
+    meta = _rescore_part(  # the real estimator on no rows: the columns it adds, typed
         validate_table(table._meta, require_score=True, name="detections"),
-        _EmptyMeta(),
+        estimator,
         False,
         0.5,
     )
@@ -199,13 +198,6 @@ def rescore_detections_dask(
         for part, *cams in zip(table.to_delayed(), *cam_parts)
     ]
     return dd.from_delayed(parts, meta=meta, verify_meta=False)
-
-
-class _EmptyMeta:
-    """Stands in for the estimator while Dask builds the result's empty schema."""
-
-    def predict_proba(self, X):  # pragma: no cover - never called on rows
-        return np.zeros((len(X), 2))
 
 
 def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):

@@ -69,7 +69,12 @@ def _bands(data: Bunch, seed: int) -> pd.DataFrame:
 def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int, settings) -> None:
     import matplotlib.pyplot as plt
 
-    from ..report import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
+    from ..report import (
+        ConfidenceBandDisplay,
+        FPReductionDisplay,
+        KittiPRCurveDisplay,
+        StrataDisplay,
+    )
 
     main = [f"{DEFAULT} {name}" for name in settings]
     disp = FPReductionDisplay.from_summary(exp.summary, settings=main)
@@ -104,6 +109,17 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int, settings) ->
         ConfidenceBandDisplay(b, f"{name}, {b['kind'].iloc[0]}\nCar, score deciles").plot(ax=ax)
     fig.tight_layout()
     fig.savefig(out / "confidence_bands.png", dpi=110)
+
+    camera = settings[-1]
+    disp = StrataDisplay.from_strata(
+        exp.strata, [LIDAR_ONLY, f"{DEFAULT} {camera}", f"{CLOCS} {camera}"], by="distance"
+    )
+    disp.figure_.suptitle(
+        f"3D AP by distance band, {camera}, test halves of {n} frame split"
+        + ("s (mean)" if n > 1 else "")
+    )
+    disp.figure_.tight_layout()
+    disp.figure_.savefig(out / "ap_by_distance.png", dpi=110)
     plt.close("all")
 
 
@@ -255,7 +271,7 @@ def run_demo(
 
     matplotlib.use("Agg")
     from .._atomic import atomic_folder, check_folder_target
-    from ..report import readable
+    from ..report import readable, strata_table
 
     plan = FULL if full else QUICK
     seeds = tuple(plan["seeds"] if seeds is None else seeds)
@@ -333,8 +349,20 @@ def run_demo(
             "YOLO-NAS and GroundingDINO, not ours)"
         )
         print(readable(ted).to_string(), "\n")
+    where = {by: strata_table(exp.strata, by=by) for by in ("distance", "occlusion")}
+    print(
+        "Where does the camera help? 3D AP R40 moderate of the LiDAR detector per distance band "
+        "and occlusion level (ground truth outside a stratum neutral, false positives in their "
+        "own stratum; every stratum sums to the whole), and the gains of VaLID and the "
+        "CLOCs-style fusion there"
+    )
+    for table in where.values():
+        print(readable(table).to_string(), "\n")
     bands = _bands(exp.data, seeds[0])
     with atomic_folder(out, overwrite=overwrite) as tmp:
+        exp.strata.to_csv(tmp / "strata.csv", index=False)
+        for by, table in where.items():
+            readable(table).reset_index().to_csv(tmp / f"{by}_gains.csv", index=False)
         exp.rows.to_csv(tmp / "splits.csv", index=False)
         _long_summary(summary).to_csv(tmp / "summary.csv", index=False)
         readable(table1).reset_index().to_csv(tmp / "table1.csv", index=False)

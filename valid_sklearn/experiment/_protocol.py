@@ -42,6 +42,12 @@ DEFAULT, PAPER, CLOCS = "VaLID", "VaLID paper recipe", "CLOCs-style"
 EVAL_METRICS = ("2d", "bev", "3d")
 #: The paper's pipeline: its features and MLP recipe (threshold 0.5, ``score * p``, drop).
 PAPER_PIPELINE: dict = {"verifier": "mlp", "lidar_3d": False, **PAPER_RECIPE}
+#: Where the camera helps: every setting's 3D AP is also broken down by these strata.
+STRATA_BY = ("distance", "occlusion")
+STRATA_COLUMNS = [
+    "lidar", "seed", "setting", "class", "by", "stratum", "difficulty", "ap_r40", "n_gt", "tp",
+    "fp",
+]  # fmt: skip
 MATCH_GRID = {
     "verifier__min_iou": [0.5, 0.6, 0.7],
     "verifier__min_score": [0.01, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7],
@@ -172,12 +178,32 @@ class _Split:
         self.add(name, np.ones(len(s), bool), s, accepted, fit_s)
 
     def evaluate(self) -> Bunch:
-        """Tidy rows (one per setting and class: label counts, devkit counts, 3D AP) and the
-        3D precision curves."""
+        """Tidy rows (one per setting and class: label counts, devkit counts, 3D AP), the
+        3D precision curves, and 3D AP by stratum (:data:`STRATA_BY`)."""
         gt = self.data.ground_truth
-        rows, curves = [], []
+        rows, curves, strata = [], [], []
         for name, kept in self.kept.items():
             det = self.X_te[kept].assign(score=self.scores[name][kept])
+            for by in STRATA_BY:
+                cut = kitti_evaluate(
+                    det,
+                    gt,
+                    frames=self.test_frames,
+                    classes=self.classes,
+                    metrics=["3d"],
+                    progress=False,
+                    by=by,
+                )
+                strata.append(
+                    cut[["class", "difficulty", "stratum", "ap_r40", "n_gt", "tp", "fp"]]
+                    .astype({"stratum": str})
+                    .assign(
+                        lidar=LIDARS.get(self.lidar_name, self.lidar_name),
+                        seed=self.seed,
+                        setting=name,
+                        by=by,
+                    )
+                )
             res = kitti_evaluate(
                 det,
                 gt,
@@ -243,7 +269,11 @@ class _Split:
                             int(own_counts.loc[d, k]) if d in own_counts.index else 0
                         )
                 rows.append(row)
-        return Bunch(rows=pd.DataFrame(rows), curves=pd.concat(curves, ignore_index=True))
+        return Bunch(
+            rows=pd.DataFrame(rows),
+            curves=pd.concat(curves, ignore_index=True),
+            strata=pd.concat(strata, ignore_index=True)[STRATA_COLUMNS],
+        )
 
 
 def run_split(
@@ -290,7 +320,8 @@ def run_split(
         tp_loss, fp_reduction`` (by the training labels), ``ap3d_easy, ap3d_moderate,
         ap3d_hard`` (3D AP R40 of the test half) and the devkit's ``devkit_tp_easy,
         devkit_fp_easy, devkit_tp_hard, devkit_fp_hard``; ``curves``: the 41 interpolated 3D
-        precisions per setting, class and difficulty, one row per recall point.
+        precisions per setting, class and difficulty, one row per recall point; ``strata``:
+        3D AP R40 per setting, class, difficulty and stratum (distance band, occlusion).
     """
     params = {**DEFAULT_PIPELINE, **pipeline_params}
     settings = SETTINGS if settings is None else settings
@@ -372,7 +403,7 @@ def run_experiment(
     Returns
     -------
     result : Bunch
-        ``rows`` and ``curves`` (all :func:`run_split` tables), ``summary``
+        ``rows``, ``curves`` and ``strata`` (all :func:`run_split` tables), ``summary``
         (:func:`~valid_sklearn.report.summarise_splits`) and the ``data``.
     """
     from joblib import Parallel, delayed
@@ -393,7 +424,10 @@ def run_experiment(
     bar.close()
     rows = pd.concat([p.rows for p in parts], ignore_index=True)
     curves = pd.concat([p.curves for p in parts], ignore_index=True)
-    return Bunch(rows=rows, curves=curves, summary=summarise_splits(rows), data=data)
+    strata = pd.concat([p.strata for p in parts], ignore_index=True)
+    return Bunch(
+        rows=rows, curves=curves, strata=strata, summary=summarise_splits(rows), data=data
+    )
 
 
 def _load() -> Bunch:

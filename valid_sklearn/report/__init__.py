@@ -1,7 +1,12 @@
 """Reports (DataFrames) and figures (Display objects) of a verification experiment."""
 
 from ._frame import FrameDisplay
-from ._plots import ConfidenceBandDisplay, FPReductionDisplay, KittiPRCurveDisplay
+from ._plots import (
+    ConfidenceBandDisplay,
+    FPReductionDisplay,
+    KittiPRCurveDisplay,
+    StrataDisplay,
+)
 from ._tables import (
     PAPER_TED,
     ap_table,
@@ -9,6 +14,7 @@ from ._tables import (
     difficulty_counts,
     paper_table,
     readable,
+    strata_table,
     summarise_splits,
     ted_table,
     tp_fp_counts,
@@ -20,11 +26,13 @@ __all__ = [
     "FPReductionDisplay",
     "FrameDisplay",
     "KittiPRCurveDisplay",
+    "StrataDisplay",
     "ap_table",
     "confidence_bands",
     "difficulty_counts",
     "paper_table",
     "readable",
+    "strata_table",
     "summarise_splits",
     "ted_table",
     "tp_fp_counts",

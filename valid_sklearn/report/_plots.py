@@ -12,7 +12,7 @@ import pandas as pd
 
 from ..metrics._devkit import N_SAMPLE_PTS
 
-__all__ = ["ConfidenceBandDisplay", "FPReductionDisplay", "KittiPRCurveDisplay"]
+__all__ = ["ConfidenceBandDisplay", "FPReductionDisplay", "KittiPRCurveDisplay", "StrataDisplay"]
 
 _METRIC_NAMES = {"2d": "2D", "bev": "BEV", "3d": "3D", "aos": "AOS"}
 
@@ -252,5 +252,82 @@ class FPReductionDisplay:
             ax.set(ylabel="% of the LiDAR detector's boxes of that kind", title=title)
             ax.grid(axis="y", alpha=0.3)
         axes[0].legend(fontsize="x-small", loc="upper left")
+        self.axes_, self.figure_ = axes, axes[0].figure
+        return self
+
+
+class StrataDisplay:
+    """3D AP per stratum (e.g. distance band), the LiDAR detector beside the fusions.
+
+    One panel per (LiDAR, class): grouped bars of each setting's AP in every stratum, the
+    mean over the splits, from :func:`~valid_sklearn.experiment.run_experiment`'s
+    ``strata`` rows.
+
+    Parameters
+    ----------
+    strata : DataFrame
+    settings : list of str
+        The settings drawn, e.g. ``['LiDAR only', 'VaLID both cameras',
+        'CLOCs-style both cameras']``.
+    by : str, default='distance'
+    difficulty : str, default='moderate'
+
+    Attributes
+    ----------
+    axes_ : ndarray of matplotlib Axes
+    figure_ : matplotlib Figure
+
+    Examples
+    --------
+    >>> import matplotlib
+    >>> matplotlib.use("Agg")
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import StrataDisplay
+    >>> rows = pd.DataFrame({"lidar": "L", "seed": 0, "class": "Car", "by": "distance",
+    ...     "difficulty": "moderate", "stratum": ["0-20 m", "40+ m"] * 2,
+    ...     "setting": ["LiDAR only"] * 2 + ["VaLID"] * 2, "ap_r40": [90.0, 50, 91, 56]})
+    >>> disp = StrataDisplay.from_strata(rows, ["LiDAR only", "VaLID"])
+    >>> [round(float(b.get_height()), 1) for b in disp.axes_[0].patches]
+    [90.0, 50.0, 91.0, 56.0]
+    """
+
+    def __init__(self, strata: pd.DataFrame, settings, by="distance", difficulty="moderate"):
+        self.strata, self.settings = strata, list(settings)
+        self.by, self.difficulty = by, difficulty
+
+    @classmethod
+    def from_strata(cls, strata, settings, by="distance", difficulty="moderate", axes=None):
+        """Build and draw (``axes``: one per (LiDAR, class), new figure when None)."""
+        return cls(strata, settings, by, difficulty).plot(axes=axes)
+
+    def plot(self, axes=None):
+        """Draw; returns self."""
+        import matplotlib.pyplot as plt
+
+        own = self.strata[
+            (self.strata["by"] == self.by) & (self.strata["difficulty"] == self.difficulty)
+        ]
+        own = own[own["setting"].isin(self.settings)]
+        groups = list(dict.fromkeys(zip(own["lidar"], own["class"])))
+        if axes is None:
+            _, axes = plt.subplots(1, len(groups), figsize=(4.4 * len(groups), 4.2))
+        axes = np.atleast_1d(axes).ravel()
+        mean = own.groupby(["lidar", "class", "setting", "stratum"], sort=False)["ap_r40"].mean()
+        names = list(dict.fromkeys(own["stratum"]))
+        width = 0.8 / max(len(self.settings), 1)
+        for ax, (lidar, cls) in zip(axes, groups):
+            x = np.arange(len(names))
+            for k, setting in enumerate(self.settings):
+                ap = [mean.get((lidar, cls, setting, s), np.nan) for s in names]
+                ax.bar(x - 0.4 + width * (k + 0.5), ap, width, label=setting)
+            ax.set_xticks(x, names)
+            ax.set(
+                title=f"{lidar} {cls}, 3D {self.difficulty}",
+                xlabel=self.by,
+                ylabel="AP R40 (%)",
+                ylim=(0, 100),
+            )
+            ax.grid(axis="y", alpha=0.3)
+        axes[0].legend(fontsize="x-small", loc="lower left")
         self.axes_, self.figure_ = axes, axes[0].figure
         return self

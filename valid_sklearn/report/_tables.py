@@ -14,6 +14,7 @@ __all__ = [
     "difficulty_counts",
     "paper_table",
     "readable",
+    "strata_table",
     "summarise_splits",
     "tp_fp_counts",
 ]
@@ -441,3 +442,80 @@ def _cell(value, whole: bool, decimals: int) -> str:
     if value is None or pd.isna(value):
         return ""
     return f"{value:.0f}" if whole else f"{value:.{decimals}f}"
+
+
+def strata_table(
+    strata: pd.DataFrame,
+    by: str = "distance",
+    difficulty: str = "moderate",
+    methods: Mapping[str, str] | None = None,
+    baseline: str = "LiDAR only",
+) -> pd.DataFrame:
+    """3D AP per stratum of each setting and its gain over the LiDAR detector, over splits.
+
+    Parameters
+    ----------
+    strata : DataFrame
+        :func:`~valid_sklearn.experiment.run_experiment`'s ``strata`` rows.
+    by : str, default='distance'
+        Which breakdown (``strata['by']``).
+    difficulty : str, default='moderate'
+    methods : mapping of str to str, default=None
+        Column label -> setting prefix (e.g. ``{'VaLID': 'VaLID '}``); the camera is the rest
+        of the setting name. ``None``: VaLID and the CLOCs-style peer.
+    baseline : str, default='LiDAR only'
+
+    Returns
+    -------
+    table : DataFrame
+        Index ``(lidar, class, camera, stratum)``; columns ``n_gt`` (the stratum's ground
+        truth), the baseline's AP and, per method, its AP gain (means over the splits).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.report import strata_table
+    >>> rows = pd.DataFrame({"lidar": "L", "seed": 0, "class": "Car", "by": "distance",
+    ...     "difficulty": "moderate", "stratum": ["0-20 m", "40+ m"] * 2, "n_gt": [10, 5] * 2,
+    ...     "setting": ["LiDAR only"] * 2 + ["VaLID cam"] * 2, "ap_r40": [90.0, 50, 91, 56]})
+    >>> strata_table(rows, methods={"VaLID": "VaLID "})
+                                n_gt  LiDAR only AP  VaLID gain
+    lidar class camera stratum
+    L     Car   cam    0-20 m   10.0           90.0         1.0
+                       40+ m     5.0           50.0         6.0
+    """
+    methods = {"VaLID": "VaLID ", "CLOCs-style": "CLOCs-style "} if methods is None else methods
+    own = strata[(strata["by"] == by) & (strata["difficulty"] == difficulty)]
+    order = list(dict.fromkeys(own["stratum"]))
+    keys = ["lidar", "seed", "class", "stratum"]
+    base = own[own["setting"] == baseline].set_index(keys)
+    parts = []
+    for label, prefix in methods.items():
+        mine = own[own["setting"].str.startswith(prefix)]
+        camera = mine["setting"].str[len(prefix) :]
+        # the camera settings themselves, not the controls or the other methods
+        plain = ~camera.str.contains(",|\\+|@|paper recipe|no camera", regex=True)
+        mine, camera = mine[plain], camera[plain]
+        gain = (
+            mine["ap_r40"].to_numpy()
+            - base.loc[pd.MultiIndex.from_frame(mine[keys]), "ap_r40"].to_numpy()
+        )
+        parts.append(mine.assign(camera=camera, value=gain, column=f"{label} gain"))
+    both = pd.concat(parts, ignore_index=True)
+    cameras = list(dict.fromkeys(both["camera"]))
+    table = both.pivot_table(
+        index=["lidar", "class", "camera", "stratum"], columns="column", values="value"
+    )
+    table = table[[f"{label} gain" for label in methods if f"{label} gain" in table]]
+    ref = base.groupby(level=["lidar", "class", "stratum"])[["n_gt", "ap_r40"]].mean()
+    ref = ref.rename(columns={"ap_r40": f"{baseline} AP"})
+    table = table.join(ref, on=["lidar", "class", "stratum"])
+    table = table[["n_gt", f"{baseline} AP", *[c for c in table if c.endswith(" gain")]]]
+    table = table.reindex(
+        sorted(
+            table.index,
+            key=lambda k: (k[0], k[1], cameras.index(k[2]), order.index(k[3])),
+        )
+    )
+    table.columns.name = None
+    return table
