@@ -17,7 +17,7 @@ FLOORS = [
     ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs", "_threads",
                      "tables", "geometry"]),
     ("files", ["io", "datasets"]),
-    ("evaluation core", ["metrics._devkit", "metrics._frames", "metrics._matching",
+    ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames", "metrics._matching",
                          "metrics._kitti"]),
     ("labels and features", ["labels", "features"]),
     ("final scores", ["fusion"]),

@@ -7,16 +7,13 @@ from ._plots import (
     KittiPRCurveDisplay,
     StrataDisplay,
 )
+from ._splits import PAPER_TED, paper_table, summarise_splits, ted_table
 from ._tables import (
-    PAPER_TED,
     ap_table,
     confidence_bands,
     difficulty_counts,
-    paper_table,
     readable,
     strata_table,
-    summarise_splits,
-    ted_table,
     tp_fp_counts,
 )
 
