@@ -203,8 +203,10 @@ def test_openpcdet_pickles_cannot_make_the_reader_allocate(tmp_path):
     assert path.stat().st_size < 400
     with pytest.raises(KittiFormatError, match=r"refused numpy _reconstruct of shape"):
         read_openpcdet_results(path)
-    path.write_bytes(pickle.dumps([{"frame_id": "000001", "name": np.array([None, "Car"])}]))
-    with pytest.raises(KittiFormatError, match=r"refused numpy dtype .*objects"):
+    two = {k: np.zeros((2, 3)) for k in ("dimensions", "location")}
+    two.update(bbox=np.zeros((2, 4)), rotation_y=np.zeros(2), score=np.ones(2))
+    path.write_bytes(pickle.dumps([dict(two, frame_id="000001", name=np.array([None, "Car"]))]))
+    with pytest.raises(KittiFormatError, match=r"field 'name': holds a NoneType; expected class"):
         read_openpcdet_results(path)
     shared = [0.0] * 4
     for _ in range(30):  # 2**30 numbers as an array, 1.4 KB as a pickle
@@ -221,6 +223,85 @@ def test_openpcdet_pickles_cannot_make_the_reader_allocate(tmp_path):
     assert path.stat().st_size < 2000
     with pytest.raises(KittiFormatError, match="field 'bbox': got a list; expected a numpy"):
         read_openpcdet_results(path)
+
+
+def _entries(table, n_frames=40):
+    """Per-frame dicts the way OpenPCDet writes them, from a real box table."""
+    out = []
+    for f, rows in list(table.groupby("frame", observed=False))[:n_frames]:
+        out.append(
+            {
+                "frame_id": str(f),
+                "name": rows["type"].to_numpy(),  # pandas: an object array of str
+                "bbox": rows[BOX].to_numpy(),
+                "dimensions": rows[["l", "h", "w"]].to_numpy(),
+                "location": rows[["x", "y", "z"]].to_numpy(),
+                "rotation_y": rows["ry"].to_numpy(),
+                "alpha": rows["alpha"].to_numpy(),
+                "score": rows["score"].to_numpy(),
+            }
+        )
+    return out
+
+
+def test_openpcdet_pickles_of_newer_pythons_and_pandas_arrays(tmp_path, pointrcnn):
+    """Protocol 5 (numpy's arrays through ``_frombuffer``) and class names as pandas gives
+    them (object arrays of str) read the same boxes as protocol 2."""
+    entries = _entries(pointrcnn)
+    assert entries[0]["name"].dtype == object
+    got = {}
+    for protocol in (2, 4, 5):
+        path = tmp_path / f"p{protocol}.pkl"
+        path.write_bytes(pickle.dumps(entries, protocol=protocol))
+        got[protocol] = read_openpcdet_results(path)
+    pd.testing.assert_frame_equal(got[5], got[2])
+    pd.testing.assert_frame_equal(got[4], got[2])
+    assert len(got[2]) == sum(len(e["name"]) for e in entries)
+
+
+def test_openpcdet_pickles_that_multiply_or_hide_are_refused(tmp_path, pointrcnn):
+    """What the memo can multiply, a second pickle behind the first, a constructor asked
+    for gigabytes, a frame id nested 200,000 deep, an empty list: one line each, in bounded
+    memory."""
+    import _codecs
+    import resource
+    import struct
+
+    path = tmp_path / "r.pkl"
+
+    def refused(data: bytes, match: str):
+        path.write_bytes(data)
+        with pytest.raises(KittiFormatError, match=match):
+            read_openpcdet_results(path)
+
+    entries = _entries(pointrcnn, 2)
+    refused(pickle.dumps(entries) + pickle.dumps(entries), r"bytes after the pickle's end")
+    refused(pickle.dumps([]), "an empty list; expected one entry per frame")
+    box = dict(entries[0], **{k: np.repeat(v[:1], 10_000, axis=0) for k, v in entries[0].items()
+                              if k != "frame_id"})  # fmt: skip
+    shared = [dict(box, frame_id=f"{i:06d}") for i in range(100)]  # one array, 100 frames
+    refused(pickle.dumps(shared, protocol=2), r"1000000 boxes in \d+ bytes.*share arrays")
+
+    class Declared:  # numpy.ndarray((10**7, 60)) from 150 bytes: 4.8 GB on the file's word
+        def __reduce__(self):
+            return (np.ndarray, ((10_000_000, 60), np.dtype("f8")))
+
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    refused(pickle.dumps([{"frame_id": "000001", "name": Declared()}]), "4800000000 bytes")
+    text = "a" * 2_000_000
+
+    class Encoded:  # one 2 MB string encoded 300 times through the memo
+        def __reduce__(self):
+            return (_codecs.encode, (text, "latin1"))
+
+    refused(pickle.dumps([Encoded() for _ in range(300)], protocol=2), "more bytes than the")
+    grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    assert grown < 200 * 1024  # kB: neither 4.8 GB nor 600 MB was ever allocated
+    raw = pickle.dumps([dict(entries[0], frame_id="PLACEHOLDERID")], protocol=2)
+    token = b"X" + struct.pack("<I", 13) + b"PLACEHOLDERID"
+    deep = b"(" * 200_000 + b"X" + struct.pack("<I", 6) + b"000001" + b"l" * 200_000
+    assert token in raw
+    refused(raw.replace(token, deep), "field 'frame_id': got a list; expected a six-digit")
 
 
 def test_openpcdet_reads_the_real_ted_s_pickle(ted_s, val_frames):
@@ -278,7 +359,6 @@ def test_openpcdet_refuses_code_and_malformed_entries(tmp_path):
 
 def test_cli_reads_every_format(tmp_path, pointgnn, fpointnet, val_frames, capsys):
     from conftest import KITTI
-
     from valid_sklearn.cli import main
     from valid_sklearn.io import read_kitti_detections
 

@@ -14,11 +14,11 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 
 #: The data flow, bottom up: a module imports only from its floor or the ones below.
 FLOORS = [
-    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs", "_threads",
-                     "tables", "geometry"]),
+    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs",
+                     "_threads", "tables", "geometry"]),
     ("files", ["io", "datasets"]),
-    ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames", "metrics._matching",
-                         "metrics._kitti"]),
+    ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",
+                         "metrics._matching", "metrics._kitti"]),
     ("labels and features", ["labels", "features"]),
     ("final scores", ["fusion"]),
     ("verifiers and peers", ["verifiers", "peers"]),

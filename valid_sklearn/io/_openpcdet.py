@@ -24,42 +24,68 @@ __all__ = ["read_openpcdet_results"]
 _ALLOWED = {
     ("numpy.core.multiarray", "scalar"),
     ("numpy._core.multiarray", "scalar"),
-    ("numpy", "ndarray"),
     ("collections", "OrderedDict"),
 }
 _RECONSTRUCT = {
     ("numpy.core.multiarray", "_reconstruct"),
     ("numpy._core.multiarray", "_reconstruct"),
 }
+#: How protocol 5 (Python 3.8's default for numpy) writes an array: its bytes in the file.
+_FROMBUFFER = {("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer")}
+#: The fewest bytes a box takes in a result pickle that holds its own numbers (13 of them,
+#: float32 at the least): more boxes than this allows are arrays shared through the memo.
+_MIN_BOX_BYTES = 40
+#: ``_codecs.encode`` may produce at most this many times the file's bytes (plus the floor).
+_ENCODE_FACTOR, _ENCODE_FLOOR = 4, 1 << 20
+
+
+def _nbytes(shape, dtype) -> int:
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    if not all(isinstance(n, int) and n >= 0 for n in shape):
+        raise pickle.UnpicklingError(f"refused numpy array of shape {shape!r}")
+    return int(np.prod(shape, dtype=object)) * np.dtype(dtype).itemsize
+
+
+def _ndarray(shape, dtype=float, buffer=None, offset=0, strides=None, order=None):
+    """``numpy.ndarray(...)`` called from the file: a view of bytes the file holds. A shape
+    without data would allocate on the file's word, so it is admitted only when empty."""
+    need = _nbytes(shape, _plain_dtype(dtype))
+    have = 0 if buffer is None else len(memoryview(buffer).cast("B")) - int(offset)
+    if need > max(have, 0):
+        raise pickle.UnpicklingError(
+            f"refused numpy.ndarray of shape {shape!r}: {need} bytes declared, {have} given"
+        )
+    return np.ndarray(shape, dtype, buffer, offset, strides, order)
 
 
 def _empty_array(subtype, shape, dtype):
     """numpy's ``_reconstruct`` as numpy's own pickles call it: an empty placeholder whose
     contents come with its state (and are checked against its shape). A shape declared here
     would be allocated before any data is read, so only ``(0,)`` is admitted."""
-    if subtype is not np.ndarray or tuple(shape) != (0,):
+    if subtype not in (np.ndarray, _ndarray) or tuple(shape) != (0,):
         raise pickle.UnpicklingError(f"refused numpy _reconstruct of shape {shape!r}")
     return np.ndarray.__new__(np.ndarray, (0,), dtype)
 
 
+def _from_buffer(buffer, dtype, shape, order="C"):
+    """numpy's protocol-5 ``_frombuffer``: the array of bytes in the file (its size is the
+    buffer's; the shape must match it)."""
+    array = np.frombuffer(buffer, dtype=_plain_dtype(dtype))
+    if _nbytes(shape, array.dtype) != array.nbytes:
+        raise pickle.UnpicklingError(f"refused array of shape {shape!r} for {array.nbytes} bytes")
+    return array.reshape(shape, order=order)
+
+
 def _plain_dtype(spec, align=False, copy=False):
-    """``numpy.dtype`` for numbers and strings only: an object dtype would unpickle
-    arbitrary contents into the array."""
-    dt = np.dtype(spec, align, copy)
-    if dt.hasobject:
-        raise pickle.UnpicklingError(f"refused numpy dtype {spec!r} (objects)")
+    """``numpy.dtype`` for numbers, strings and objects (an object array's contents are
+    unpickled by the same rules, and only class names may be objects, as strings)."""
+    dt = spec if isinstance(spec, np.dtype) else np.dtype(spec, align, copy)
+    if dt.fields is not None or dt.subdtype is not None:
+        raise pickle.UnpicklingError(f"refused numpy dtype {spec!r} (structured)")
     return dt
 
 
 _PER_BOX = ("name", "bbox", "dimensions", "location", "rotation_y", "score")
-
-
-def _latin1_bytes(text: str, encoding: str = "latin1") -> bytes:
-    """What protocol-2 pickles (mmcv, mmengine) call ``_codecs.encode`` for: the bytes of
-    a numpy array, written as a latin-1 string. Only that codec is admitted."""
-    if encoding.replace("-", "").lower() != "latin1" or not isinstance(text, str):
-        raise pickle.UnpicklingError(f"refused _codecs.encode with encoding {encoding!r}")
-    return text.encode("latin1")
 
 
 def _no_bytes(*args) -> bytes:
@@ -70,16 +96,47 @@ def _no_bytes(*args) -> bytes:
     return b""
 
 
+def _sized(value) -> bool:
+    return isinstance(value, np.ndarray) and value.ndim >= 1
+
+
 class _ArraysOnly(pickle.Unpickler):
     """The Python docs' "Restricting Globals" pattern, for numpy arrays in containers."""
 
+    def __init__(self, data: bytes):
+        self._file = io.BytesIO(data)
+        super().__init__(self._file)
+        self.encode_budget = _ENCODE_FACTOR * len(data) + _ENCODE_FLOOR
+
+    def rest(self) -> int:
+        """Bytes left after the pickle's STOP."""
+        return len(self._file.getbuffer()) - self._file.tell()
+
+    def latin1_bytes(self, text: str, encoding: str = "latin1") -> bytes:
+        """What protocol-2 pickles (mmcv, mmengine) call ``_codecs.encode`` for: the bytes
+        of a numpy array, written as a latin-1 string. Only that codec is admitted, and
+        only as many bytes as a file of this size can hold (the memo can repeat a call)."""
+        if not isinstance(text, str) or encoding.replace("-", "").lower() != "latin1":
+            raise pickle.UnpicklingError(f"refused _codecs.encode with encoding {encoding!r}")
+        self.encode_budget -= len(text)
+        if self.encode_budget < 0:
+            raise pickle.UnpicklingError(
+                "refused _codecs.encode: more bytes than the file could hold (its memo repeats "
+                "a string)"
+            )
+        return text.encode("latin1")
+
     def find_class(self, module: str, name: str):
         if (module, name) == ("_codecs", "encode"):
-            return _latin1_bytes
+            return self.latin1_bytes
         if (module, name) in (("__builtin__", "bytes"), ("builtins", "bytes")):
             return _no_bytes
         if (module, name) in _RECONSTRUCT:
             return _empty_array
+        if (module, name) in _FROMBUFFER:
+            return _from_buffer
+        if (module, name) == ("numpy", "ndarray"):
+            return _ndarray
         if (module, name) == ("numpy", "dtype"):
             return _plain_dtype
         if (module, name) not in _ALLOWED:
@@ -104,11 +161,16 @@ def _frame_id(entry: dict, where: str) -> str | None:
                     )
                 value = value[0]
             value = value.item() if isinstance(value, np.generic) else value
-            frame = f"{value:06d}" if isinstance(value, int) else str(value)
+            if isinstance(value, bool) or not isinstance(value, int | str):
+                raise KittiFormatError(  # never the value itself: it may nest 10**5 deep
+                    f"{where}, field '{key}': got a {type(value).__name__}; expected a "
+                    "six-digit frame id"
+                )
+            frame = f"{value:06d}" if isinstance(value, int) and value >= 0 else str(value)
             if len(frame) == 6 and frame.isdigit():
                 return frame
             raise KittiFormatError(
-                f"{where}, field '{key}': got {value!r}; expected a six-digit frame id"
+                f"{where}, field '{key}': got {frame[:20]!r}; expected a six-digit frame id"
             )
     raise KittiFormatError(f"{where}: no 'frame_id' or 'sample_idx'; expected the frame id")
 
@@ -159,16 +221,36 @@ def read_openpcdet_results(path) -> pd.DataFrame:
         raise KittiFormatError(f"{path}: {exc}; expected a result pickle") from exc
     if data[:2] == b"\x1f\x8b":
         data = decompress(path, data)
+    unpickler = _ArraysOnly(data)
     try:
-        entries = _ArraysOnly(io.BytesIO(data)).load()
+        entries = unpickler.load()
+    except RecursionError as exc:
+        raise KittiFormatError(
+            f"{path}: nested too deeply to be a result pickle; expected a list of per-frame "
+            "dicts of numpy arrays"
+        ) from exc
     except Exception as exc:  # unpickling raises many kinds for foreign or broken files
         raise KittiFormatError(
-            f"{path}: not a plain result pickle ({type(exc).__name__}: {exc}); expected a "
-            "list of per-frame dicts of numpy arrays"
+            f"{path}: not a plain result pickle ({type(exc).__name__}: {str(exc)[:200]}); "
+            "expected a list of per-frame dicts of numpy arrays"
         ) from exc
+    rest = unpickler.rest()
+    if rest:
+        raise KittiFormatError(
+            f"{path}: {rest} bytes after the pickle's end (two pickles in one file?); "
+            "expected one result list"
+        )
     if not isinstance(entries, list):
         raise KittiFormatError(
             f"{path}: got a {type(entries).__name__}; expected a list of per-frame dicts"
+        )
+    if not entries:
+        raise KittiFormatError(f"{path}: an empty list; expected one entry per frame")
+    boxes = sum(len(e["name"]) for e in entries if isinstance(e, dict) and _sized(e.get("name")))
+    if boxes * _MIN_BOX_BYTES > len(data):
+        raise KittiFormatError(
+            f"{path}: {boxes} boxes in {len(data)} bytes, fewer than {_MIN_BOX_BYTES} a box: "
+            "frames share arrays through the pickle's memo; expected each frame's own boxes"
         )
     parts, frames, where_rows = [], [], []
     seen: dict[str, int] = {}
@@ -204,6 +286,20 @@ def read_openpcdet_results(path) -> pd.DataFrame:
                 raise KittiFormatError(
                     f"{where}, field '{k}': got a {type(entry[k]).__name__}; expected a numpy "
                     "array"
+                )
+            kind = entry[k].dtype.kind if entry[k].size else "empty"  # any dtype when empty
+            if kind == "empty":
+                pass
+            elif k == "name" and kind == "O":  # pandas' .to_numpy() gives objects: strings only
+                bad = [type(v).__name__ for v in entry[k].ravel() if not isinstance(v, str)]
+                if bad:
+                    raise KittiFormatError(
+                        f"{where}, field 'name': holds a {bad[0]}; expected class names"
+                    )
+            elif (k == "name" and kind not in "US") or (k != "name" and kind not in "iuf"):
+                raise KittiFormatError(
+                    f"{where}, field '{k}': got an array of {entry[k].dtype}; expected "
+                    + ("class names" if k == "name" else "numbers")
                 )
             arrays[k] = entry[k]
         n = len(arrays["name"])
