@@ -583,3 +583,100 @@ def test_an_encrypted_zip_member_is_a_format_error(tmp_path):
     path.write_bytes(bytes(raw))
     with pytest.raises(KittiFormatError, match=r"enc.zip: truncated or corrupt archive"):
         read_kitti_detections(path)
+
+
+def _tampered_tree(model, how):
+    """A copy of a fitted tree model with one thing in its ensemble changed."""
+    import copy
+
+    m = copy.deepcopy(model.verifier.model_)
+    tree = m._predictors[0][0]
+    nodes = tree.nodes.copy()
+    inner = int(np.flatnonzero(nodes["is_leaf"] == 0)[0])
+    leaf = int(np.flatnonzero(nodes["is_leaf"] == 1)[0])
+    if how == "child 4e9":
+        nodes["left"][inner] = 4_000_000_000
+    elif how == "child back at the root":
+        nodes["right"][inner] = 0
+    elif how == "child one past the end":
+        nodes["left"][inner] = len(nodes)
+    elif how == "feature 1e12":
+        nodes["feature_idx"][inner] = 10**12
+    elif how == "feature -1":
+        nodes["feature_idx"][inner] = -1
+    elif how == "categorical bitset 1e9":
+        nodes["is_categorical"][inner], nodes["bitset_idx"][inner] = 1, 10**9
+    elif how == "NaN threshold":
+        nodes["num_threshold"][inner] = np.nan
+    elif how == "infinite leaf":
+        nodes["value"][leaf] = np.inf
+    elif how == "no nodes":
+        nodes = nodes[:0]
+    tree.nodes = nodes
+    if how == "no trees":
+        m._predictors = []
+    elif how == "an extra tree":
+        m._predictors = [*m._predictors, m._predictors[0]]
+    elif how == "NaN baseline":
+        m._baseline_prediction = np.array([[np.nan]])
+    elif how == "a Binarizer preprocessor":
+        from sklearn.preprocessing import Binarizer
+
+        m._preprocessor = Binarizer()
+    elif how == "another loss":
+        from sklearn._loss.loss import HalfSquaredError
+
+        m._loss = HalfSquaredError()
+    return m
+
+
+@pytest.mark.parametrize(
+    "how, message",
+    [
+        ("child 4e9", "every child index after its parent and below the node count"),
+        ("child back at the root", "every child index after its parent"),
+        ("child one past the end", "below the node count"),
+        ("feature 1e12", r"split features in \[0, "),
+        ("feature -1", r"split features in \[0, "),
+        ("categorical bitset 1e9", "no categorical split"),
+        ("NaN threshold", "finite split thresholds"),
+        ("infinite leaf", "finite leaf values"),
+        ("no nodes", "at least the root"),
+        ("no trees", "one list of trees per iteration"),
+        ("an extra tree", "one list of trees per iteration"),
+        ("NaN baseline", "_baseline_prediction: expected one finite number"),
+        ("a Binarizer preprocessor", "_preprocessor: expected none"),
+        ("another loss", "_loss: expected the binary log loss"),
+    ],
+)
+def test_tree_models_are_checked_array_by_array(tmp_path, kitti_val, small, how, message):
+    """Node arrays go to scikit-learn's compiled predictor only after every index, value
+    and count is checked: no crash, no endless loop, no silent use."""
+    from skops.io import dumps
+
+    _, lidar = small
+    hgb = _tree_model(kitti_val, lidar)
+    payload = hgb._payload()
+    payload["verifier"]["model"] = _tampered_tree(hgb, how)
+    path = tmp_path / "bad.skops"
+    path.write_bytes(dumps(payload))
+    with pytest.raises(ValueError, match=f"{path}: verifier, field 'model'.*{message}"):
+        SavedModel.load(path)
+
+
+_TREES = {}
+
+
+def _tree_model(kitti_val, lidar):
+    if "model" not in _TREES:
+        _TREES["model"] = fit_model(
+            lidar,
+            {"rgb": kitti_val.cameras["fpointnet"]},
+            kitti_val.ground_truth,
+            kitti_val.image_sizes,
+            verifier="hgb",
+            max_iter=5,
+            fusion="power",
+            random_state=0,
+        )
+    return _TREES["model"]

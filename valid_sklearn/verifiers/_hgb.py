@@ -17,6 +17,7 @@ from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECT
 from .._threads import native_threads
 from ._binning import one_call_bin_edges
 from ._operating_point import OperatingPointMixin
+from ._trees import check_tree_model
 
 __all__ = ["HGBVerifier"]
 
@@ -223,7 +224,9 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
                 f"{where}, field 'model': expected a fitted HistGradientBoostingClassifier "
                 f"on {n_features} features"
             )
+        check_tree_model(model, n_features, int(self.max_iter), where)  # before predicting
         self.model_ = model
+        self.n_iter_ = int(model.n_iter_)
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
         with native_threads(self.n_threads):
