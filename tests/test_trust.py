@@ -11,6 +11,7 @@ import tarfile
 import time
 import warnings
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -680,3 +681,45 @@ def _tree_model(kitti_val, lidar):
             random_state=0,
         )
     return _TREES["model"]
+
+
+def test_model_files_with_wrong_fields_or_special_files_are_one_line(tmp_path, model):
+    """A list where the versions belong, a device this machine lacks, a numpy member
+    declaring more than it holds, a FIFO or a device as the model: each a one-line error
+    naming the file and field, without allocating or blocking."""
+    from skops.io import dumps
+
+    payload = model._payload()
+    path = tmp_path / "m.skops"
+
+    def refused(data, match):
+        path.write_bytes(data)
+        with pytest.raises(ValueError, match=match):
+            SavedModel.load(path)
+
+    refused(dumps({**payload, "versions": ["valid_sklearn"]}), "field 'versions': got a list")
+    refused(dumps({**payload, "camera_names": "rgb"}), "field 'camera_names': expected a list")
+    params = {**payload["verifier"]["params"], "device": "cuda"}
+    refused(
+        dumps({**payload, "verifier": {**payload["verifier"], "params": params}}),
+        r"params, field 'device': 'cuda' is not available here",
+    )
+    model.save(path)  # a numpy member whose header says 1.2 GB: numpy would allocate it
+    with zipfile.ZipFile(path) as src:
+        members = {i.filename: src.read(i) for i in src.infolist()}
+    name = next(n for n in members if n.endswith(".npy"))
+    header = np.lib.format.header_data_from_array_1_0(np.zeros(1))
+    header["shape"] = (150_000_000,)
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, header)
+    members[name] = buf.getvalue() + b"\0" * 64
+    with zipfile.ZipFile(tmp_path / "b.skops", "w", zipfile.ZIP_DEFLATED) as dst:
+        for n, b in members.items():
+            dst.writestr(n, b)
+    with pytest.raises(ValueError, match=r"declares an array of 1200000000 bytes"):
+        SavedModel.load(tmp_path / "b.skops")
+    fifo = tmp_path / "fifo.skops"
+    os.mkfifo(fifo)
+    for special in (fifo, Path("/dev/zero")):
+        with pytest.raises(ValueError, match="not a regular file"):
+            SavedModel.load(special)

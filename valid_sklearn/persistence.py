@@ -229,6 +229,7 @@ class SavedModel:
 
         path = Path(path)
         try:
+            _check_regular_file(path)
             data = path.read_bytes()
             if not data:
                 raise ValueError(
@@ -263,6 +264,7 @@ class SavedModel:
                 f"{path}: model format {version!r}; expected one of "
                 f"{list(_READABLE_VERSIONS)} (retrain with this version)"
             )
+        _check_payload_fields(path, payload)
         now, then = _versions(), payload["versions"]
         differ = [f"{k} {then.get(k)} (now {now[k]})" for k in _CHECKED if then.get(k) != now[k]]
         if differ:
@@ -292,20 +294,81 @@ class SavedModel:
         )
 
 
+def _check_regular_file(path: Path) -> None:
+    """A model is a regular file: a FIFO would block forever, a device never end."""
+    import os
+    import stat
+
+    mode = os.stat(path).st_mode  # OSError (missing) is the caller's one-line message
+    if not stat.S_ISREG(mode):
+        raise ValueError(
+            f"{path}: not a regular file (a pipe, device or folder); expected a model written "
+            "by 'valid-sklearn fit'"
+        )
+
+
+def _check_payload_fields(path: Path, payload: dict) -> None:
+    """The file's own fields, typed before anything reads them."""
+    versions = payload.get("versions")
+    if not isinstance(versions, dict) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in versions.items()
+    ):
+        raise ValueError(
+            f"{path}: field 'versions': got a {type(versions).__name__}; expected a dict of "
+            "library names to version strings"
+        )
+    for name in ("camera_names", "feature_names"):
+        value = payload.get(name)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise ValueError(f"{path}: field '{name}': expected a list of strings")
+    if not isinstance(payload.get("features"), dict):
+        raise ValueError(f"{path}: field 'features': expected a dict of feature settings")
+
+
 def _check_inflation(path: Path, data: bytes) -> None:
-    """Refuse a zip whose members declare more bytes than a model of its size can hold."""
+    """Refuse a zip whose members declare more bytes than a model of its size can hold, and
+    a numpy member whose header declares a larger array than the member holds (numpy
+    allocates the declared array before it reads a byte of it)."""
     import io
     import zipfile
 
     try:
-        declared = sum(i.file_size for i in zipfile.ZipFile(io.BytesIO(data)).infolist())
+        archive = zipfile.ZipFile(io.BytesIO(data))
+        members = archive.infolist()
     except (zipfile.BadZipFile, ValueError, OSError):
         return  # not a zip: skops says so in its own words
+    declared = sum(i.file_size for i in members)
     limit = _MAX_INFLATION * len(data) + _INFLATION_FLOOR
     if declared > limit:
         raise ValueError(
             f"{path}: its members unpack to {declared} bytes, more than {limit} for a file of "
             f"{len(data)} bytes; expected a model written by 'valid-sklearn fit'"
+        )
+    for info in members:
+        if info.filename.endswith(".npy"):
+            _check_npy_header(path, archive, info)
+
+
+def _check_npy_header(path: Path, archive, info) -> None:
+    import numpy as np
+    from numpy.lib import format as npy
+
+    try:
+        with archive.open(info) as f:  # the header only: a few hundred bytes
+            version = npy.read_magic(f)
+            read = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
+            shape, _, dtype = read(f, max_header_size=10_000)
+    except Exception as exc:  # a header numpy cannot read: skops says so later in its words
+        raise ValueError(
+            f"{path}: member {info.filename!r} is not a numpy array ({exc}); expected a model "
+            "written by 'valid-sklearn fit'"
+        ) from exc
+    size = int(np.prod(shape, dtype=object)) * (8 if dtype.hasobject else dtype.itemsize)
+    if size > info.file_size:
+        raise ValueError(
+            f"{path}: member {info.filename!r} declares an array of {size} bytes (shape "
+            f"{tuple(shape)}) in {info.file_size}; expected a model written by "
+            "'valid-sklearn fit'"
         )
 
 

@@ -456,6 +456,13 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
 
     def _restore(self, fitted: dict, arrays: dict, where: str, n_features: int) -> None:
         at = f"{where} fitted, field"
+        try:  # torch says "not compiled with CUDA" in an AssertionError
+            torch.empty(0, device=self.device)
+        except (RuntimeError, AssertionError, ValueError) as exc:
+            raise ValueError(
+                f"{where} params, field 'device': {self.device!r} is not available here "
+                f"({str(exc).splitlines()[0]}); expected a device of this machine, e.g. 'cpu'"
+            ) from exc
         self.mean_ = _schema.array(fitted["mean_"], f"{at} 'mean_'", (n_features,))
         self.scale_ = _schema.array(
             fitted["scale_"], f"{at} 'scale_'", (n_features,), positive=True
