@@ -10,6 +10,7 @@ import pytest
 
 from valid_sklearn.io import (
     read_coco_detections,
+    read_frame_list_detections,
     read_openpcdet_results,
     read_yolo_detections,
     write_coco_detections,
@@ -434,3 +435,29 @@ def test_yolo_image_sizes_are_checked_like_every_size(tmp_path):
     twice = pd.DataFrame({"frame": ["000001"] * 2, "width": 1242, "height": 375})
     with pytest.raises(KittiFormatError, match="frame '000001' again; expected one size"):
         read_yolo_detections(folder, twice, {2: "Car"})
+
+
+def test_coco_images_with_odd_or_shared_ids_and_special_files(tmp_path, fpointnet):
+    """An unhashable image id, two file names under one id, a pipe or a device as the file:
+    one line each, naming the record and field."""
+    import os
+
+    path = tmp_path / "det.json"
+    write_coco_detections(fpointnet[fpointnet["frame"].isin(["000001", "000002"])], path)
+    cases = [
+        ([{"id": [5], "file_name": "000001.png"}], r"images\[0\], field 'id': got a list"),
+        (
+            [{"id": 1, "file_name": "000001.png"}, {"id": 1, "file_name": "000002.png"}],
+            r"images\[1\], field 'id': 1 again \(also '000001'\)",
+        ),
+    ]
+    for images, match in cases:
+        with pytest.raises(KittiFormatError, match=match):
+            read_coco_detections(path, images=images)
+    fifo = tmp_path / "fifo.json"
+    os.mkfifo(fifo)
+    for special, reader in ((fifo, read_coco_detections), ("/dev/zero", read_openpcdet_results)):
+        with pytest.raises(KittiFormatError, match="a pipe or device, not a regular file"):
+            reader(special)
+    with pytest.raises(KittiFormatError, match="a pipe or device, not a regular file"):
+        read_frame_list_detections("/dev/zero")

@@ -96,3 +96,20 @@ def test_demoting_rejected_true_positives_keeps_the_recall_tail(kitti_val):
     )
     assert dropped["hard"] < base["hard"] - 10  # lost recall points
     np.testing.assert_allclose(demoted.to_numpy(), base.to_numpy(), atol=1e-9)  # same ranking
+
+
+def test_fused_scores_refuse_what_would_rank_wrongly():
+    """NaN scores, a negative accepted score beside demoted boxes, exponents out of range;
+    and huge scores demote without ties."""
+    s, p, ok = np.array([0.9, 0.5]), np.array([0.5, 0.5]), np.array([True, False])
+    with pytest.raises(ValueError, match="score: row 1 is NaN"):
+        fuse_scores(np.array([0.9, np.nan]), p, ok, rejected="demote")
+    with pytest.raises(ValueError, match="row 0 has score -0.5"):  # accepted, yet negative
+        fuse_scores(np.array([-0.5, 0.2]), p, ok, fusion="lidar", rejected="demote")
+    with pytest.raises(ValueError, match=r"gamma must be in \[0, inf\]"):
+        fuse_scores(s, p, fusion="power", gamma=-1.0)
+    with pytest.raises(ValueError, match=r"b must be in \[0, 1\]"):
+        fuse_scores(s, p, fusion="blend", b=2.0)
+    huge = np.array([1e17, 2e17, 1e300])
+    demoted = fuse_scores(huge, np.ones(3), np.zeros(3, bool), "lidar", rejected="demote")
+    assert (np.diff(demoted) > 0).all() and (demoted < 0).all()  # order kept, all below 0

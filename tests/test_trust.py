@@ -496,8 +496,8 @@ def _evaluate_err(capsys, det, *extra):
         ("\0" * 40, "line 1: got control byte 0x00"),
         (DET.replace(" 599 ", "\x0b599 "), "line 1: got control byte 0x0b"),
         (DET.replace("Car", "Ca\xe9r"), None),
-        # a quote is text like any other: the detections parse, the labels (15 fields) do not
-        (DET.replace("Car", 'Car"'), "got 16 fields; expected 15"),
+        # no quoting in KITTI files: a quote is a hand-edit, named where it is
+        (DET.replace("Car", '"Car'), "line 1, field 'type': got '\"Car'; expected a name without"),
     ],
 )
 def test_bad_bytes_name_file_and_line(tmp_path, capsys, content, message):
@@ -723,3 +723,46 @@ def test_model_files_with_wrong_fields_or_special_files_are_one_line(tmp_path, m
     for special in (fifo, Path("/dev/zero")):
         with pytest.raises(ValueError, match="not a regular file"):
             SavedModel.load(special)
+
+
+def test_no_command_writes_over_its_inputs(tmp_path, model, capsys):
+    """The folder holding the camera list or the result pickle, the pickle itself as a
+    model, a label file as evaluate's CSV: each refused before anything is written."""
+    import shutil
+
+    model_path = tmp_path / "m.skops"
+    model.save(model_path)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    camera = inputs / "rgb.txt.gz"
+    shutil.copy(KITTI / "camera" / "fpointnet_rgb_val.txt.gz", camera)
+    pickled = inputs / "result.pkl"
+    pickled.write_bytes((KITTI / "lidar" / "ted_s_val.pkl").read_bytes())
+    labels = tmp_path / "label_2"
+    write_kitti_detections(
+        read_kitti_labels(KITTI / "label_2.tar.gz", frames=["000001"]).assign(score=1.0), labels
+    )
+    before = sorted(p.name for p in inputs.iterdir()), sorted(p.name for p in labels.iterdir())
+    sizes = ["--image-sizes", str(KITTI / "image_sizes.txt")]
+    verify = ["verify", "--model", str(model_path), "--lidar", f"openpcdet:{pickled}", *sizes]
+    cases = [
+        [*verify, "--camera", f"rgb={camera}", "--out", str(inputs), "--overwrite"],
+        [*verify, "--camera", f"rgb=list:{camera}", "--out", str(tmp_path), "--overwrite"],
+        [
+            "fit", "--lidar", f"openpcdet:{pickled}", "--camera", f"rgb={camera}", *sizes,
+            "--gt", str(KITTI / "label_2.tar.gz"), "--model", str(pickled), "--overwrite",
+        ],
+        [
+            "evaluate", "--gt", str(labels), "--det", str(labels),
+            "--output", str(labels / "000001.txt"),
+        ],
+    ]  # fmt: skip
+    for argv in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert "overlaps the input" in err and err.count("\n") == 1, err
+    after = sorted(p.name for p in inputs.iterdir()), sorted(p.name for p in labels.iterdir())
+    assert (
+        after == before
+        and pickled.stat().st_size == (KITTI / "lidar" / "ted_s_val.pkl").stat().st_size
+    )

@@ -157,21 +157,27 @@ def print_table(table: pd.DataFrame) -> None:
     print(table.to_string(index=False, float_format=lambda v: f"{v:.2f}"))
 
 
-def input_paths(args, names: Sequence[str]) -> list[Path]:
-    paths = [getattr(args, n) for n in names if getattr(args, n, None)]
-    paths += [
-        spec.partition("=")[2].partition(":")[2] or spec.partition("=")[2]
-        for spec in getattr(args, "camera", [])
-    ]
-    return [Path(p) for p in paths if p]
+#: Every option that names an input file or folder.
+_INPUT_OPTIONS = ("model", "lidar", "det", "gt", "image_sizes", "frames")
 
 
-def check_out(out: Path, inputs: Sequence[Path]) -> None:
-    """Refuse an output folder that is, holds or lies inside one of the inputs."""
-    target = out.resolve()
+def input_paths(args, output: str | None = None) -> list[Path]:
+    """The files and folders a command reads (all but its ``output`` option), format
+    prefixes taken off."""
+    names = [n for n in _INPUT_OPTIONS if n != output]
+    specs = [getattr(args, n) for n in names if getattr(args, n, None)]
+    specs += [spec.partition("=")[2] for spec in getattr(args, "camera", None) or []]
+    return [Path(split_format(s)[1]) for s in specs if s]
+
+
+def check_out(out: Path, inputs: Sequence[Path], flag: str = "--out") -> None:
+    """Refuse an output (file or folder) that is one of the inputs, holds one (a folder
+    written as a whole would clear it) or lies inside an input folder."""
+    target = Path(out).resolve()
     for src in inputs:
         src = src.resolve()
         if target == src or src.is_relative_to(target) or target.is_relative_to(src):
             raise Fail(
-                f"--out {out}: overlaps the input {src}; expected a folder apart from every input"
+                f"{flag} {out}: overlaps the input {src}; expected a path apart from every "
+                "input (no command writes over what it reads)"
             )

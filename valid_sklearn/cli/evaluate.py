@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from ._dask import dask_client, n_partitions
 from ._inputs import (
     FORMATS,
     Fail,
+    check_out,
     detection_format,
+    input_paths,
     parse_class_map,
     print_table,
     read_detections,
@@ -25,6 +28,8 @@ def run(args) -> None:
     from ..metrics import kitti_evaluate
     from ..tables import known_frames
 
+    if args.output:  # before the evaluation: never write over what it reads
+        check_out(Path(args.output), input_paths(args), "--output")
     frames = read_frame_list(args.frames) if args.frames else None
     class_map = parse_class_map(args.class_map)
     det = read_detections(args.det, frames, class_map, args.image_sizes, args.det_format)

@@ -9,6 +9,8 @@ from .._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
 from ._inputs import (
     Fail,
     check_camera_classes,
+    check_out,
+    input_paths,
     parse_cameras,
     parse_class_map,
     read_detections,
@@ -24,6 +26,7 @@ def run(args) -> None:
     from ..tables import known_frames
     from ..training import fit_model
 
+    check_out(Path(args.model), input_paths(args, output="model"), "--model")
     frames = read_frame_list(args.frames) if args.frames else None
     lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
@@ -40,6 +43,26 @@ def run(args) -> None:
         )
     sizes = read_image_sizes(args.image_sizes)
     if args.method == "clocs":
+        valid_only = {
+            "--verifier": args.verifier != "hgb",
+            "--epochs": args.epochs is not None,
+            "--lr": args.lr is not None,
+            "--batch-size": args.batch_size is not None,
+            "--hidden-sizes": args.hidden_sizes is not None,
+            "--early-stopping": args.early_stopping is not None,
+            "--threshold": args.threshold is not None,
+            "--max-tp-loss": args.max_tp_loss != DEFAULT_MAX_TP_LOSS,
+            "--pos-weight": args.pos_weight != 10.0,
+            "--fusion": args.fusion is not None,
+            "--blend": args.blend is not None,
+            "--gamma": args.gamma is not None,
+            "--rejected": args.rejected is not None,
+            "--lidar-3d": args.lidar_3d is not None,
+            "--iou-threshold": args.iou_threshold != 0.5,
+        }
+        given = [flag for flag, on in valid_only.items() if on]
+        if given:  # the peer trains its own recipe: an option it would ignore is refused
+            raise Fail(f"{given[0]} applies to --method valid, not the CLOCs-style peer")
         model = fit_model(lidar, cameras, gt, sizes, method="clocs", random_state=args.seed)
         model.save(args.model)
         v = model.verifier

@@ -28,7 +28,7 @@ def run(args) -> None:
     from ..tables import known_frames
 
     out = Path(args.out)
-    check_out(out, input_paths(args, ("model", "lidar", "image_sizes", "frames")))
+    check_out(out, input_paths(args))
     frames = read_frame_list(args.frames) if args.frames else None
     model = SavedModel.load(args.model)
     lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)

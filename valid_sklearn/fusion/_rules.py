@@ -69,8 +69,9 @@ def fuse_scores(
     gamma : float or ndarray of shape (n,), default=1.0
         Exponent of ``p`` for ``'power'`` (a value per row for class-wise exponents).
     rejected : {'drop', 'keep', 'demote'}, default='drop'
-        ``'demote'`` maps a rejected box's fused score ``s >= 0`` to ``s / (1 + s) - 1``, in
-        ``[-1, 0)``: below every accepted box, order kept.
+        ``'demote'`` maps a rejected box's fused score ``s >= 0`` to ``-1 / (1 + s)``
+        (``= s / (1 + s) - 1``), in ``[-1, 0)``: below every accepted box, order kept even
+        for scores of 1e17. It needs every score non-negative, the accepted ones too.
     b : float or ndarray of shape (n,), default=0.5
         Weight of ``p`` for ``'blend'``: ``score**(1 - b) * p**b`` (a value per row for
         class-wise blends); ``'blend'`` needs non-negative scores.
@@ -95,6 +96,14 @@ def fuse_scores(
     """
     score = np.asarray(score, dtype=np.float64)
     p = np.asarray(p, dtype=np.float64)
+    for name, values in (("score", score), ("p", p)):
+        if np.isnan(values).any():
+            row = int(np.flatnonzero(np.isnan(values))[0])
+            raise ValueError(f"{name}: row {row} is NaN; expected numbers")
+    for name, value, low, high in (("gamma", gamma, 0.0, np.inf), ("b", b, 0.0, 1.0)):
+        value = np.asarray(value, dtype=np.float64)
+        if not ((value >= low) & (value <= high)).all():  # NaN fails too
+            raise ValueError(f"{name} must be in [{low:g}, {high:g}]; got {value.ravel()[:3]}")
     if fusion == "product":
         fused = score * p
     elif fusion == "power":
@@ -116,13 +125,13 @@ def fuse_scores(
         raise ValueError(f"rejected must be one of {REJECTED}; got {rejected!r}")
     if rejected == "demote" and accepted is not None:
         out = ~np.asarray(accepted, dtype=bool)
-        if (score[out] < 0).any():
-            row = int(np.flatnonzero(out & (score < 0))[0])
+        if (score < 0).any():  # a negative accepted score would rank below demoted ones
+            row = int(np.flatnonzero(score < 0)[0])
             raise ValueError(
                 f"rejected='demote' needs non-negative LiDAR scores; row {row} has score "
                 f"{float(score[row])!r} (use rejected='drop', or shift the scores)"
             )
-        fused[out] = fused[out] / (1.0 + fused[out]) - 1.0
+        fused[out] = -1.0 / (1.0 + fused[out])
     return fused
 
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..tables import KittiFormatError
 
-__all__ = ["INFLATION_FLOOR", "MAX_INFLATION", "decompress", "read_members"]
+__all__ = ["INFLATION_FLOOR", "MAX_INFLATION", "decompress", "read_members", "read_regular"]
 
 PathLike = str | os.PathLike
 
@@ -124,6 +124,20 @@ def _ustar_index(data: bytes) -> list[tuple[str, int, int]] | None:
 def _ustar_name(prefix: bytes, name: bytes) -> str:
     prefix, name = prefix.split(b"\0", 1)[0], name.split(b"\0", 1)[0]
     return (prefix + b"/" + name if prefix else name).decode("utf-8", "replace")
+
+
+def read_regular(path: Path, expected: str) -> bytes:
+    """A regular file's bytes: a pipe would block, a device (``/dev/zero``) never end."""
+    import stat
+
+    try:
+        mode = os.stat(path).st_mode
+    except OSError as exc:
+        raise KittiFormatError(f"{path}: {exc.strerror or exc}; expected {expected}") from exc
+    if not stat.S_ISREG(mode):
+        kind = "a folder" if stat.S_ISDIR(mode) else "a pipe or device"
+        raise KittiFormatError(f"{path}: {kind}, not a regular file; expected {expected}")
+    return path.read_bytes()
 
 
 def _tar_members(path: Path) -> Iterable[tuple[str, Callable[[], bytes]]]:

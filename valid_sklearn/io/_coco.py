@@ -16,6 +16,7 @@ import pandas as pd
 
 from .._atomic import atomic_file
 from ..tables import COLUMNS, KittiFormatError, check_rows, empty_table, validate_table
+from ._archive import read_regular
 
 __all__ = ["read_coco_detections", "write_coco_detections"]
 
@@ -45,9 +46,21 @@ def _image_frames(images, path: Path) -> dict:
     for i, img in enumerate(images):
         if not isinstance(img, Mapping) or "id" not in img or "file_name" not in img:
             raise KittiFormatError(
-                f"{path} images[{i}]: got {img!r}; expected {{'id': ..., 'file_name': ...}}"
+                f"{path} images[{i}]: got a {type(img).__name__}; expected "
+                "{'id': ..., 'file_name': ...}"
             )
-        out[img["id"]] = Path(str(img["file_name"])).stem
+        key = img["id"]
+        if isinstance(key, bool) or not isinstance(key, int | str):
+            raise KittiFormatError(
+                f"{path} images[{i}], field 'id': got a {type(key).__name__}; expected an "
+                "integer or string id"
+            )
+        if key in out:  # two files under one id: every detection of it would go to one
+            raise KittiFormatError(
+                f"{path} images[{i}], field 'id': {key!r} again (also "
+                f"{out[key]!r}); expected one file name per image id"
+            )
+        out[key] = Path(str(img["file_name"])).stem
     return out
 
 
@@ -121,7 +134,7 @@ def read_coco_detections(
     """
     path = Path(path)
     try:
-        records = json.loads(path.read_bytes())
+        records = json.loads(read_regular(path, "a COCO results JSON file"))
     except (OSError, ValueError, RecursionError) as exc:
         raise KittiFormatError(
             f"{path}: not readable JSON ({exc}); expected a results list"

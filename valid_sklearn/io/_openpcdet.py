@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ..tables import COLUMNS, KittiFormatError, check_rows, empty_table
-from ._archive import decompress
+from ._archive import decompress, read_regular
 
 __all__ = ["read_openpcdet_results"]
 
@@ -215,10 +215,7 @@ def read_openpcdet_results(path) -> pd.DataFrame:
     0  000001  Car  1.5  1.6  3.9  20.0   0.95
     """
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise KittiFormatError(f"{path}: {exc}; expected a result pickle") from exc
+    data = read_regular(path, "a result pickle")
     if data[:2] == b"\x1f\x8b":
         data = decompress(path, data)
     unpickler = _ArraysOnly(data)

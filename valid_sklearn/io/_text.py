@@ -20,7 +20,7 @@ from ..tables import (
     check_rows,
     format_problem,
 )
-from ._archive import decompress, read_members
+from ._archive import decompress, read_members, read_regular
 
 __all__ = ["PLACEHOLDERS", "read_frame_list"]
 
@@ -161,6 +161,16 @@ class _Buffer:
             table = pd.read_csv(io.BytesIO(data), dtype=text, **options)
         if len(table) != n_rows:  # pragma: no cover - would be a parser bug
             raise RuntimeError(f"parsed {len(table)} rows, counted {n_rows} lines")
+        if b'"' in data or b"'" in data:  # read literally (no quoting): a hand-edit, say so
+            for col in text:
+                quoted = table[col].str.contains("[\"']", regex=True).to_numpy()
+                if quoted.any():
+                    pos = int(np.flatnonzero(quoted)[0])
+                    raise KittiFormatError(
+                        format_problem(
+                            self.where(pos), col, table[col].iloc[pos], "a name without quotes"
+                        )
+                    )
         for col in numeric:
             if table[col].dtype == np.float64:
                 continue
@@ -237,9 +247,7 @@ def _read_per_frame(
 
 def _open_text(path: PathLike) -> bytes:
     path = Path(path)
-    if not path.is_file():
-        raise KittiFormatError(f"{path}: no such file; expected a text file")
-    data = path.read_bytes()
+    data = read_regular(path, "a text file")
     return decompress(path, data) if data[:2] == b"\x1f\x8b" else data
 
 

@@ -344,6 +344,17 @@ class PairFusion(ClassifierMixin, BaseEstimator):
         """The fused logit of every LiDAR box."""
         check_is_fitted(self)
         X = validate_table(X, require_score=True, name="X")
+        if list(self.cameras) != list(self.camera_names_):
+            raise ValueError(
+                f"PairFusion was fitted with cameras {list(self.camera_names_)}; got "
+                f"{list(self.cameras)} (the same cameras, in that order, are expected)"
+            )
+        unknown = sorted(set(map(str, pd.unique(X["type"]))) - set(self.class_names_))
+        if unknown:
+            raise ValueError(
+                f"X, column 'type': class {unknown[0]!r} ({len(unknown)} in all) was not among "
+                f"the fitted classes {list(self.class_names_)}; expected boxes of those"
+            )
         if not len(X):
             return np.zeros(0)
         pairs, owner = self._pairs(X)

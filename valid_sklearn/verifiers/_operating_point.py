@@ -106,7 +106,7 @@ class OperatingPointMixin:
         "max_tp_loss": [Interval(Real, 0, 1, closed="left"), None],
         "cv": ["cv_object"],
         "fusion": [StrOptions(set(FUSIONS))],
-        "gamma": [StrOptions({"auto"}), Interval(Real, 0, None, closed="left")],
+        "gamma": [StrOptions({"auto"}), Interval(Real, 0, _MAX_GAMMA, closed="both")],
         "b": [StrOptions({"auto"}), Interval(Real, 0, 1, closed="both")],
         "rejected": [StrOptions(set(REJECTED))],
         "ground_truth": [pd.DataFrame, None],
