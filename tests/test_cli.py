@@ -342,3 +342,65 @@ def test_evaluate_reads_every_detection_format_the_other_commands_read(
         have = have[have.index.get_level_values("metric") == "2d"]
         np.testing.assert_allclose(have.loc[want.index], want, atol=1e-9, rtol=0)
     assert main(["evaluate", "--gt", f"coco:{coco}", "--det", str(listed)]) == 2
+
+
+def test_options_that_would_do_nothing_are_refused(tmp_path, capsys, shared, val_frames):
+    """The peer's fit refuses VaLID's options, an exponent verify would refuse is refused
+    at fit, a class id beyond any integer is one line, a Car-only peer refuses 3 classes."""
+    frames = tmp_path / "part.txt"
+    frames.write_text("\n".join(val_frames[:80]))
+    common = ["--camera", f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}"]
+    common += ["--image-sizes", str(KITTI / "image_sizes.txt"), "--frames", str(frames)]
+    fit = ["fit", *common, "--gt", str(KITTI / "label_2.tar.gz"), "--model"]
+    pgnn = ["--lidar", str(KITTI / "lidar" / "pointgnn_val.tar.gz")]
+    model = tmp_path / "m.skops"
+    for extra, message in (
+        (["--method", "clocs", "--epochs", "5"], "--epochs applies to --method valid"),
+        (["--method", "clocs", "--threshold", "0.3"], "--threshold applies to --method valid"),
+        (["--method", "clocs", "--fusion", "product"], "--fusion applies to --method valid"),
+        (["--method", "clocs", "--hidden-sizes", "8"], "--hidden-sizes applies to --method"),
+        (["--gamma", "1e6"], "'gamma' parameter of HGBVerifier must be"),
+        (["--fusion", "product", "--gamma", "0.5"], "--gamma applies to --fusion power"),
+    ):
+        assert main([*fit, str(model), *pgnn, *extra]) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert not model.exists()
+    ids = "1" + "0" * 400 + "=Car"
+    assert (
+        main(["evaluate", "--gt", str(KITTI / "label_2.tar.gz"), "--det", "x", "--class-map", ids])
+        == 2
+    )
+    assert "expected an id below 10**18" in capsys.readouterr().err
+    assert main([*fit, str(model), *pgnn, "--method", "clocs"]) == 0
+    capsys.readouterr()
+    rcnn = ["--lidar", str(KITTI / "lidar" / "pointrcnn_val.tar.gz")]
+    out = ["--out", str(tmp_path / "v")]
+    assert main(["verify", "--model", str(model), *common, *rcnn, *out]) == 2
+    err = capsys.readouterr().err
+    assert "class 'Cyclist' (2 in all) was not among the fitted classes ['Car']" in err
+
+
+def test_ctrl_c_in_training_writes_nothing(tmp_path, capsys, shared, val_frames, monkeypatch):
+    """skorch would end the epochs quietly and the model would be saved as finished."""
+    from valid_sklearn.verifiers import _nn
+
+    epochs = []
+
+    def interrupted(self, *args, **kwargs):
+        epochs.append(1)
+        if len(epochs) == 2:
+            raise KeyboardInterrupt
+        return original(self, *args, **kwargs)
+
+    original = _nn._Net.run_single_epoch
+    monkeypatch.setattr(_nn._Net, "run_single_epoch", interrupted)
+    frames = tmp_path / "part.txt"
+    frames.write_text("\n".join(val_frames[:80]))
+    model = tmp_path / "m.skops"
+    argv = ["fit", "--lidar", str(KITTI / "lidar" / "pointgnn_val.tar.gz"), "--gt"]
+    argv += [str(KITTI / "label_2.tar.gz"), "--image-sizes", str(KITTI / "image_sizes.txt")]
+    argv += ["--frames", str(frames), "--model", str(model), "--verifier", "mlp"]
+    assert main(argv) == 130
+    assert "interrupted; nothing written" in capsys.readouterr().err
+    assert not model.exists() and len(epochs) == 2

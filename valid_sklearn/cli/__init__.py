@@ -23,6 +23,8 @@ from ._parser import build_parser  # noqa: E402
 __all__ = ["EXIT_BAD_INPUT", "build_parser", "main"]
 
 EXIT_BAD_INPUT = 2
+#: the shell's status for a program ended by Ctrl-C (128 + SIGINT)
+EXIT_INTERRUPTED = 130
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -39,6 +41,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"valid-sklearn {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print(f"valid-sklearn {args.command}: interrupted; nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except MemoryError:
         if args.debug:
             raise

@@ -39,6 +39,8 @@ def parse_class_map(spec: str | None) -> dict[int, str] | None:
         key, sep, name = item.partition("=")
         if not sep or not key.strip().lstrip("-").isdigit() or not name.strip():
             raise Fail(f"--class-map {spec!r}: expected ID=NAME pairs, e.g. 1=Pedestrian,2=Car")
+        if len(key.strip().lstrip("-")) > 18:  # beyond int64: no file can use it
+            raise Fail(f"--class-map: id {key.strip()[:20]}...: expected an id below 10**18")
         if int(key) in out:
             raise Fail(f"--class-map {spec!r}: id {int(key)} given twice")
         out[int(key)] = name.strip()

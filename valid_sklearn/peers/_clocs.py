@@ -24,7 +24,7 @@ from skorch import NeuralNet
 from skorch.callbacks import LRScheduler
 
 from ..tables import validate_table
-from ..verifiers._nn import frame_early_stopping, relu_stack, torch_threads
+from ..verifiers._nn import StopOnInterrupt, frame_early_stopping, relu_stack, torch_threads
 from ._pairs import pair_features
 
 __all__ = ["PairFusion"]
@@ -83,7 +83,7 @@ class _Boxes(torch.utils.data.Dataset):
         return X, target
 
 
-class _PairNet(NeuralNet):
+class _PairNet(StopOnInterrupt, NeuralNet):
     """skorch's net with box batches and CLOCs' focal loss normalised by positives."""
 
     def __init__(self, *args, generator=None, focal_gamma=2.0, focal_alpha=0.25, **kwargs):

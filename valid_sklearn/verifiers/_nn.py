@@ -13,7 +13,7 @@ from skorch.callbacks import Callback, EarlyStopping
 
 from .._progress import progress_bar
 
-__all__ = ["MLP", "frame_early_stopping", "relu_stack", "torch_threads"]
+__all__ = ["MLP", "StopOnInterrupt", "frame_early_stopping", "relu_stack", "torch_threads"]
 
 _PREDICT_BATCH = 65536
 # float64: cheap for a network this small, and weighted fits then equal repeated rows to
@@ -87,7 +87,27 @@ class _TensorBatches:
         return -(-len(self.X) // self.batch_size)
 
 
-class _Net(NeuralNetBinaryClassifier):
+class StopOnInterrupt:
+    """skorch ends training quietly on Ctrl-C and returns the half-trained net as if it had
+    finished; a verifier saved from it would look complete. Here the interrupt goes on up.
+    """
+
+    def fit_loop(self, *args, **kwargs):
+        try:
+            return super().fit_loop(*args, **kwargs)
+        except KeyboardInterrupt:
+            self.interrupted_ = True  # skorch's partial_fit swallows it: told again below
+            raise
+
+    def partial_fit(self, *args, **kwargs):
+        self.interrupted_ = False
+        out = super().partial_fit(*args, **kwargs)
+        if self.interrupted_:
+            raise KeyboardInterrupt
+        return out
+
+
+class _Net(StopOnInterrupt, NeuralNetBinaryClassifier):
     """skorch's binary classifier with pre-built batches and weighted BCE."""
 
     def __init__(self, *args, generator: torch.Generator | None = None, **kwargs):
