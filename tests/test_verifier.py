@@ -284,3 +284,11 @@ def test_one_call_bin_edges_are_scikit_learns_bit_for_bit(kitti_val):
         fast = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
     slow = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
     np.testing.assert_array_equal(fast.predict_proba(X), slow.predict_proba(X))
+
+
+def test_early_stopping_still_ends_training_quietly():
+    """skorch's early stopping raises KeyboardInterrupt to stop: that is no Ctrl-C."""
+    X, y, groups = _frames_data(800)
+    clf = VaLIDVerifier(early_stopping=True, n_iter_no_change=2, max_epochs=200, random_state=0)
+    clf.fit(X, y, groups=groups)
+    assert clf.n_epochs_ < 200 and not clf.net_.interrupted_

@@ -90,13 +90,19 @@ class _TensorBatches:
 class StopOnInterrupt:
     """skorch ends training quietly on Ctrl-C and returns the half-trained net as if it had
     finished; a verifier saved from it would look complete. Here the interrupt goes on up.
+    skorch's early stopping stops training with the same exception, once its patience has
+    run out: that one ends the training, as skorch means it to.
     """
 
     def fit_loop(self, *args, **kwargs):
         try:
             return super().fit_loop(*args, **kwargs)
         except KeyboardInterrupt:
-            self.interrupted_ = True  # skorch's partial_fit swallows it: told again below
+            stopped = any(
+                isinstance(cb, EarlyStopping) and getattr(cb, "misses_", 0) >= cb.patience
+                for _, cb in getattr(self, "callbacks_", [])
+            )
+            self.interrupted_ = not stopped  # skorch's partial_fit swallows it: told below
             raise
 
     def partial_fit(self, *args, **kwargs):
