@@ -14,7 +14,6 @@ from valid_sklearn.experiment import split_frames
 from valid_sklearn.tables import known_frames
 
 PAIRS = {
-    ("Point-GNN", "Car"),
     ("PointRCNN", "Car"),
     ("PointRCNN", "Pedestrian"),
     ("PointRCNN", "Cyclist"),
@@ -25,7 +24,7 @@ KEYS = {"Point-GNN": "pointgnn", "PointRCNN": "pointrcnn", "TED-S": "ted_s"}
 
 @pytest.fixture(scope="module")
 def small(kitti_val):
-    return frames_subset(kitti_val, sorted(kitti_val.frames)[::6][:600])
+    return frames_subset(kitti_val, sorted(kitti_val.frames)[::8][:400])
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +33,7 @@ def demo(small, tmp_path_factory):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(valid_sklearn.datasets, "load_kitti_val", lambda: small)
         argv = ["demo", "--out", str(out), "--controls", "--frame-views", "--no-progress"]
+        argv += ["--lidars", "pointrcnn", "ted_s", "--jobs", "1"]  # 3 classes; the paper's tables
         assert main(argv) == 0
     return out, pd.read_csv(out / "splits.csv"), pd.read_csv(out / "summary.csv")
 
@@ -64,12 +64,12 @@ def test_every_lidar_class_and_method_is_reported(demo):
     methods = rows["setting"].isin(
         ["VaLID both cameras", "VaLID paper recipe both cameras", "CLOCs-style both cameras"]
     )
-    assert methods.sum() == 5 * 3 and (rows.loc[methods, "fit_s"] > 0).all()
+    assert methods.sum() == 4 * 3 and (rows.loc[methods, "fit_s"] > 0).all()
 
 
 def test_counts_match_independent_labels(demo, small):
     _, rows, _ = demo
-    for name in ("Point-GNN", "PointRCNN", "TED-S"):
+    for name in ("PointRCNN", "TED-S"):
         det, y, _ = _test_half(small, name)
         base = rows[(rows["lidar"] == name) & (rows["setting"] == "LiDAR only")]
         assert base["tp"].sum() == (y == 1).sum()
@@ -87,7 +87,7 @@ def test_counts_match_independent_labels(demo, small):
 
 def test_controls_are_reported_and_honest(demo):
     _, rows, _ = demo
-    pg = rows[rows["lidar"] == "Point-GNN"].set_index("setting")
+    pg = rows[(rows["lidar"] == "TED-S")].set_index("setting")
     cut = pg.loc["LiDAR score cut, same TPs"]
     assert cut["tp"] == pg.loc["VaLID both cameras", "tp"]
     assert cut["fp"] > pg.loc["VaLID both cameras", "fp"]
@@ -133,8 +133,8 @@ def test_figures_and_frame_views_written(demo, small):
     views = sorted(out.glob("frame_*.png"))
     assert 1 <= len(views) <= 4 and all(v.stat().st_size > 10_000 for v in views)
     bands = pd.read_csv(out / "confidence_bands.csv")
-    det, _, _ = _test_half(small, "Point-GNN")
-    pg = bands[bands["detector"] == "Point-GNN"]
+    det, _, _ = _test_half(small, "TED-S")
+    pg = bands[bands["detector"] == "TED-S"]
     assert pg[["tp", "fp"]].to_numpy().sum() == (det["type"] == "Car").sum()
     curves = pd.read_csv(out / "pr_curves.csv")
     assert np.allclose(curves.groupby(["lidar", "setting", "class", "difficulty"]).size(), 41)

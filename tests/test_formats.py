@@ -125,22 +125,29 @@ def test_yolo_round_trip(tmp_path, fpointnet, image_sizes, val_frames):
 @pytest.mark.parametrize("lidar", ["pointgnn", "pointrcnn"])
 def test_openpcdet_pickles_round_trip(tmp_path, request, lidar, val_frames):
     table = request.getfixturevalue(lidar)
-    entries = []
-    for f, rows in table.groupby("frame", observed=False):  # empty frames too
-        entries.append(
-            {
-                "frame_id": str(f),
-                "name": rows["type"].to_numpy(dtype=str),
-                "truncated": np.zeros(len(rows)),
-                "occluded": np.zeros(len(rows)),
-                "alpha": rows["alpha"].to_numpy(),
-                "bbox": rows[BOX].to_numpy(),
-                "dimensions": rows[["l", "h", "w"]].to_numpy(),  # OpenPCDet's order
-                "location": rows[["x", "y", "z"]].to_numpy(),
-                "rotation_y": rows["ry"].to_numpy(),
-                "score": rows["score"].to_numpy(),
-            }
-        )
+    # per-frame dicts, every frame (empty ones too), cut from the table in one pass
+    frames = table["frame"].cat.categories
+    cuts = np.cumsum(np.bincount(table["frame"].cat.codes, minlength=len(frames)))[:-1]
+    fields = {
+        "name": table["type"].to_numpy(dtype=str),
+        "alpha": table["alpha"].to_numpy(),
+        "bbox": table[BOX].to_numpy(),
+        "dimensions": table[["l", "h", "w"]].to_numpy(),  # OpenPCDet's order
+        "location": table[["x", "y", "z"]].to_numpy(),
+        "rotation_y": table["ry"].to_numpy(),
+        "score": table["score"].to_numpy(),
+    }
+    assert (np.diff(table["frame"].cat.codes.to_numpy()) >= 0).all()  # frame-sorted
+    split = {k: np.split(v, cuts) for k, v in fields.items()}
+    entries = [
+        {
+            "frame_id": str(f),
+            "truncated": np.zeros(len(split["name"][i])),
+            "occluded": np.zeros(len(split["name"][i])),
+            **{k: v[i] for k, v in split.items()},
+        }
+        for i, f in enumerate(frames)
+    ]
     path = tmp_path / "result.pkl"
     path.write_bytes(pickle.dumps(entries))
     got = read_openpcdet_results(path)

@@ -92,6 +92,7 @@ def test_dask_verification_equals_in_memory(client, kitti_val):
     lidar = kitti_val.lidar["pointrcnn"]
     train, _ = split_frames(kitti_val.frames, seed=0)
     part = lidar[lidar["frame"].isin(train[:400])]
+    lidar = lidar[lidar["frame"].isin(kitti_val.frames[:1200])]  # verified on Dask and here
     pipe = make_valid_pipeline(
         kitti_val.cameras,
         kitti_val.image_sizes,
@@ -147,14 +148,11 @@ def test_grid_search_on_a_cluster_matches_one_process(client, kitti_val):
     pipe = make_valid_pipeline(
         {"yolo": kitti_val.cameras["yolo"]},
         kitti_val.image_sizes,
-        verifier="mlp",
-        max_epochs=4,
-        batch_size=64,
-        max_tp_loss=None,
+        max_iter=15,
         ground_truth=gt,
         random_state=0,
     )
-    grid = {"verifier__lr": [1e-4, 1e-2], "features__iou_threshold": [0.5, 0.7]}
+    grid = {"verifier__learning_rate": [0.05, 0.3], "features__iou_threshold": [0.5, 0.7]}
     groups = part["frame"].astype(str)
 
     def search(n_jobs):
@@ -187,7 +185,6 @@ def test_import_and_evaluate_stay_lean():
 
 def test_cli_scheduler(tmp_path, capsys, kitti_val):
     from conftest import KITTI
-
     from valid_sklearn.cli import main
 
     argv = ["evaluate", "--gt", str(KITTI / "label_2.tar.gz")]

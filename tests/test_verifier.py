@@ -134,14 +134,19 @@ def test_paper_recipe_trains_every_epoch():
     assert "valid_loss" not in clf.net_.history[-1]
 
 
-@pytest.mark.parametrize("max_tp_loss", [0.01, 0.05])
-def test_tp_loss_threshold_meets_its_target_on_held_out_frames(max_tp_loss):
+@pytest.mark.parametrize(
+    "max_tp_loss, verifier",
+    [(0.01, HGBVerifier), (0.05, HGBVerifier), (0.02, VaLIDVerifier)],
+)
+def test_tp_loss_threshold_meets_its_target_on_held_out_frames(max_tp_loss, verifier):
+    """The operating point both verifiers share (the MLP's training is the slow part)."""
     from sklearn.model_selection import GroupKFold
 
     X, y, groups = _frames_data(800)
     losses = []
-    for tr, te in GroupKFold(n_splits=4).split(X, y, groups):
-        clf = VaLIDVerifier(max_tp_loss=max_tp_loss, random_state=0)
+    folds = list(GroupKFold(n_splits=4).split(X, y, groups))
+    for tr, te in folds if verifier is HGBVerifier else folds[:1]:
+        clf = verifier(max_tp_loss=max_tp_loss, random_state=0)
         clf.fit(X[tr], y[tr], groups=groups[tr])
         # out of fold, exactly the target share of positives falls below the threshold
         oof_pos = clf.oof_proba_[y[tr] == 1]

@@ -123,14 +123,16 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int, settings) ->
     plt.close("all")
 
 
-def _frame_views(out: Path, data: Bunch, seed: int, n_fp_frames: int = 3) -> list[str]:
-    """Frames of the test half where VaLID (Point-GNN, both cameras) removed false positives,
-    and one where it removed a true positive: ``frame_<id>.png``."""
+def _frame_views(
+    out: Path, data: Bunch, seed: int, lidar: str = "pointgnn", n_fp_frames: int = 3
+) -> list[str]:
+    """Frames of the test half where VaLID (``lidar``, both cameras) removed false
+    positives, and one where it removed a true positive: ``frame_<id>.png``."""
     import matplotlib.pyplot as plt
 
     from ..report import FrameDisplay
 
-    split = _Split(data, "pointgnn", seed)
+    split = _Split(data, lidar, seed)
     pipe = split.pipeline(SETTINGS["both cameras"])
     r = rescore_detections(pipe, split.X_te, drop_rejected=False)
     rejected = ~r["accepted"].to_numpy()
@@ -144,7 +146,8 @@ def _frame_views(out: Path, data: Bunch, seed: int, n_fp_frames: int = 3) -> lis
     for f in picks:
         disp = FrameDisplay.from_detections(r, data.ground_truth, f, cams, data.image_sizes)
         what = "a true positive removed" if f in lost else f"{int(fp[f])} false positives removed"
-        disp.figure_.suptitle(f"Point-GNN + both cameras, test half (seed {seed}): {what}")
+        name = LIDARS.get(lidar, lidar)
+        disp.figure_.suptitle(f"{name} + both cameras, test half (seed {seed}): {what}")
         disp.figure_.tight_layout()
         disp.figure_.savefig(out / f"frame_{f}.png", dpi=100)
         plt.close(disp.figure_)
@@ -374,7 +377,9 @@ def run_demo(
         exp.curves.to_csv(tmp / "pr_curves.csv", index=False)
         bands.to_csv(tmp / "confidence_bands.csv", index=False)
         _figures(tmp, exp, bands, seeds[0], settings)
-        frames = _frame_views(tmp, exp.data, seeds[0]) if frame_views else []
+        keys = [k for k in LIDARS if LIDARS[k] in set(exp.rows["lidar"])]
+        view = "pointgnn" if "pointgnn" in keys else keys[0]
+        frames = _frame_views(tmp, exp.data, seeds[0], view) if frame_views else []
     if frames:
         print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
     print(f"tables and figures written to {out}/")

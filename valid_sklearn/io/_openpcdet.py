@@ -249,7 +249,7 @@ def read_openpcdet_results(path) -> pd.DataFrame:
             f"{path}: {boxes} boxes in {len(data)} bytes, fewer than {_MIN_BOX_BYTES} a box: "
             "frames share arrays through the pickle's memo; expected each frame's own boxes"
         )
-    parts, frames, where_rows = [], [], []
+    parts, frames, entry_of_box = [], [], []
     seen: dict[str, int] = {}
     anonymous = 0  # mmdetection3d entries without boxes carry no frame id
     for i, entry in enumerate(entries):
@@ -309,39 +309,53 @@ def read_openpcdet_results(path) -> pd.DataFrame:
                 )
         if n == 0:
             continue
-        dims = arrays["dimensions"].astype(float)
-        loc = arrays["location"].astype(float)
-        box = arrays["bbox"].astype(float)
-        parts.append(
-            pd.DataFrame(
-                {
-                    "frame": frame,
-                    "type": arrays["name"].astype(str).astype(object),
-                    "alpha": arrays["alpha"].astype(float) if "alpha" in arrays else np.nan,
-                    "x1": box[:, 0],
-                    "y1": box[:, 1],
-                    "x2": box[:, 2],
-                    "y2": box[:, 3],
-                    "h": dims[:, 1],
-                    "w": dims[:, 2],
-                    "l": dims[:, 0],
-                    "x": loc[:, 0],
-                    "y": loc[:, 1],
-                    "z": loc[:, 2],
-                    "ry": arrays["rotation_y"].astype(float),
-                    "score": arrays["score"].astype(float),
-                }
+        alpha = arrays["alpha"] if "alpha" in arrays else np.full(n, np.nan)
+        parts.append(  # one table at the end: a DataFrame per frame costs 1000s of frames
+            (
+                frame,
+                arrays["name"].astype(str),
+                np.asarray(alpha, dtype=np.float64).reshape(n),
+                arrays["bbox"].astype(np.float64),
+                arrays["dimensions"].astype(np.float64),
+                arrays["location"].astype(np.float64),
+                arrays["rotation_y"].astype(np.float64),
+                arrays["score"].astype(np.float64),
             )
         )
-        where_rows += [f"{where} box {j}" for j in range(n)]
+        entry_of_box.append(np.full(n, i))
     known = sorted(set(frames))
     if not parts:
         table = empty_table(known)
     else:
-        table = pd.concat(parts, ignore_index=True)
-        table["frame"] = pd.Categorical(table["frame"], categories=known)
-        table = check_rows(
-            table, require_score=True, name=str(path), where=lambda pos: where_rows[pos]
-        )[list(COLUMNS)]
+        frame, name, alpha, box, dims, loc, ry, score = zip(*parts)
+        box, dims, loc = np.concatenate(box), np.concatenate(dims), np.concatenate(loc)
+        counts = [len(n) for n in name]
+        table = pd.DataFrame(
+            {
+                "frame": pd.Categorical(np.repeat(frame, counts), categories=known),
+                "type": np.concatenate(name).astype(object),
+                "alpha": np.concatenate(alpha),
+                "x1": box[:, 0],
+                "y1": box[:, 1],
+                "x2": box[:, 2],
+                "y2": box[:, 3],
+                "h": dims[:, 1],
+                "w": dims[:, 2],
+                "l": dims[:, 0],
+                "x": loc[:, 0],
+                "y": loc[:, 1],
+                "z": loc[:, 2],
+                "ry": np.concatenate(ry),
+                "score": np.concatenate(score),
+            }
+        )
+        entries_of_box = np.concatenate(entry_of_box)
+        first_box = np.cumsum(counts) - counts
+
+        def where(pos: int) -> str:
+            k = int(np.searchsorted(np.cumsum(counts), pos, side="right"))
+            return f"{path} entry {int(entries_of_box[pos])} box {pos - int(first_box[k])}"
+
+        table = check_rows(table, require_score=True, name=str(path), where=where)[list(COLUMNS)]
     table.attrs["unnamed_empty_frames"] = anonymous
     return table
