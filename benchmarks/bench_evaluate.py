@@ -1,6 +1,7 @@
 """KITTI evaluation of the Point-GNN val set (Car 2D, BEV, 3D, AOS, three difficulties).
 
-Two timings: ``kitti_evaluate`` in-process (best of 5, CPU seconds), and the whole
+Three timings: the stratified evaluation by distance against the plain one (Car 3D),
+``kitti_evaluate`` in-process (best of 5, CPU seconds), and the whole
 ``valid-sklearn evaluate`` command as a user runs it (start-up, reading both archives,
 evaluation, printing; best and median of 7, CPU seconds of the child process). The official
 devkit, built from its public C++ with ``g++ -O3``, took 14.8-15.9 s of CPU for the same work
@@ -52,11 +53,20 @@ def main() -> None:
     det = read_kitti_detections(KITTI / "lidar" / "pointgnn_val.tar.gz", frames=val)
     res = kitti_evaluate(det, gt, frames=val, progress=False)
     inside = min(_cpu(lambda: kitti_evaluate(det, gt, frames=val)) for _ in range(5))
+    # the stratified evaluation (Car 3D, 3 distance bands x 3 difficulties) against the plain
+    # one of the same rows: target within 2x
+    car3d = {"frames": val, "classes": ["Car"], "metrics": ["3d"]}
+    plain = min(_cpu(lambda: kitti_evaluate(det, gt, **car3d)) for _ in range(5))
+    banded = min(_cpu(lambda: kitti_evaluate(det, gt, by="distance", **car3d)) for _ in range(5))
     whole = [_command_cpu() for _ in range(7)]
     lo, hi = DEVKIT_CPU
     print(f"machine: {machine()}")
     print(f"{len(val)} frames, {len(det)} detections, {len(res)} (metric, difficulty) rows")
     print(f"kitti_evaluate in-process: {inside:.3f} s CPU (best of 5)")
+    print(
+        f"Car 3D: plain {plain:.3f} s, by distance (3 bands) {banded:.3f} s CPU "
+        f"({banded / plain:.2f}x; goal <= 2x)"
+    )
     print(
         f"valid-sklearn evaluate, whole process: best {min(whole):.2f} s, median "
         f"{statistics.median(whole):.2f} s, worst {max(whole):.2f} s CPU (7 runs); "

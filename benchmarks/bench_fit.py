@@ -14,8 +14,9 @@ import argparse
 import inspect
 import time
 
-import valid_sklearn
 from _common import machine
+
+import valid_sklearn
 from valid_sklearn import label_detections
 from valid_sklearn.datasets import load_kitti_val
 from valid_sklearn.experiment import split_frames
