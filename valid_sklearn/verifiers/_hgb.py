@@ -8,10 +8,7 @@ from numbers import Integral, Real
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.ensemble import HistGradientBoostingClassifier
-from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval
-from sklearn.utils.multiclass import check_classification_targets, type_of_target
-from sklearn.utils.validation import _check_sample_weight, validate_data
 
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
 from .._threads import native_threads
@@ -179,26 +176,9 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         -------
         self : HGBVerifier
         """
-        X, y = validate_data(self, X, y, dtype=np.float64)
-        check_classification_targets(y)
-        if type_of_target(y, input_name="y") != "binary":
-            raise ValueError(
-                "Only binary classification is supported. HGBVerifier tells real boxes (the "
-                "larger label) from false ones."
-            )
-        self.classes_, y_index = np.unique(y, return_inverse=True)
-        if len(self.classes_) != 2:
-            raise ValueError(
-                f"HGBVerifier needs both classes in y to train; got only one class: "
-                f"{self.classes_.tolist()}"
-            )
-        n = len(y)
-        groups = self._row_groups(groups, n)
-        classes = self._row_values(classes, n, "classes", dtype=str)
-        scores = self._row_values(scores, n, "scores", dtype=np.float64)
-        heights = self._row_values(heights, n, "heights", dtype=np.float64)
-        sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
-        seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
+        X, y_index, sw, groups, classes, scores, heights, seed = self._fit_inputs(
+            X, y, sample_weight, groups, classes, scores, heights
+        )
         weighted = sample_weight is not None
         with native_threads(self.n_threads):
             self.model_ = self._fit_one(X, y_index, sw, weighted, groups, seed)

@@ -8,10 +8,7 @@ import numpy as np
 import torch
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.model_selection import GroupShuffleSplit
-from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.multiclass import check_classification_targets, type_of_target
-from sklearn.utils.validation import _check_sample_weight, validate_data
 from skorch.dataset import Dataset
 from skorch.helper import predefined_split
 
@@ -398,27 +395,10 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         -------
         self : VaLIDVerifier
         """
-        X, y = validate_data(self, X, y, dtype=np.float64)
-        check_classification_targets(y)
-        y_type = type_of_target(y, input_name="y", raise_unknown=True)
-        if y_type != "binary":
-            raise ValueError(
-                "Only binary classification is supported. The type of the target is "
-                f"{y_type}. VaLIDVerifier tells real boxes (the larger label) from false ones."
-            )
-        self.classes_, y_index = np.unique(y, return_inverse=True)
-        if len(self.classes_) != 2:
-            raise ValueError(
-                f"VaLIDVerifier needs both classes in y to train; got only one class: "
-                f"{self.classes_.tolist()}"
-            )
+        X, y_index, sw, groups, classes, scores, heights, seed = self._fit_inputs(
+            X, y, sample_weight, groups, classes, scores, heights
+        )
         self._check_hidden_sizes()
-        n = len(y)
-        groups = self._row_groups(groups, n)
-        classes = self._row_values(classes, n, "classes", dtype=str)
-        scores = self._row_values(scores, n, "scores", dtype=np.float64)
-        heights = self._row_values(heights, n, "heights", dtype=np.float64)
-        sw = _check_sample_weight(sample_weight, X, dtype=np.float64)
         self.quantiles_ = (
             None
             if self.quantiles is None
@@ -431,7 +411,6 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             self.scale_ = np.where(scale > 0, scale, 1.0)
         else:
             self.mean_, self.scale_ = np.zeros(X.shape[1]), np.ones(X.shape[1])
-        seed = int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64))
         weighted = sample_weight is not None
         with torch_threads(self.n_threads), native_threads(self.n_threads):
             self.net_, self.n_epochs_, self.best_epoch_ = self._train(

@@ -14,8 +14,10 @@ from numbers import Integral, Real
 import numpy as np
 import pandas as pd
 from sklearn.model_selection import GroupKFold, check_cv
+from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.multiclass import check_classification_targets, type_of_target
+from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
 from .. import _schema
 from ..fusion import (
@@ -115,6 +117,37 @@ class OperatingPointMixin:
 
     #: Rows are cut into this many contiguous blocks when no frame groups are given.
     _FALLBACK_BLOCKS = 20
+
+    def _fit_inputs(self, X, y, sample_weight, groups, classes, scores, heights):
+        """``fit``'s arguments checked once for every verifier: the matrix, two classes
+        (``y`` as indices into ``classes_``), one value per row of everything else, and the
+        seed of this fit."""
+        X, y = validate_data(self, X, y, dtype=np.float64)
+        check_classification_targets(y)
+        y_type = type_of_target(y, input_name="y", raise_unknown=True)
+        name = type(self).__name__
+        if y_type != "binary":
+            raise ValueError(
+                "Only binary classification is supported. The type of the target is "
+                f"{y_type}. {name} tells real boxes (the larger label) from false ones."
+            )
+        self.classes_, y_index = np.unique(y, return_inverse=True)
+        if len(self.classes_) != 2:
+            raise ValueError(
+                f"{name} needs both classes in y to train; got only one class: "
+                f"{self.classes_.tolist()}"
+            )
+        n = len(y)
+        return (
+            X,
+            y_index,
+            _check_sample_weight(sample_weight, X, dtype=np.float64),
+            self._row_groups(groups, n),
+            self._row_values(classes, n, "classes", dtype=str),
+            self._row_values(scores, n, "scores", dtype=np.float64),
+            self._row_values(heights, n, "heights", dtype=np.float64),
+            int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64)),
+        )
 
     def _row_values(self, values, n: int, name: str, dtype=None) -> np.ndarray | None:
         """One value per row of X (``None`` passes through), or a ValueError naming it."""
