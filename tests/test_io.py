@@ -6,8 +6,8 @@ import zipfile
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import KITTI
 
+from conftest import KITTI
 from valid_sklearn.io import (
     KittiFormatError,
     read_frame_list_detections,

@@ -1,8 +1,8 @@
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import REFERENCE
 
+from conftest import REFERENCE
 from valid_sklearn.metrics import kitti_evaluate
 from valid_sklearn.tables import KittiFormatError
 
