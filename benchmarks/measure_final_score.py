@@ -16,6 +16,7 @@ Rows go to ``benchmarks/results/final_score.csv``; a summary is printed.
 from __future__ import annotations
 
 import argparse
+import ast
 import random
 import time
 from pathlib import Path
@@ -80,6 +81,7 @@ def _one(
         seed=seed,
         verifier=verifier,
         lidar_3d=bool(pipe.named_steps["features"].lidar_3d),
+        params=repr(params) if params else "",
         fit_s=fit_s,
     )
 
@@ -124,6 +126,18 @@ def main() -> None:
         default=None,
         help="FeatureBuilder's LiDAR-3D features on or off (default: the pipeline's)",
     )
+    parser.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="a verifier parameter (Python literal), e.g. embedding='piecewise'; repeatable",
+    )
+    parser.add_argument(
+        "--splits", nargs="+", default=None, metavar="KIND:SEED", help="e.g. default_rng:1"
+    )
+    parser.add_argument("--lidars", nargs="+", default=list(LIDARS), choices=list(LIDARS))
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--out", default="final_score.csv", help="rows file in results/")
     parser.add_argument(
         "--summarise", action="store_true", help="only print the summary of the saved rows"
@@ -132,15 +146,23 @@ def main() -> None:
     if args.summarise:
         return report(pd.read_csv(OUT / args.out))
     params = {} if args.lidar_3d is None else {"lidar_3d": args.lidar_3d}
+    for item in args.param:
+        name, _, value = item.partition("=")
+        params[name] = ast.literal_eval(value)
+    splits = (
+        SPLITS
+        if args.splits is None
+        else [(k, (int(s),)) for k, _, s in (x.partition(":") for x in args.splits)]
+    )
     print(f"machine: {machine()}")
     data = load_kitti_val()
     jobs = [
         (lidar, setting, kind, seed, verifier)
         for verifier in args.verifiers
-        for kind, seeds in SPLITS
+        for kind, seeds in splits
         for seed in seeds
-        for lidar in LIDARS
-        for setting in SETTINGS
+        for lidar in args.lidars
+        for setting in args.settings
     ]
     t = time.perf_counter()
     parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job, params) for job in jobs)

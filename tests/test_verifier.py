@@ -8,8 +8,12 @@ from valid_sklearn import HGBVerifier, VaLIDVerifier
 @parametrize_with_checks(
     [
         VaLIDVerifier(random_state=0),
-        # quantiles=... is left out: its quantiles are unweighted, so sample weights are not
-        # equivalent to repeated rows there (the one check it cannot pass)
+        VaLIDVerifier(
+            embedding="periodic", ensemble_size=2, lr=1e-2, max_epochs=20, random_state=0
+        ),
+        # quantiles=... and embedding='piecewise' are left out: their quantiles are
+        # unweighted, so sample weights are not equivalent to repeated rows there (the one
+        # check they cannot pass)
         HGBVerifier(random_state=0),
     ],
     expected_failed_checks=lambda est: (

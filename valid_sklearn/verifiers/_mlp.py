@@ -12,13 +12,12 @@ from sklearn.utils._param_validation import Interval, StrOptions
 from skorch.dataset import Dataset
 from skorch.helper import predefined_split
 
-from .. import _schema
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
 from .._threads import native_threads
+from ._mlp_files import MLPFiles
 from ._nn import _DTYPE, MLP, _EpochBar, _Net, frame_early_stopping, torch_threads
-from ._operating_point import (
-    OperatingPointMixin,
-)
+from ._operating_point import OperatingPointMixin
+from ._tabular import TabularMLP, feature_bins
 
 __all__ = ["PAPER_RECIPE", "VaLIDVerifier"]
 
@@ -26,7 +25,7 @@ __all__ = ["PAPER_RECIPE", "VaLIDVerifier"]
 _AUTO_EARLY_STOPPING = 1000
 
 
-class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
+class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimator):
     """Says whether a LiDAR box is real, from its VaLID feature vector.
 
     A 3-layer ReLU MLP that outputs a logit, trained by skorch's
@@ -107,6 +106,16 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         "no camera box" 0 are far apart whatever the feature's scale.
     standardize : bool, default=True
         Centre and scale every feature with the (weighted) training mean and deviation.
+    embedding : {None, 'piecewise', 'periodic'}, default=None
+        Embed every (scaled) feature in 16 numbers before the network (Gorishniy et al.,
+        2022): piecewise-linear over 32 training-quantile bins, or periodic. Needs the
+        ``tabular`` extra (``rtdl-num-embeddings``).
+    ensemble_size : int or None, default=None
+        Train TabM's parameter-efficient ensemble of this many networks (shared weights,
+        per-member scalings; Gorishniy et al., 2025) and predict their mean probability;
+        its blocks are ``len(hidden_sizes)`` layers of ``max(hidden_sizes)`` units. Needs
+        the ``tabular`` extra (``tabm``). Neither option closed the gap to the trees
+        (``benchmarks/README.md``).
     random_state : int, RandomState instance or None, default=None
         Seeds weight initialisation, batch order and the held-out split: the same seed gives
         the same probabilities on the CPU.
@@ -154,6 +163,9 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         Feature deviations divided out before the network.
     quantiles_ : ndarray of shape (quantiles, n_features) or None
         The training quantiles of every feature (with ``quantiles``).
+    bins_ : ndarray of shape (n_features, n_edges) or None
+        The piecewise-linear embedding's bin edges per feature (with
+        ``embedding='piecewise'``; a row's last edge repeats to fill it).
     n_features_in_ : int
     feature_names_in_ : ndarray of str
         Only when ``X`` had string column names.
@@ -201,6 +213,8 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         **OperatingPointMixin._operating_point_constraints,
         "quantiles": [Interval(Integral, 2, 10_000, closed="both"), None],
         "standardize": ["boolean"],
+        "embedding": [StrOptions({"piecewise", "periodic"}), None],
+        "ensemble_size": [Interval(Integral, 1, 256, closed="both"), None],
         "random_state": ["random_state"],
         "device": [StrOptions({"cpu", "cuda", "mps"}), str],
         "n_threads": [Interval(Integral, 1, None, closed="left"), None],
@@ -228,6 +242,8 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         metric="3d",
         quantiles=None,
         standardize=True,
+        embedding=None,
+        ensemble_size=None,
         random_state=None,
         device="cpu",
         n_threads=1,
@@ -252,6 +268,8 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.metric = metric
         self.quantiles = quantiles
         self.standardize = standardize
+        self.embedding = embedding
+        self.ensemble_size = ensemble_size
         self.random_state = random_state
         self.device = device
         self.n_threads = n_threads
@@ -270,10 +288,18 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         callbacks = [] if self.verbose else [("progress", _EpochBar())]
         if valid is not None:
             callbacks.append(frame_early_stopping(self.n_iter_no_change))
+        tabular = {}
+        if self._tabular():
+            tabular = {
+                "module__embedding": self.embedding,
+                "module__bins": self.bins_,
+                "module__ensemble_size": self.ensemble_size,
+            }
         return _Net(
-            MLP,
+            TabularMLP if tabular else MLP,
             module__n_features=n_features,
             module__hidden_sizes=self._check_hidden_sizes(),
+            **tabular,
             criterion=torch.nn.BCEWithLogitsLoss,
             criterion__pos_weight=torch.tensor(float(self.pos_weight), dtype=_DTYPE),
             criterion__reduction="none",
@@ -411,6 +437,9 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             self.scale_ = np.where(scale > 0, scale, 1.0)
         else:
             self.mean_, self.scale_ = np.zeros(X.shape[1]), np.ones(X.shape[1])
+        self.bins_ = (
+            feature_bins(self._scaled(X).numpy()) if self.embedding == "piecewise" else None
+        )
         weighted = sample_weight is not None
         with torch_threads(self.n_threads), native_threads(self.n_threads):
             self.net_, self.n_epochs_, self.best_epoch_ = self._train(
@@ -424,50 +453,6 @@ class VaLIDVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
         with torch_threads(self.n_threads), native_threads(self.n_threads):
             return self._proba(self.net_, X)
-
-    _KIND = "mlp"
-    _SAVED_FITTED = ("mean_", "scale_", "quantiles_", "n_epochs_", "best_epoch_")
-    _SAVED_PARTS = ("weights",)
-
-    def _saved_parts(self) -> dict:
-        state = self.net_.module_.state_dict()
-        return {"weights": {k: v.detach().cpu().numpy() for k, v in state.items()}}
-
-    def _restore(self, fitted: dict, arrays: dict, where: str, n_features: int) -> None:
-        at = f"{where} fitted, field"
-        try:  # torch says "not compiled with CUDA" in an AssertionError
-            torch.empty(0, device=self.device)
-        except (RuntimeError, AssertionError, ValueError) as exc:
-            raise ValueError(
-                f"{where} params, field 'device': {self.device!r} is not available here "
-                f"({str(exc).splitlines()[0]}); expected a device of this machine, e.g. 'cpu'"
-            ) from exc
-        self.mean_ = _schema.array(fitted["mean_"], f"{at} 'mean_'", (n_features,))
-        self.scale_ = _schema.array(
-            fitted["scale_"], f"{at} 'scale_'", (n_features,), positive=True
-        )
-        q = fitted["quantiles_"]
-        if (q is None) != (self.quantiles is None):
-            raise ValueError(
-                f"{at} 'quantiles_': got {type(q).__name__}; expected it to "
-                f"match the 'quantiles' parameter ({self.quantiles!r})"
-            )
-        if q is not None:
-            q = _schema.array(q, f"{at} 'quantiles_'", (int(self.quantiles), n_features))
-            if (np.diff(q, axis=0) < 0).any():
-                raise ValueError(f"{at} 'quantiles_': expected non-decreasing columns")
-        self.quantiles_ = q
-        for name in ("n_epochs_", "best_epoch_"):
-            setattr(self, name, _schema.count(fitted[name], f"{at} '{name}'", 0, 10**9))
-        # the weights' shapes are checked against the layer sizes before a layer is built
-        tensors = _schema.layer_weights(
-            arrays["weights"], f"{where} weights", [n_features, *self._check_hidden_sizes(), 1]
-        )
-        self.net_ = self._build_net(n_features, 0, None)
-        self.net_.initialize()
-        self.net_.module_.load_state_dict(
-            {k: torch.as_tensor(v) for k, v in tensors.items()}, strict=True
-        )
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -8,7 +8,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import torch
-from skorch import NeuralNetBinaryClassifier
+from skorch import NeuralNet, NeuralNetBinaryClassifier
 from skorch.callbacks import Callback, EarlyStopping
 
 from .._progress import progress_bar
@@ -132,8 +132,17 @@ class _Net(StopOnInterrupt, NeuralNetBinaryClassifier):
             self.generator if training else None,
         )
 
+    def infer(self, x, **fit_params):
+        # an ensemble trains one logit per member, (rows, k), which skorch's binary
+        # classifier would refuse; every module here gives one logit per row otherwise
+        return NeuralNet.infer(self, x, **fit_params)
+
     def get_loss(self, y_pred, y_true, X=None, training=False):
-        loss = super().get_loss(y_pred, y_true, X=X, training=training)  # per row
+        if y_pred.dim() == 2:  # each member of an ensemble against the label
+            y_true = torch.as_tensor(y_true).unsqueeze(1).expand_as(y_pred)
+        loss = super().get_loss(y_pred, y_true, X=X, training=training)
+        if loss.dim() == 2:
+            loss = loss.mean(1)  # per row
         if isinstance(X, dict) and "sample_weight" in X:
             w = X["sample_weight"].to(loss.dtype)
             return (loss * w).sum() / w.sum().clamp_min(torch.finfo(loss.dtype).tiny)

@@ -367,12 +367,17 @@ class OperatingPointMixin:
     _KIND = ""
     _SAVED_FITTED: tuple[str, ...] = ()
     _SAVED_PARTS: tuple[str, ...] = ()
+    #: fitted attributes saved only where they are not None (newer options)
+    _SAVED_OPTIONAL: tuple[str, ...] = ()
 
     def _to_arrays(self) -> dict:
         """The fitted state as plain types and arrays (what a safe model file holds)."""
         check_is_fitted(self)
         fitted = {name: getattr(self, name) for name in (*_SAVED_COMMON, *self._SAVED_FITTED)}
         fitted["n_features_in_"] = int(fitted["n_features_in_"])
+        for name in self._SAVED_OPTIONAL:
+            if getattr(self, name, None) is not None:
+                fitted[name] = getattr(self, name)
         params = self.get_params()
         params["ground_truth"] = None  # a fit-time input, not part of the model
         if hasattr(self, "feature_names_in_"):
@@ -405,7 +410,10 @@ class OperatingPointMixin:
         names = (*_SAVED_COMMON, *cls._SAVED_FITTED)
         required = [n for n in names if n not in _SAVED_SINCE_4 or format_version >= 4]
         f = _schema.fields(
-            arrays["fitted"], f"{where} fitted", (*names, "feature_names_in_"), required
+            arrays["fitted"],
+            f"{where} fitted",
+            (*names, *cls._SAVED_OPTIONAL, "feature_names_in_"),
+            required,
         )
         at = f"{where} fitted, field"
         n = self.n_features_in_ = _schema.count(f["n_features_in_"], f"{at} 'n_features_in_'")
