@@ -2,6 +2,8 @@
 shared LiDAR x camera pair, class and difficulty, over frame splits drawn two ways.
 
     python benchmarks/measure_final_score.py [--verifiers hgb mlp] [--n-jobs 2]
+    python benchmarks/measure_final_score.py --verifiers mlp --param "embedding='piecewise'" \
+        --splits default_rng:1 default_rng:2 default_rng:3 --out final_score_mlp_piecewise.csv
 
 One default pipeline (with the training half's ground truth) per (LiDAR, camera setting,
 split, verifier). On the test half, every blend ``score**(1 - b) * p**b`` of the grid is
@@ -191,7 +193,7 @@ def report(rows: pd.DataFrame) -> None:
         .groupby(["verifier", "lidar", "class", "setting"])["b"]
         .agg(lambda b: " ".join(f"{x:g}" for x in b))
     )
-    print(chosen.join(worst, rsuffix=" worst").assign(b=picks).round(2).to_string())
+    print(chosen.join(worst.add_suffix(" worst")).assign(b=picks).round(2).to_string())
 
 
 if __name__ == "__main__":
