@@ -96,3 +96,15 @@ def frames_subset(data, frames):
         frames=frames,
         DESCR=data.DESCR,
     )
+
+
+def tampered_model_file(tmp_path, model, change):
+    """``model`` saved, its verifier's payload changed by ``change``, written back."""
+    from skops.io import dumps, loads
+
+    path = tmp_path / "m.skops"
+    model.save(path)
+    payload = loads(path.read_bytes(), trusted=[])
+    change(payload["verifier"])
+    path.write_bytes(dumps(payload))
+    return path

@@ -6,6 +6,7 @@ import rtdl_num_embeddings
 import torch
 from sklearn.metrics import roc_auc_score
 
+from conftest import tampered_model_file
 from valid_sklearn import VaLIDVerifier
 from valid_sklearn.labels import label_detections
 from valid_sklearn.persistence import SavedModel
@@ -37,33 +38,27 @@ def halves(kitti_val):
 def test_variants_rank_real_boxes_and_round_trip_bit_for_bit(tmp_path, kitti_val, halves, params):
     train, y_train, test, y_test = halves
     cams = {"rgb": kitti_val.cameras["fpointnet"]}
-    pipe = make_valid_pipeline(
-        cams,
-        kitti_val.image_sizes,
-        verifier="mlp",
-        max_tp_loss=None,
-        fusion="power",
-        max_epochs=15,
-        random_state=0,
-        **params,
-    ).fit(train, y_train)
+
+    def fitted():
+        return make_valid_pipeline(
+            cams,
+            kitti_val.image_sizes,
+            verifier="mlp",
+            max_tp_loss=None,
+            fusion="power",
+            max_epochs=15,
+            random_state=0,
+            **params,
+        ).fit(train, y_train)
+
+    pipe = fitted()
     v = pipe.named_steps["verifier"]
     assert isinstance(v.net_.module_, TabularMLP)
     p = pipe.predict_proba(test)[:, 1]
     # the camera evidence ranks PointRCNN's cars better on frames the verifier never saw:
     # 0.939-0.942 against the LiDAR score's 0.920 when this was written
     assert roc_auc_score(y_test, p) > roc_auc_score(y_test, test["score"]) + 0.015
-    again = make_valid_pipeline(
-        cams,
-        kitti_val.image_sizes,
-        verifier="mlp",
-        max_tp_loss=None,
-        fusion="power",
-        max_epochs=15,
-        random_state=0,
-        **params,
-    ).fit(train, y_train)
-    np.testing.assert_array_equal(again.predict_proba(test)[:, 1], p)
+    np.testing.assert_array_equal(fitted().predict_proba(test)[:, 1], p)
     path = tmp_path / "m.skops"
     SavedModel.from_pipeline(pipe).save(path)
     loaded = SavedModel.load(path)
@@ -111,17 +106,6 @@ def test_bins_are_the_librarys_and_constant_columns_get_one():
     assert len(edges[0]) == 9 and len(edges[2]) == 2 and bins.shape == (3, 9)
 
 
-def _tampered(tmp_path, model, change):
-    from skops.io import dumps, loads
-
-    path = tmp_path / "m.skops"
-    model.save(path)
-    payload = loads(path.read_bytes(), trusted=[])
-    change(payload["verifier"])
-    path.write_bytes(dumps(payload))
-    return path
-
-
 @pytest.fixture(scope="module")
 def ple_model(kitti_val):
     lidar = kitti_val.lidar["pointgnn"]
@@ -165,7 +149,7 @@ def _unsorted(v):
     ],
 )
 def test_tampered_tabular_fields_are_refused_by_name(tmp_path, ple_model, change, message):
-    path = _tampered(tmp_path, ple_model, change)
+    path = tampered_model_file(tmp_path, ple_model, change)
     with pytest.raises(ValueError, match=message) as err:
         SavedModel.load(path)
     assert str(path) in str(err.value)

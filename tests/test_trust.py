@@ -17,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from conftest import KITTI
+from conftest import KITTI, tampered_model_file
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
 from valid_sklearn.cli import main
 from valid_sklearn.features import FeatureBuilder
@@ -216,17 +216,6 @@ def test_a_crafted_model_cannot_run_code(tmp_path, capsys):
     assert not sentinel.exists()
 
 
-def _tampered(tmp_path, model, change):
-    from skops.io import dumps, loads
-
-    path = tmp_path / "m.skops"
-    model.save(path)
-    payload = loads(path.read_bytes(), trusted=[])
-    change(payload["verifier"])
-    path.write_bytes(dumps(payload))
-    return path
-
-
 @pytest.mark.parametrize(
     "change, message",
     [
@@ -248,7 +237,7 @@ def _tampered(tmp_path, model, change):
     ],
 )
 def test_tampered_model_fields_are_refused_by_name(tmp_path, model, change, message):
-    path = _tampered(tmp_path, model, change)
+    path = tampered_model_file(tmp_path, model, change)
     with pytest.raises(ValueError, match=message) as err:
         SavedModel.load(path)
     assert str(path) in str(err.value)
