@@ -4,6 +4,7 @@ shared LiDAR x camera pair, class and difficulty, over frame splits drawn two wa
     python benchmarks/measure_final_score.py [--verifiers hgb mlp] [--n-jobs 2]
     python benchmarks/measure_final_score.py --verifiers mlp --param "embedding='piecewise'" \
         --splits default_rng:1 default_rng:2 default_rng:3 --out final_score_mlp_piecewise.csv
+    python benchmarks/measure_final_score.py --compare final_score_mlp_piecewise.csv ...
 
 One default pipeline (with the training half's ground truth) per (LiDAR, camera setting,
 split, verifier). On the test half, every blend ``score**(1 - b) * p**b`` of the grid is
@@ -144,9 +145,18 @@ def main() -> None:
     parser.add_argument(
         "--summarise", action="store_true", help="only print the summary of the saved rows"
     )
+    parser.add_argument(
+        "--compare",
+        nargs="+",
+        metavar="FILE",
+        help="rows files in results/ to set beside the trees of final_score_lidar3d.csv, on "
+        "the pairs and splits they share (the chosen rule)",
+    )
     args = parser.parse_args()
     if args.summarise:
         return report(pd.read_csv(OUT / args.out))
+    if args.compare:
+        return compare(args.compare)
     params = {} if args.lidar_3d is None else {"lidar_3d": args.lidar_3d}
     for item in args.param:
         name, _, value = item.partition("=")
@@ -173,6 +183,31 @@ def main() -> None:
     OUT.mkdir(exist_ok=True)
     rows.to_csv(OUT / args.out, index=False)
     report(rows)
+
+
+def compare(files: list[str]) -> None:
+    """The chosen rule of each rows file beside the default trees, on shared pairs/splits."""
+    pd.set_option("display.width", 250, "display.max_rows", 500)
+    trees = pd.read_csv(OUT / "final_score_lidar3d.csv").assign(variant="trees (default)")
+    parts = [trees] + [pd.read_csv(OUT / f).assign(variant=f) for f in files]
+    keys = ["lidar", "class", "setting", "split", "seed"]
+    rows = pd.concat([p[p["chosen"].astype(bool)] for p in parts], ignore_index=True)
+    shared = rows.groupby(keys)["variant"].transform("nunique") == len(parts)
+    rows = rows[shared]
+    g = rows.pivot_table(index=["variant", *keys], columns="difficulty", values="gain")[list(D)]
+    pair = g.groupby(level=["variant", "lidar", "class", "setting"]).mean()
+    out = pd.DataFrame({f"mean {d}": g[d].groupby(level="variant").mean() for d in D})
+    for d in D:
+        out[f"worst split {d}"] = g[d].groupby(level="variant").min()
+    for d in D:
+        out[f"worst pair {d}"] = pair[d].groupby(level="variant").min()
+    mod = pair["moderate"].unstack("variant")
+    gap = mod.sub(mod["trees (default)"], axis=0)
+    out["pairs within 0.1 of the trees (Moderate)"] = (gap >= -0.1).sum()
+    out["fit s"] = rows.groupby("variant")["fit_s"].mean()
+    print(f"{len(mod)} pairs, {len(g) // len(parts)} (pair, split) rows each")
+    print(out.round(2).to_string())
+    print(mod.round(2).to_string())
 
 
 def report(rows: pd.DataFrame) -> None:
