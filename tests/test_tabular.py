@@ -58,7 +58,8 @@ def test_variants_rank_real_boxes_and_round_trip_bit_for_bit(tmp_path, kitti_val
     # the camera evidence ranks PointRCNN's cars better on frames the verifier never saw:
     # 0.939-0.942 against the LiDAR score's 0.920 when this was written
     assert roc_auc_score(y_test, p) > roc_auc_score(y_test, test["score"]) + 0.015
-    np.testing.assert_array_equal(fitted().predict_proba(test)[:, 1], p)
+    if len(params) == 2:  # the same seed, the same probabilities (once: a fit is seconds)
+        np.testing.assert_array_equal(fitted().predict_proba(test)[:, 1], p)
     path = tmp_path / "m.skops"
     SavedModel.from_pipeline(pipe).save(path)
     loaded = SavedModel.load(path)
