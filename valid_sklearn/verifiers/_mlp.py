@@ -284,6 +284,10 @@ class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimato
             )
         return tuple(int(h) for h in sizes)
 
+    def _tabular(self) -> bool:
+        """Whether the network is the tabular options' module rather than the paper's."""
+        return self.embedding is not None or self.ensemble_size is not None
+
     def _build_net(self, n_features: int, seed: int, valid: Dataset | None) -> _Net:
         callbacks = [] if self.verbose else [("progress", _EpochBar())]
         if valid is not None:

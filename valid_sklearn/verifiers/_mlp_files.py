@@ -62,9 +62,6 @@ class MLPFiles:
             {k: torch.as_tensor(v) for k, v in tensors.items()}, strict=True
         )
 
-    def _tabular(self) -> bool:
-        return self.embedding is not None or self.ensemble_size is not None
-
     def _restore_tabular(self, fitted: dict, arrays: dict, where: str, n_features: int):
         bins = fitted.get("bins_")
         if (bins is None) != (self.embedding != "piecewise"):

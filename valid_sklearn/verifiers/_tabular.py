@@ -24,10 +24,11 @@ __all__ = [
     "parameter_arrays",
 ]
 
-#: Width of every feature's embedding, and the bins of the piecewise-linear one (the
-#: papers' small-data settings).
+#: Width of every feature's embedding, the bins of the piecewise-linear one and the
+#: frequencies of the periodic one (the papers' small-data settings).
 D_EMBEDDING = 16
 N_BINS = 32
+N_FREQUENCIES = 48
 _MAX_EDGES = 1025
 
 
@@ -117,11 +118,14 @@ def n_weights_bound(
     """An upper bound of the module's weights, known before any layer is built (a model
     file's parameters must not make it allocate more than the file holds)."""
     d_in = n_features * (D_EMBEDDING if embedding else 1)
-    widths = [d_in, *hidden_sizes, 1]
+    hidden = (
+        list(hidden_sizes) if ensemble_size is None else [max(hidden_sizes)] * len(hidden_sizes)
+    )
+    widths = [d_in, *hidden, 1]
     k = int(ensemble_size or 1)
     dense = sum(a * b for a, b in zip(widths[:-1], widths[1:]))
     adapters = k * sum(a + 2 * b for a, b in zip(widths[:-1], widths[1:]))
-    per_feature = {"piecewise": n_edges, "periodic": 2 * 48 + 1}.get(embedding, 0)
+    per_feature = {"piecewise": n_edges, "periodic": 2 * N_FREQUENCIES + 1}.get(embedding, 0)
     return dense + adapters + n_features * (per_feature + 2) * (D_EMBEDDING + 1)
 
 
@@ -154,7 +158,9 @@ class TabularMLP(torch.nn.Module):
                     version="B",
                 )
         elif embedding == "periodic":
-            emb = rtdl.PeriodicEmbeddings(n_features, D_EMBEDDING, lite=False)
+            emb = rtdl.PeriodicEmbeddings(
+                n_features, D_EMBEDDING, n_frequencies=N_FREQUENCIES, lite=False
+            )
         self.ensemble_size = ensemble_size
         if ensemble_size is None:
             self.embedding = emb
