@@ -22,9 +22,10 @@ FLOORS = [
     ("labels and features", ["labels", "features"]),
     ("final scores", ["fusion"]),
     ("verifiers and peers", ["verifiers", "peers"]),
-    ("pipeline and rescoring", ["pipeline", "rescoring"]),
+    ("pipeline and rescoring", ["pipeline", "_prepared", "rescoring"]),
     ("scorer", ["metrics._scorer", "metrics"]),
-    ("models, scale, reports", ["persistence", "training", "scale", "report"]),
+    ("models, scale, reports", ["persistence", "training", "frame_verifier", "scale",
+                                "report"]),
     ("experiment", ["experiment"]),
     ("command line", ["cli", "__main__"]),
 ]  # fmt: skip

@@ -4,7 +4,8 @@ The data flow, one room each: files (:mod:`valid_sklearn.io`) -> box tables
 (:mod:`valid_sklearn.tables`) -> features (:class:`FeatureBuilder`) -> verifiers
 (:mod:`valid_sklearn.verifiers`: :class:`HGBVerifier`, the paper's :class:`VaLIDVerifier`)
 -> final scores (:mod:`valid_sklearn.fusion`) -> rescored detections
-(:func:`rescore_detections`) -> evaluation (:mod:`valid_sklearn.metrics`) -> reports, plots,
+(:func:`rescore_detections`; one frame at a time at sensor rate, :class:`FrameVerifier`)
+-> evaluation (:mod:`valid_sklearn.metrics`) -> reports, plots,
 the experiment and the ``valid-sklearn`` command line. :class:`PairFusion`
 (:mod:`valid_sklearn.peers`) is the CLOCs-style peer judged in the same harness.
 
@@ -18,6 +19,7 @@ __version__ = "0.4.0.dev0"
 
 __all__ = [
     "FeatureBuilder",
+    "FrameVerifier",
     "HGBVerifier",
     "KittiAPScorer",
     "PairFusion",
@@ -33,6 +35,7 @@ __getattr__, __dir__ = lazy_exports(
     __name__,
     {
         "FeatureBuilder": ".features",
+        "FrameVerifier": ".frame_verifier",
         "HGBVerifier": ".verifiers",
         "KittiAPScorer": ".metrics",
         "PairFusion": ".peers",

@@ -6,12 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ._prepared import PreparedModel, supports
 from .fusion import fuse_scores
 from .tables import validate_table
 
-__all__ = ["rescore_detections", "DEFAULT_THRESHOLD"]
+__all__ = ["rescore_detections", "DEFAULT_THRESHOLD", "FAST_PATH_ROWS"]
 
 DEFAULT_THRESHOLD = 0.5
+#: Tables of up to this many boxes (a few frames) skip the per-call set-up of the
+#: estimator's own transform and predict: :class:`~valid_sklearn._prepared.PreparedModel`
+#: runs the same array functions, with the same results.
+FAST_PATH_ROWS = 4096
 
 
 def _final(estimator):
@@ -31,7 +36,7 @@ def fused_scores(estimator, scores, p, classes, accepted) -> np.ndarray:
     return fuse_scores(scores, p, accepted, "product")
 
 
-def row_thresholds(estimator, classes: pd.Series) -> np.ndarray:
+def row_thresholds(estimator, classes) -> np.ndarray:
     """The acceptance threshold of every row for a verifier or a pipeline ending in one.
 
     A verifier fitted for a true-positive loss (``row_thresholds``) gives its class
@@ -39,7 +44,7 @@ def row_thresholds(estimator, classes: pd.Series) -> np.ndarray:
     """
     final = _final(estimator)
     if hasattr(final, "row_thresholds"):
-        t = final.row_thresholds(classes.astype(str).to_numpy())
+        t = final.row_thresholds(np.asarray(classes, dtype=str))
     else:
         t = getattr(final, "threshold_", getattr(final, "threshold", DEFAULT_THRESHOLD))
     return np.broadcast_to(np.asarray(t, dtype=np.float64), (len(classes),))
@@ -57,17 +62,19 @@ def _features_step(estimator):
 
 def _proba_and_evidence(estimator, table) -> tuple[np.ndarray, np.ndarray | None]:
     """``p`` of every row and, through a FeatureBuilder, the matched IoU and score of every
-    camera (shape (n, cameras, 2)), from one feature matrix."""
+    camera (shape (n, cameras, 2)), from the FeatureBuilder's own output (whatever steps
+    follow it)."""
     features = _features_step(estimator)
     if features is None:
         return np.asarray(estimator.predict_proba(table))[:, 1].astype(np.float64), None
-    X = estimator[:-1].transform(table)
+    F = features.transform(table)
+    X = estimator[1:-1].transform(F) if len(estimator.steps) > 2 else F
     p = np.asarray(estimator[-1].predict_proba(X))[:, 1].astype(np.float64)
-    names = list(estimator[:-1].get_feature_names_out())
+    names = list(features.get_feature_names_out())
     cams = features.camera_names_
     cols = [[names.index(f"{c}_iou"), names.index(f"{c}_score")] for c in cams]
-    X = np.asarray(X, dtype=np.float64)
-    return p, X[:, np.asarray(cols, dtype=int).reshape(-1)].reshape(len(X), len(cams), 2)
+    F = np.asarray(F, dtype=np.float64)
+    return p, F[:, np.asarray(cols, dtype=int).reshape(-1)].reshape(len(F), len(cams), 2)
 
 
 def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes):
@@ -89,26 +96,34 @@ def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes):
     return p, evidence
 
 
-def _with_evidence(table: pd.DataFrame, estimator, evidence) -> pd.DataFrame:
-    """Every box's range and the camera match that decided it (the best IoU of any camera):
-    ``distance``, ``camera`` (its name, ``'none'`` without a match), ``camera_iou``,
-    ``camera_score``."""
-    table["distance"] = np.hypot(table["x"].to_numpy(float), table["z"].to_numpy(float))
-    features = _features_step(estimator)
-    if features is None:
-        return table
-    cams = np.asarray([*features.camera_names_, "none"], dtype=object)
+def evidence_columns(camera_names, evidence: np.ndarray | None, n: int) -> dict:
+    """The camera match that decided every box (the best IoU of any camera): ``camera``
+    (its name, ``'none'`` without a match), ``camera_iou``, ``camera_score``."""
     if evidence is None or evidence.shape[1] == 0:
-        evidence = np.zeros((len(table), 0, 2))
-    best = evidence[:, :, 0].argmax(axis=1) if evidence.shape[1] else np.zeros(len(table), int)
-    rows = np.arange(len(table))
-    iou = evidence[rows, best, 0] if evidence.shape[1] else np.zeros(len(table))
-    score = evidence[rows, best, 1] if evidence.shape[1] else np.zeros(len(table))
+        return {
+            "camera": np.full(n, "none", dtype=object),
+            "camera_iou": np.zeros(n),
+            "camera_score": np.zeros(n),
+        }
+    cams = np.asarray([*camera_names, "none"], dtype=object)
+    best = evidence[:, :, 0].argmax(axis=1)
+    rows = np.arange(n)
+    iou, score = evidence[rows, best, 0], evidence[rows, best, 1]
     matched = iou > 0
-    table["camera"] = np.where(matched, cams[best], "none")
-    table["camera_iou"] = np.where(matched, iou, 0.0)
-    table["camera_score"] = np.where(matched, score, 0.0)
-    return table
+    return {
+        "camera": np.where(matched, cams[best], "none"),
+        "camera_iou": np.where(matched, iou, 0.0),
+        "camera_score": np.where(matched, score, 0.0),
+    }
+
+
+def rescored_columns(estimator, score, classes, p, threshold) -> dict:
+    """``score_lidar``, ``p_valid``, ``accepted`` and the fused ``score`` of every box, by
+    the estimator's threshold (or ``threshold``) and fusion rule."""
+    cut = (row_thresholds(estimator, classes) if threshold is None else threshold) if len(p) else 0
+    accepted = p >= cut
+    fused = fused_scores(estimator, score, p, classes, accepted) if len(p) else score * p
+    return {"score_lidar": score, "p_valid": p, "accepted": accepted, "score": fused}
 
 
 def check_threshold(threshold, name: str = "threshold") -> float:
@@ -186,21 +201,22 @@ def rescore_detections(
     table = validate_table(detections, require_score=True, name="detections")
     if threshold is not None:
         threshold = check_threshold(threshold)
-    if len(table):
-        p, evidence = _proba_in_chunks(estimator, detections, table["frame"], max_boxes)
-        cut = row_thresholds(estimator, table["type"]) if threshold is None else threshold
-    else:  # nothing to verify: estimators refuse 0 samples
-        p, evidence, cut = np.zeros(0), None, 0.0
-    table["score_lidar"] = table["score"]
-    table["p_valid"] = p
-    accepted = p >= cut
-    table["accepted"] = accepted
-    table["score"] = (
-        fused_scores(estimator, table["score_lidar"].to_numpy(), p, table["type"], accepted)
-        if len(table)
-        else table["score_lidar"] * p
+    if not len(table):  # nothing to verify: estimators refuse 0 samples
+        p, evidence = np.zeros(0), None
+    elif len(table) <= FAST_PATH_ROWS and supports(estimator):
+        p, evidence = PreparedModel(estimator).table_proba(table)  # no per-call set-up
+    else:
+        p, evidence = _proba_in_chunks(estimator, table, table["frame"], max_boxes)
+    columns = rescored_columns(
+        estimator, table["score"].to_numpy(), table["type"].to_numpy(dtype=str), p, threshold
     )
-    table = _with_evidence(table, estimator, evidence)
+    for name, values in columns.items():
+        table[name] = values
+    table["distance"] = np.hypot(table["x"].to_numpy(float), table["z"].to_numpy(float))
+    features = _features_step(estimator)
+    if features is not None:
+        for name, values in evidence_columns(features.camera_names_, evidence, len(table)).items():
+            table[name] = values
     if drop_rejected is None:
         drop_rejected = rejected_rule(estimator) == "drop"
-    return table[accepted] if drop_rejected else table
+    return table[columns["accepted"]] if drop_rejected else table

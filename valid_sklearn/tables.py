@@ -18,7 +18,9 @@ __all__ = [
     "KITTI_CLASSES",
     "KittiFormatError",
     "ValidSklearnWarning",
+    "canonical_names",
     "canonical_types",
+    "check_numbers",
     "empty_table",
     "image_size_table",
     "known_frames",
@@ -50,6 +52,9 @@ BOX_2D: tuple[str, ...] = ("x1", "y1", "x2", "y2")
 DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
 #: 3D box columns in KITTI's file order, the row layout of :mod:`valid_sklearn.geometry`.
 BOX_3D: tuple[str, ...] = ("h", "w", "l", "x", "y", "z", "ry")
+#: Rows of the box and the dimensions in a stack of the numeric columns but the score.
+_BOX_ROWS = [NUMERIC_COLUMNS.index(c) for c in BOX_2D]
+_DIMENSION_ROWS = [NUMERIC_COLUMNS.index(c) for c in DIMENSIONS]
 
 
 #: KITTI's class names. Names are matched as the devkit matches them (``strcasecmp``): a
@@ -86,6 +91,24 @@ def canonical_types(types: pd.Series) -> pd.Series:
     if all(k == v for k, v in mapping.items()):
         return types
     return types.map(mapping)
+
+
+def canonical_names(names: np.ndarray) -> np.ndarray:
+    """:func:`canonical_types` of a numpy array of class names (a str array back).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.tables import canonical_names
+    >>> canonical_names(np.array(["car", "Car", "bus"])).tolist()
+    ['Car', 'Car', 'bus']
+    """
+    names = np.asarray(names, dtype=str)
+    distinct, row = np.unique(names, return_inverse=True)
+    spelled = np.array([_CANONICAL.get(n.lower(), n) for n in distinct], dtype=str)
+    if (spelled == distinct).all():
+        return names
+    return spelled[row.reshape(-1)]
 
 
 class KittiFormatError(ValueError):
@@ -305,6 +328,70 @@ def validate_table(
     )
 
 
+def check_numbers(
+    columns: Mapping[str, np.ndarray], where: Callable[[int], str], require_score: bool
+) -> None:
+    """The schema's checks of the numeric columns (float64 arrays, one per name of
+    :data:`NUMERIC_COLUMNS`), shared by tables and the per-frame path.
+
+    Raises
+    ------
+    KittiFormatError
+        At the first offending value, naming ``where(row)`` and the field: an infinity
+        anywhere, a box coordinate that is not finite, ``x2 < x1`` or ``y2 < y1``, a
+        negative size, a score that is not finite (with ``require_score``).
+    """
+    fields = [c for c in NUMERIC_COLUMNS if c != "score"]  # the score is checked below
+    values = np.array([columns[c] for c in fields], dtype=np.float64)
+    box, dims = values[_BOX_ROWS], values[_DIMENSION_ROWS]
+    if (
+        np.isinf(values).any()
+        or not np.isfinite(box).all()
+        or (box[2:] < box[:2]).any()
+        or (dims < 0).any()
+    ):
+        _raise_first(columns, fields, where)
+    if require_score:
+        score = columns["score"]
+        if not np.isfinite(score).all():
+            pos = int(np.flatnonzero(~np.isfinite(score))[0])
+            raise KittiFormatError(
+                format_problem(where(pos), "score", score[pos], "a finite detection score")
+            )
+
+
+def _raise_first(columns, fields, where) -> None:
+    """:func:`check_numbers`'s error: the first offending row, then the first field of that
+    row, as a reader meets them."""
+    for cols, bad, expected in (
+        (fields, np.isinf, "a finite number or NaN"),  # NaN marks a placeholder
+        (BOX_2D, lambda v: ~np.isfinite(v), "a finite pixel coordinate"),
+    ):
+        hit = _first_offence(columns, cols, bad)
+        if hit is not None:
+            pos, col = hit
+            raise KittiFormatError(format_problem(where(pos), col, columns[col][pos], expected))
+    for lo, hi in (("x1", "x2"), ("y1", "y2")):
+        inverted = columns[hi] < columns[lo]
+        if inverted.any():
+            pos = int(np.flatnonzero(inverted)[0])
+            expected = f"{hi} >= {lo} ({columns[lo][pos]})"
+            raise KittiFormatError(format_problem(where(pos), hi, columns[hi][pos], expected))
+    pos, col = _first_offence(columns, DIMENSIONS, lambda v: v < 0)
+    raise KittiFormatError(
+        format_problem(where(pos), col, columns[col][pos], "a size >= 0 m or NaN")
+    )
+
+
+def _first_offence(columns, names, bad) -> tuple[int, str] | None:
+    """The first (row, column name) where ``bad`` holds, row by row."""
+    flags = np.column_stack([bad(columns[c]) for c in names])
+    if not flags.any():
+        return None
+    pos, j = (int(v[0]) for v in np.nonzero(flags))
+    return pos, names[j]
+
+
 def check_rows(
     table: pd.DataFrame,
     *,
@@ -361,47 +448,6 @@ def check_rows(
         pos = int(np.flatnonzero(out["type"].isna().to_numpy())[0])
         raise KittiFormatError(format_problem(where(pos), "type", None, "a class name"))
     out["type"] = canonical_types(out["type"])
-    fields = [c for c in NUMERIC_COLUMNS if c != "score"]  # the score is checked below
-    numbers = out[fields].to_numpy()
-    infinite = np.isinf(numbers)
-    if infinite.any():  # NaN marks a placeholder; an infinity is no position or size
-        pos, j = (int(v[0]) for v in np.nonzero(infinite))
-        raise KittiFormatError(
-            format_problem(where(pos), fields[j], numbers[pos, j], "a finite number or NaN")
-        )
-
-    box = out[list(BOX_2D)].to_numpy()
-    finite = np.isfinite(box)
-    if not finite.all():
-        pos, j = (int(v[0]) for v in np.nonzero(~finite))
-        raise KittiFormatError(
-            format_problem(where(pos), BOX_2D[j], box[pos, j], "a finite pixel coordinate")
-        )
-    for lo, hi in (("x1", "x2"), ("y1", "y2")):
-        inverted = out[hi].to_numpy() < out[lo].to_numpy()
-        if inverted.any():
-            pos = int(np.flatnonzero(inverted)[0])
-            raise KittiFormatError(
-                format_problem(
-                    where(pos),
-                    hi,
-                    out[hi].iloc[pos],
-                    f"{hi} >= {lo} ({out[lo].iloc[pos]})",
-                )
-            )
-    dims = out[list(DIMENSIONS)].to_numpy()
-    negative = dims < 0
-    if negative.any():
-        pos, j = (int(v[0]) for v in np.nonzero(negative))
-        raise KittiFormatError(
-            format_problem(where(pos), DIMENSIONS[j], dims[pos, j], "a size >= 0 m or NaN")
-        )
-    if require_score:
-        score = out["score"].to_numpy()
-        if not np.isfinite(score).all():
-            pos = int(np.flatnonzero(~np.isfinite(score))[0])
-            raise KittiFormatError(
-                format_problem(where(pos), "score", score[pos], "a finite detection score")
-            )
+    check_numbers({c: out[c].to_numpy() for c in NUMERIC_COLUMNS}, where, require_score)
     ordered = list(COLUMNS) + [c for c in out.columns if c not in COLUMNS]
     return out[ordered]

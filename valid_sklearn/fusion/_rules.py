@@ -31,6 +31,7 @@ __all__ = [
     "GAMMA_GRID",
     "REJECTED",
     "choose_gamma",
+    "class_values",
     "describe_blend",
     "fuse_scores",
     "label_ap",
@@ -208,8 +209,22 @@ def choose_gamma(
 
 def row_gammas(gammas: Mapping[str, float], classes, default: float = 1.0) -> np.ndarray:
     """Every row's exponent: its class's, else the ``''`` entry, else ``default``."""
-    fallback = gammas.get("", default)
-    return np.array([gammas.get(str(c), fallback) for c in classes], dtype=np.float64)
+    return class_values(gammas, classes, gammas.get("", default))
+
+
+def class_values(values: Mapping[str, float], classes, default: float) -> np.ndarray:
+    """``values[c]`` of every row's class ``c`` (``default`` for classes without one), one
+    look-up per distinct class.
+
+    Examples
+    --------
+    >>> from valid_sklearn.fusion import class_values
+    >>> class_values({"Car": 0.2}, ["Car", "Van", "Car"], 0.5).tolist()
+    [0.2, 0.5, 0.2]
+    """
+    names, row = np.unique(np.asarray(classes, dtype=str), return_inverse=True)
+    per_class = np.array([values.get(str(c), default) for c in names], dtype=np.float64)
+    return per_class[row.reshape(-1)] if len(names) else np.zeros(0)
 
 
 def describe_blend(b: float) -> str:

@@ -24,7 +24,13 @@ from skorch import NeuralNet
 from skorch.callbacks import LRScheduler
 
 from ..tables import validate_table
-from ..verifiers._nn import StopOnInterrupt, frame_early_stopping, relu_stack, torch_threads
+from ..verifiers._nn import (
+    StopOnInterrupt,
+    block_forward,
+    frame_early_stopping,
+    relu_stack,
+    torch_threads,
+)
 from ._pairs import pair_features
 
 __all__ = ["PairFusion"]
@@ -41,9 +47,19 @@ class _PairModule(torch.nn.Module):
         self.layers = relu_stack(n_features, hidden_sizes)
 
     def forward(self, pairs: torch.Tensor, owner: torch.Tensor, n_boxes: int):
-        logit = self.layers(pairs).squeeze(-1)
-        out = torch.full((n_boxes,), -torch.inf, dtype=logit.dtype)
-        return out.scatter_reduce(0, owner, logit, reduce="amax", include_self=True)
+        return _pool(self.layers(pairs).squeeze(-1), owner, n_boxes)
+
+    def predict_logits(self, pairs: np.ndarray, owner: np.ndarray, n_boxes: int) -> np.ndarray:
+        """The pooled logit of every box, each pair's logit independent of the others in
+        the call (:func:`~valid_sklearn.verifiers._nn.block_forward`)."""
+        logit = block_forward(self.layers, torch.as_tensor(pairs, dtype=_DTYPE)).squeeze(-1)
+        return _pool(logit, torch.as_tensor(owner), n_boxes).double().numpy()
+
+
+def _pool(logit: torch.Tensor, owner: torch.Tensor, n_boxes: int) -> torch.Tensor:
+    """The largest pair logit of every box (max-pooling over its camera boxes)."""
+    out = torch.full((n_boxes,), -torch.inf, dtype=logit.dtype)
+    return out.scatter_reduce(0, owner, logit, reduce="amax", include_self=True)
 
 
 class _Batch:
@@ -235,10 +251,14 @@ class PairFusion(ClassifierMixin, BaseEstimator):
 
     def _pairs(self, X: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
         pairs, owner = pair_features(X, self.cameras)
+        return self._network_rows(pairs, owner, X["type"].astype(str).to_numpy()), owner
+
+    def _network_rows(self, pairs: np.ndarray, owner: np.ndarray, types: np.ndarray):
+        """Pair features -> the network's rows: the LiDAR score standardised, the class of
+        the pair's LiDAR box one-hot."""
         pairs[:, 1] = (pairs[:, 1] - self.score_mean_) / self.score_scale_
-        types = X["type"].astype(str).to_numpy()[owner]
-        onehot = (types[:, None] == np.asarray(self.class_names_)[None, :]).astype(float)
-        return np.hstack([pairs, onehot]), owner
+        onehot = types[owner][:, None] == np.asarray(self.class_names_)[None, :]
+        return np.hstack([pairs, onehot.astype(float)])
 
     def _build_net(self, n_features: int, n_steps: int, seed: int, valid) -> _PairNet:
         from skorch.helper import predefined_split
@@ -349,28 +369,36 @@ class PairFusion(ClassifierMixin, BaseEstimator):
                 f"PairFusion was fitted with cameras {list(self.camera_names_)}; got "
                 f"{list(self.cameras)} (the same cameras, in that order, are expected)"
             )
-        unknown = sorted(set(map(str, pd.unique(X["type"]))) - set(self.class_names_))
-        if unknown:
-            raise ValueError(
-                f"X, column 'type': class {unknown[0]!r} ({len(unknown)} in all) was not among "
-                f"the fitted classes {list(self.class_names_)}; expected boxes of those"
-            )
+        self._check_classes(pd.unique(X["type"]), "X, column 'type'")
         if not len(X):
             return np.zeros(0)
-        pairs, owner = self._pairs(X)
-        data = _Boxes(pairs, owner, np.zeros(len(X)), np.ones(len(X)))
-        module = self.net_.module_
-        module.eval()
-        out = []
-        with torch_threads(self.n_threads), torch.no_grad():
-            for start in range(0, len(X), _PREDICT_BATCH):
-                Xb, _ = data.batch(np.arange(start, min(start + _PREDICT_BATCH, len(X))))
-                out.append(module(Xb.pairs, Xb.owner, Xb.n_boxes).double().numpy())
-        return np.concatenate(out)
+        pairs, owner = pair_features(X, self.cameras)
+        return self._pooled_logits(pairs, owner, X["type"].astype(str).to_numpy())
+
+    def _check_classes(self, types, where: str) -> None:
+        """Refuse boxes of a class the network has no one-hot column for."""
+        unknown = sorted(set(map(str, types)) - set(self.class_names_))
+        if unknown:
+            raise ValueError(
+                f"{where}: class {unknown[0]!r} ({len(unknown)} in all) was not among "
+                f"the fitted classes {list(self.class_names_)}; expected boxes of those"
+            )
+
+    def _pooled_logits(self, pairs: np.ndarray, owner: np.ndarray, types: np.ndarray):
+        """The fused logit of every box from its pair features (shared with the per-frame
+        path)."""
+        rows = self._network_rows(pairs, owner, types)
+        with torch_threads(self.n_threads):
+            return self.net_.module_.predict_logits(rows, owner, len(types))
+
+    @staticmethod
+    def new_score(logit: np.ndarray) -> np.ndarray:
+        """``sigmoid(fused logit)``: the box's new score."""
+        return 1.0 / (1.0 + np.exp(-logit))
 
     def predict_proba(self, X: pd.DataFrame) -> np.ndarray:
         """``[1 - s, s]`` with ``s = sigmoid(fused logit)``, the box's new score."""
-        s = 1.0 / (1.0 + np.exp(-self.decision_function(X)))
+        s = self.new_score(self.decision_function(X))
         return np.column_stack([1 - s, s])
 
     def predict(self, X: pd.DataFrame) -> np.ndarray:

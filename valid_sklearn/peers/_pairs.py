@@ -13,7 +13,14 @@ from ..geometry import iou_2d
 from ..labels import DEFAULT_IOU_THRESHOLDS, label_detections
 from ..tables import BOX_2D, validate_table
 
-__all__ = ["MAX_DISTANCE", "SENTINEL", "pair_features", "pair_fusion_weights"]
+__all__ = [
+    "MAX_DISTANCE",
+    "SENTINEL",
+    "box_distance",
+    "pair_features",
+    "pair_fusion_weights",
+    "pair_matrix",
+]
 
 #: CLOCs' value for the IoU and camera score of a LiDAR box that no camera box overlaps.
 SENTINEL = -10.0
@@ -60,20 +67,39 @@ def pair_features(
     ([[0.333, 0.9, 0.8, 0.061, 1.0], [-10.0, 0.4, -10.0, 0.061, 0.0]], [0, 1])
     """
     lidar = validate_table(lidar, require_score=True, name="lidar")
-    n = len(lidar)
     box = lidar[list(BOX_2D)].to_numpy()
-    score = lidar["score"].to_numpy()
-    dist = np.nan_to_num(np.hypot(lidar["x"].to_numpy(), lidar["z"].to_numpy())) / MAX_DISTANCE
-    parts, owners = [], []
-    for k, (name, cam) in enumerate(cameras.items()):
+    dist = box_distance(lidar["x"].to_numpy(), lidar["z"].to_numpy())
+    blocks = []
+    for name, cam in cameras.items():
         cam = validate_table(cam, require_score=True, name=f"cameras[{name!r}]")
         i, j = table_pairs(lidar, cam, same_class=True)
-        iou = iou_2d(box[i], cam[list(BOX_2D)].to_numpy()[j])
+        blocks.append((cam[list(BOX_2D)].to_numpy(), cam["score"].to_numpy(), i, j))
+    return pair_matrix(box, lidar["score"].to_numpy(), dist, blocks)
+
+
+def box_distance(x: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """CLOCs' distance feature: ``sqrt(x**2 + z**2) / 82 m`` (0 without a 3D location)."""
+    return np.nan_to_num(np.hypot(x, z)) / MAX_DISTANCE
+
+
+def pair_matrix(
+    box: np.ndarray, score: np.ndarray, dist: np.ndarray, cameras: list
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`pair_features` from plain arrays (shared with the per-frame path).
+
+    ``cameras`` holds, per camera in order, ``(box_c, score_c, i, j)``: its boxes and
+    scores and the candidate pairs of LiDAR rows ``i`` and camera rows ``j`` (same frame
+    and class).
+    """
+    n = len(box)
+    parts, owners = [], []
+    for k, (box_c, score_c, i, j) in enumerate(cameras):
+        iou = iou_2d(box[i], box_c[j])
         keep = iou > 0
         i, j, iou = i[keep], j[keep], iou[keep]
         block = np.zeros((len(i), 4 + len(cameras)))
         block[:, 0], block[:, 1] = iou, score[i]
-        block[:, 2], block[:, 3] = cam["score"].to_numpy()[j], dist[i]
+        block[:, 2], block[:, 3] = score_c[j], dist[i]
         block[:, 4 + k] = 1.0
         parts.append(block)
         owners.append(i)

@@ -3,6 +3,7 @@ weight and operating point."""
 
 from __future__ import annotations
 
+import weakref
 from numbers import Integral, Real
 
 import numpy as np
@@ -14,9 +15,15 @@ from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECT
 from .._threads import native_threads
 from ._binning import one_call_bin_edges
 from ._operating_point import OperatingPointMixin
-from ._trees import check_tree_model
+from ._trees import FlatTrees, check_tree_model
 
-__all__ = ["HGBVerifier"]
+__all__ = ["FLAT_ROWS", "HGBVerifier"]
+
+#: Up to this many rows, predictions walk the flattened trees in numpy (the same bits as
+#: scikit-learn's predictor, without its per-call set-up); above it, scikit-learn's
+#: compiled predictor.
+FLAT_ROWS = 4096
+_FLAT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
@@ -209,8 +216,18 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.n_iter_ = int(model.n_iter_)
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
+        if len(X) <= FLAT_ROWS:  # a frame's boxes: set-up would cost more than the trees
+            return self._flat_trees().predict_p(X)
         with native_threads(self.n_threads):
             return self._proba_one(self.model_, X)
+
+    def _flat_trees(self) -> FlatTrees:
+        """The fitted trees as flat arrays, laid out once per fitted ensemble (kept beside
+        it, not in it: predicting leaves the estimator as it was)."""
+        flat = _FLAT.get(self.model_)
+        if flat is None:
+            flat = _FLAT[self.model_] = FlatTrees(self.model_)
+        return flat
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()

@@ -15,7 +15,16 @@ from skorch.helper import predefined_split
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
 from .._threads import native_threads
 from ._mlp_files import MLPFiles
-from ._nn import _DTYPE, MLP, _EpochBar, _Net, frame_early_stopping, torch_threads
+from ._nn import (
+    _DTYPE,
+    MLP,
+    PREDICT_BLOCK,
+    _EpochBar,
+    _Net,
+    block_forward,
+    frame_early_stopping,
+    torch_threads,
+)
 from ._operating_point import OperatingPointMixin
 from ._tabular import TabularMLP, feature_bins
 
@@ -370,14 +379,14 @@ class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimato
         return net, n_epochs, int(best[-1]) if best else n_epochs
 
     def _proba(self, net: _Net, X: np.ndarray) -> np.ndarray:
-        # whole batches a thousand at a time: the scaled copy and the outputs of millions of
-        # rows never exist at once, and every batch holds the rows it would hold in one go
-        step = 1024 * int(self.batch_size)
+        # a few hundred thousand rows at a time: the scaled copy of millions never exists
+        # at once; block_forward makes every row's p independent of its neighbours
+        step = 1024 * PREDICT_BLOCK
         parts = [
-            np.asarray(net.predict_proba({"X": self._scaled(X[i : i + step])}), np.float64)[:, 1]
+            block_forward(net.module_, self._scaled(X[i : i + step]), torch.sigmoid).numpy()
             for i in range(0, len(X), step)
         ]
-        return np.concatenate(parts) if parts else np.zeros(0)
+        return np.concatenate(parts).astype(np.float64) if parts else np.zeros(0)
 
     def _fit_one(self, X, y, sw, weighted, groups, seed) -> _Net:
         return self._train(X, y, sw, weighted, groups, seed)[0]
@@ -455,6 +464,9 @@ class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimato
         return self
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
+        if len(X) <= PREDICT_BLOCK:  # one block: torch's own thread count is all it uses
+            with torch_threads(self.n_threads):
+                return self._proba(self.net_, X)
         with torch_threads(self.n_threads), native_threads(self.n_threads):
             return self._proba(self.net_, X)
 

@@ -13,9 +13,20 @@ from skorch.callbacks import Callback, EarlyStopping
 
 from .._progress import progress_bar
 
-__all__ = ["MLP", "StopOnInterrupt", "frame_early_stopping", "relu_stack", "torch_threads"]
+__all__ = [
+    "MLP",
+    "StopOnInterrupt",
+    "block_forward",
+    "frame_early_stopping",
+    "relu_stack",
+    "torch_threads",
+]
 
 _PREDICT_BATCH = 65536
+#: Rows a network sees at once at predict time, the last block padded with zeros: a matrix
+#: product's result for one row depends on how many rows it is computed with, so every row
+#: goes through blocks of one shape whether it comes in a batch or alone in its frame.
+PREDICT_BLOCK = 256
 # float64: cheap for a network this small, and weighted fits then equal repeated rows to
 # the last digit, whatever the order rows are summed in
 _DTYPE = torch.float64
@@ -147,6 +158,36 @@ class _Net(StopOnInterrupt, NeuralNetBinaryClassifier):
             w = X["sample_weight"].to(loss.dtype)
             return (loss * w).sum() / w.sum().clamp_min(torch.finfo(loss.dtype).tiny)
         return loss.mean()
+
+
+def block_forward(module: torch.nn.Module, X: torch.Tensor, then=None) -> torch.Tensor:
+    """``module(X)`` for a row-wise module, in blocks of :data:`PREDICT_BLOCK` rows.
+
+    The same row gives the same bits whatever else is predicted with it (a batch of a
+    million boxes or the five of one frame): the batch path and the per-frame path of
+    :class:`~valid_sklearn.FrameVerifier` agree to the last bit. ``then`` (e.g.
+    ``torch.sigmoid``) is applied to each whole block too: a vectorised ``exp`` computes
+    the odd elements at the end of an array another way. Eval mode, no autograd.
+
+    Examples
+    --------
+    >>> import torch
+    >>> from valid_sklearn.verifiers._nn import block_forward, relu_stack
+    >>> net = relu_stack(3, (8,)).double()
+    >>> X = torch.randn(1000, 3, dtype=torch.float64)
+    >>> bool((block_forward(net, X)[17:22] == block_forward(net, X[17:22])).all())
+    True
+    """
+    module.eval()
+    n = len(X)
+    pad = -n % PREDICT_BLOCK
+    if pad:
+        X = torch.cat([X, X.new_zeros((pad, *X.shape[1:]))])
+    with torch.inference_mode():
+        out = [module(X[s : s + PREDICT_BLOCK]) for s in range(0, len(X), PREDICT_BLOCK)]
+        if then is not None:
+            out = [then(block) for block in out]
+        return torch.cat(out)[:n]
 
 
 @contextmanager

@@ -25,6 +25,7 @@ from ..fusion import (
     REJECTED,
     choose_blends,
     choose_gamma,
+    class_values,
     describe_blend,
     fuse_scores,
     race_blends,
@@ -276,8 +277,7 @@ class OperatingPointMixin:
         check_is_fitted(self)
         if classes is None or not self.class_thresholds_:
             return self.threshold_
-        names = np.asarray(classes, dtype=str)
-        return np.array([self.class_thresholds_.get(c, self.threshold_) for c in names])
+        return class_values(self.class_thresholds_, classes, self.threshold_)
 
     def fuse(self, scores, p, classes=None, accepted=None) -> np.ndarray:
         """The final score of every row by this verifier's ``fusion`` and ``rejected`` rules.

@@ -8,13 +8,17 @@ grower writes it (``_fill_predictor_arrays``: nodes in depth-first order, so eve
 comes after its parent): indices in range, children after their parent, finite values, no
 categorical split (VaLID's features are numbers), one tree per iteration, the loss and
 preprocessing VaLID fits with, as many iterations as ``max_iter``.
+
+:class:`FlatTrees` is the same ensemble laid out once as flat numpy arrays, for a handful of
+rows: scikit-learn's predictor validates its input and calls every tree on its own, which
+costs far more than the arithmetic for the five boxes of a frame.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["check_tree_model"]
+__all__ = ["FlatTrees", "check_tree_model"]
 
 
 def check_tree_model(model, n_features: int, n_trees: int, where: str) -> None:
@@ -106,3 +110,79 @@ def _check_nodes(tree, n_features: int, field: str, fail, record_dtype) -> None:
         fail(f"{field}.nodes", "expected finite split thresholds")
     if not np.isfinite(nodes["value"][leaf == 1]).all() or not (leaf == 1).any():
         fail(f"{field}.nodes", "expected finite leaf values")
+
+
+class FlatTrees:
+    """A fitted binary :class:`~sklearn.ensemble.HistGradientBoostingClassifier`'s trees as
+    one set of node arrays, walked level by level for every row and tree at once.
+
+    The result equals the estimator's ``predict_proba(X)[:, 1]`` bit for bit: the same
+    comparisons (``x <= threshold`` goes left, NaN follows ``missing_go_to_left``), the leaf
+    values added to the baseline tree after tree in the estimator's order, and the same
+    ``expit``. A leaf points at itself, so the walk takes a fixed number of steps (the
+    deepest leaf's depth) with no test of which rows are done. Numeric splits only (what
+    :func:`check_tree_model` lets through).
+
+    Parameters
+    ----------
+    model : fitted HistGradientBoostingClassifier
+        One tree per iteration (two classes), no categorical split.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from sklearn.ensemble import HistGradientBoostingClassifier
+    >>> from valid_sklearn.verifiers._trees import FlatTrees
+    >>> rng = np.random.RandomState(0)
+    >>> X = rng.normal(size=(300, 4))
+    >>> model = HistGradientBoostingClassifier(max_iter=20).fit(X, X[:, 0] > 0)
+    >>> bool((FlatTrees(model).predict_p(X[:7]) == model.predict_proba(X[:7])[:, 1]).all())
+    True
+    """
+
+    def __init__(self, model):
+        trees = [iteration[0] for iteration in model._predictors]
+        nodes = np.concatenate([t.nodes for t in trees])
+        sizes = np.array([len(t.nodes) for t in trees], dtype=np.intp)
+        self.roots = np.cumsum(sizes) - sizes
+        base = np.repeat(self.roots, sizes)
+        leaf = nodes["is_leaf"].astype(bool)
+        own = np.arange(len(nodes), dtype=np.intp)
+        # children[2 * node] is the left child, children[2 * node + 1] the right one
+        self.children = np.column_stack(
+            [
+                np.where(leaf, own, nodes["left"].astype(np.intp) + base),
+                np.where(leaf, own, nodes["right"].astype(np.intp) + base),
+            ]
+        ).ravel()
+        self.feature = np.where(leaf, 0, nodes["feature_idx"]).astype(np.intp)
+        self.threshold = nodes["num_threshold"].astype(np.float64)
+        self.missing_left = nodes["missing_go_to_left"].astype(bool)
+        self.value = nodes["value"].astype(np.float64)
+        self.depth = int(nodes["depth"][leaf].max()) if leaf.any() else 0
+        self.baseline = np.float64(np.asarray(model._baseline_prediction).ravel()[0])
+
+    def raw(self, X: np.ndarray) -> np.ndarray:
+        """The summed leaf values (log-odds) of every row of ``X`` (float64, C order)."""
+        X = np.ascontiguousarray(X, dtype=np.float64)
+        n, width = X.shape
+        node = np.broadcast_to(self.roots, (n, len(self.roots))).copy()
+        flat, row_start = X.ravel(), (np.arange(n) * width)[:, None]
+        missing = bool(np.isnan(flat).any())
+        for _ in range(self.depth):
+            x = flat[row_start + self.feature[node]]
+            right = ~(x <= self.threshold[node])
+            if missing:
+                right = np.where(np.isnan(x), ~self.missing_left[node], right)
+            node = self.children[2 * node + right]
+        # the estimator adds tree after tree to the baseline: a running sum, in that order
+        terms = np.empty((n, len(self.roots) + 1))
+        terms[:, 0] = self.baseline
+        terms[:, 1:] = self.value[node]
+        return np.cumsum(terms, axis=1)[:, -1]
+
+    def predict_p(self, X: np.ndarray) -> np.ndarray:
+        """``predict_proba(X)[:, 1]`` of the ensemble."""
+        from scipy.special import expit
+
+        return expit(self.raw(X))

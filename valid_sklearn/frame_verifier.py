@@ -1,0 +1,385 @@
+"""One frame at a time, at sensor rate: a fitted VaLID model behind a running perception
+stack.
+
+:class:`FrameVerifier` reads everything that does not depend on the frame from a fitted
+pipeline or a model file once (:class:`~valid_sklearn._prepared.PreparedModel`), then
+rescores one frame's LiDAR boxes against that frame's camera boxes per call, on plain numpy
+arrays. Its results are :func:`~valid_sklearn.rescore_detections`'s, bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from numbers import Integral
+
+import numpy as np
+import pandas as pd
+
+from ._prepared import PreparedModel
+from .rescoring import (
+    check_threshold,
+    evidence_columns,
+    rejected_rule,
+    rescored_columns,
+)
+from .tables import (
+    BOX_2D,
+    NUMERIC_COLUMNS,
+    KittiFormatError,
+    canonical_names,
+    check_numbers,
+    image_size_table,
+)
+
+__all__ = ["FrameVerifier", "frame_id"]
+
+#: The columns a frame's box table must hold; the other numeric columns default to NaN,
+#: as in a detection table.
+REQUIRED = ("type", *BOX_2D, "score")
+
+
+def frame_id(value) -> str:
+    """A KITTI frame id in its six-digit spelling (``7``, ``'7'`` and ``'000007'`` alike).
+
+    Examples
+    --------
+    >>> from valid_sklearn.frame_verifier import frame_id
+    >>> frame_id(7), frame_id("000123"), frame_id("left_0001")
+    ('000007', '000123', 'left_0001')
+    """
+    if isinstance(value, Integral) and not isinstance(value, bool) and value >= 0:
+        return f"{int(value):06d}"
+    text = str(value)
+    return text.zfill(6) if text.isdigit() and len(text) < 6 else text
+
+
+class FrameVerifier:
+    """Verify one frame's LiDAR boxes with that frame's camera boxes, in about a millisecond.
+
+    Made once from a fitted pipeline (:func:`~valid_sklearn.make_valid_pipeline`, any
+    pipeline that starts with :class:`~valid_sklearn.FeatureBuilder`, or a fitted
+    :class:`~valid_sklearn.peers.PairFusion`) or from a model file (:meth:`load`); then
+    :meth:`verify` takes the boxes of one frame as they come out of the detectors. The
+    feature layout, camera order and IoU thresholds, the classes, the class thresholds and
+    final score of the verifier, its trees (flattened once) or its network's weights are read
+    once; a call runs the feature, verifier and fusion rooms' array functions on the frame's
+    few boxes, with no pandas machinery and no Python loop over boxes.
+
+    Parameters
+    ----------
+    estimator : fitted pipeline or PairFusion
+        What :func:`~valid_sklearn.rescore_detections` takes (its camera tables are not
+        used: each frame brings its own).
+    image_sizes : DataFrame or dict, default=None
+        ``frame, width, height`` rows or ``{frame: (width, height)}``, looked up by the
+        frame id of each call; ``None``: the pipeline's own (its FeatureBuilder's
+        ``image_sizes``). A call's ``image_size=`` wins over both.
+    threshold : float, default=None
+        As :func:`~valid_sklearn.rescore_detections`'s (``None``: the verifier's own).
+    drop_rejected : bool, default=None
+        As :func:`~valid_sklearn.rescore_detections`'s (``None``: the verifier's rule;
+        the default pipeline demotes, so every box comes back).
+
+    Attributes
+    ----------
+    camera_names : list of str
+        The cameras :meth:`verify` expects, in the model's order.
+    classes : list of str or None
+        The LiDAR classes the model knows (``None``: any).
+
+    See Also
+    --------
+    rescore_detections : The same rescoring over a whole table.
+
+    Notes
+    -----
+    The results equal :func:`~valid_sklearn.rescore_detections` on the same frames to the
+    last bit (tested over every val frame of every shipped LiDAR): the features come from
+    the same function, the trees are walked as scikit-learn's predictor walks them and
+    summed in its order, and a network sees every row in blocks of one fixed shape in both
+    paths (a matrix product's last bits depend on how many rows it is computed with).
+    Every input row comes back, in order, unless ``drop_rejected``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import FrameVerifier, label_detections, make_valid_pipeline
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["pointgnn"], data.cameras["fpointnet"]
+    >>> train = lidar[lidar["frame"].isin(data.frames[:400])]
+    >>> pipe = make_valid_pipeline({"rgb": cam}, data.image_sizes, max_iter=20,
+    ...                            ground_truth=data.ground_truth, random_state=0)
+    >>> verifier = FrameVerifier(pipe.fit(train, label_detections(train, data.ground_truth)))
+    >>> frame = data.frames[3000]
+    >>> boxes = lidar[lidar["frame"] == frame]
+    >>> out = verifier.verify(boxes, {"rgb": cam[cam["frame"] == frame]})
+    >>> out[["score_lidar", "p_valid", "accepted"]].round(3).head(3)
+           score_lidar  p_valid  accepted
+    12808      101.246    0.989      True
+    12809       59.277    0.968      True
+    12810        2.053    0.715      True
+    >>> from valid_sklearn import rescore_detections
+    >>> bool((out["score"] == rescore_detections(pipe, boxes)["score"]).all())
+    True
+
+    A perception stack hands over plain arrays and gets arrays back:
+
+    >>> cols = {c: boxes[c].to_numpy() for c in ("type", "x1", "y1", "x2", "y2", "score",
+    ...                                            "h", "w", "l", "x", "y", "z", "ry")}
+    >>> rgb = {c: cam.loc[cam["frame"] == frame, c].to_numpy()
+    ...        for c in ("type", "x1", "y1", "x2", "y2", "score")}
+    >>> res = verifier.verify(cols, {"rgb": rgb}, frame=frame)
+    >>> res["accepted"].tolist() == out["accepted"].tolist()
+    True
+    """
+
+    def __init__(self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None):
+        self.estimator = estimator
+        self._model = PreparedModel(estimator)
+        self.threshold = None if threshold is None else check_threshold(threshold)
+        self.drop_rejected = (
+            rejected_rule(estimator) == "drop" if drop_rejected is None else bool(drop_rejected)
+        )
+        self._sizes = None
+        if self._model.normalised:
+            table = (
+                image_size_table(image_sizes)
+                if image_sizes is not None
+                else self._model.features._sizes_
+            )
+            self._sizes = dict(zip(table.index, table.to_numpy(dtype=np.float64)))
+        self._cameras = list(self._model.camera_names)
+
+    @property
+    def camera_names(self) -> list[str]:
+        return list(self._cameras)
+
+    @property
+    def classes(self) -> list[str] | None:
+        classes = self._model.classes
+        return None if classes is None else [str(c) for c in classes]
+
+    @classmethod
+    def load(cls, path, *, image_sizes=None, **params) -> FrameVerifier:
+        """A FrameVerifier of a model file written by ``valid-sklearn fit``.
+
+        Parameters
+        ----------
+        path : str or Path
+            The model file (nothing in it is executed, see
+            :meth:`~valid_sklearn.persistence.SavedModel.load`).
+        image_sizes : DataFrame or dict, default=None
+            The frames' image sizes, for a model whose features are normalised by them
+            (``None``: each call gives ``image_size=``).
+        **params
+            ``threshold``, ``drop_rejected``.
+
+        Returns
+        -------
+        verifier : FrameVerifier
+        """
+        from .persistence import SavedModel
+
+        return cls.from_saved(SavedModel.load(path), image_sizes=image_sizes, **params)
+
+    @classmethod
+    def from_saved(cls, model, *, image_sizes=None, **params) -> FrameVerifier:
+        """A FrameVerifier of a loaded :class:`~valid_sklearn.persistence.SavedModel`."""
+        from .tables import empty_table
+
+        no_boxes = empty_table()
+        cameras = {name: no_boxes for name in model.camera_names}
+        sizes = image_sizes
+        if sizes is None and model.features.get("normalised"):
+            sizes = {}  # no table: every call names its frame's size
+        return cls(model.pipeline(no_boxes, cameras, sizes), image_sizes=sizes, **params)
+
+    # ------------------------------------------------------------------ per frame
+    def verify(self, lidar, cameras=None, *, frame=None, image_size=None):
+        """Rescore one frame's LiDAR boxes.
+
+        Parameters
+        ----------
+        lidar : DataFrame or mapping of str to array-like
+            The frame's LiDAR boxes: the detection table's columns ``type, x1, y1, x2, y2,
+            score`` and, for a model with LiDAR-side features, ``h, w, l, x, y, z, ry``
+            (missing numeric columns count as unknown, as in a detection table); other
+            columns pass through.
+        cameras : mapping of str to DataFrame or mapping, default=None
+            Every camera of :attr:`camera_names` -> its boxes in the frame (``type, x1, y1,
+            x2, y2, score``); a camera with no box gives empty columns. ``None`` only for a
+            model without cameras.
+        frame : str or int, default=None
+            The frame id (for its image size and for errors); ``None``: the ``frame``
+            column of ``lidar`` if it has one.
+        image_size : (width, height), default=None
+            The frame's image size in pixels; ``None``: looked up by frame id.
+
+        Returns
+        -------
+        rescored : DataFrame or dict of ndarray
+            The same kind as ``lidar``: its rows (all of them, unless ``drop_rejected``)
+            with ``score_lidar``, ``p_valid``, ``accepted``, ``score`` (the final score),
+            ``distance`` and, for a FeatureBuilder pipeline, ``camera``, ``camera_iou`` and
+            ``camera_score``, as :func:`~valid_sklearn.rescore_detections` gives them.
+
+        Raises
+        ------
+        KittiFormatError
+            One line naming the frame, the table (``lidar`` or the camera), the row and the
+            field, and what was expected.
+        """
+        frame = self._frame(lidar, frame)
+        columns, types = _frame_columns(lidar, frame, "lidar")
+        cams = self._camera_columns(cameras, frame)
+        n = len(types)
+        sizes = self._frame_size(frame, image_size, n)
+        model = self._model
+        p, evidence = model.proba(
+            _arrays(columns),
+            types,
+            [(_arrays(c), t) for c, t in cams],
+            sizes,
+            lambda pos: f"frame {frame}, lidar row {pos}",
+        )
+        out = rescored_columns(self.estimator, columns["score"], types, p, self.threshold)
+        out["distance"] = np.hypot(columns["x"], columns["z"])
+        if model.evidence:
+            out.update(evidence_columns(self._cameras, evidence, n))
+        return _attach(lidar, out, self.drop_rejected)
+
+    def _frame(self, lidar, frame) -> str:
+        if frame is not None:
+            return frame_id(frame)
+        column = lidar.get("frame") if isinstance(lidar, Mapping) else None
+        if isinstance(lidar, pd.DataFrame):
+            column = lidar["frame"] if "frame" in lidar.columns else None
+        if column is None or not len(column):
+            return "?"
+        values = np.asarray(column)
+        first = values[0]
+        if not (values == first).all():
+            pos = int(np.flatnonzero(values != first)[0])
+            raise KittiFormatError(
+                f"lidar row {pos}, field 'frame': got {str(values[pos])!r}; expected one "
+                f"frame per call ({str(first)!r})"
+            )
+        return frame_id(first)
+
+    def _camera_columns(self, cameras, frame: str) -> list:
+        cameras = {} if cameras is None else cameras
+        if not isinstance(cameras, Mapping):
+            raise KittiFormatError(
+                f"frame {frame}: cameras is a {type(cameras).__name__}; expected a dict of "
+                f"camera name -> boxes ({', '.join(self._cameras) or 'no cameras'})"
+            )
+        missing = [c for c in self._cameras if c not in cameras]
+        extra = [c for c in cameras if c not in self._cameras]
+        if missing or extra:
+            raise KittiFormatError(
+                f"frame {frame}: cameras {sorted(map(str, cameras))}; expected exactly "
+                f"{self._cameras} (a camera without boxes gives empty columns)"
+            )
+        return [_frame_columns(cameras[c], frame, f"camera {c!r}") for c in self._cameras]
+
+    def _frame_size(self, frame: str, image_size, n: int) -> np.ndarray:
+        if not self._model.normalised:
+            return np.ones((n, 2))
+        if image_size is not None:
+            size = np.asarray(image_size, dtype=np.float64).reshape(-1)
+            if size.shape != (2,) or not (np.isfinite(size) & (size > 0)).all():
+                raise KittiFormatError(
+                    f"frame {frame}: image_size {image_size!r}; expected (width, height), "
+                    "positive pixels"
+                )
+        else:
+            size = self._sizes.get(frame)
+            if size is None:
+                raise KittiFormatError(
+                    f"frame {frame}: no image size known for it; expected image_size=(width, "
+                    "height) or the frame in image_sizes"
+                )
+        return np.broadcast_to(size, (n, 2))
+
+
+def _frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
+    """One frame's box table (DataFrame or mapping of columns) as float64 columns, checked
+    as a detection table is, and its canonical class names."""
+    if isinstance(table, pd.DataFrame):
+        get, has = (lambda c: table[c].to_numpy()), table.columns.__contains__
+    elif isinstance(table, Mapping):
+        get, has = table.__getitem__, table.__contains__
+    else:
+        raise KittiFormatError(
+            f"frame {frame}, {name}: got a {type(table).__name__}; expected a DataFrame or a "
+            f"dict of columns ({', '.join(REQUIRED)})"
+        )
+    missing = [c for c in REQUIRED if not has(c)]
+    if missing:
+        raise KittiFormatError(
+            f"frame {frame}, {name}: missing column(s) {', '.join(map(repr, missing))}; "
+            f"expected the box-table columns {', '.join(REQUIRED)}"
+        )
+    types = np.asarray(get("type"))
+    n = len(types) if types.ndim == 1 else -1
+    columns = {}
+    for col in NUMERIC_COLUMNS:
+        if not has(col):
+            columns[col] = np.full(max(n, 0), np.nan)
+            continue
+        raw = get(col)
+        try:
+            values = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            values = None
+        if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bcSUO":
+            raise KittiFormatError(_column_problem(frame, name, col, raw, n))
+        columns[col] = values
+    if n < 0 or (types.dtype.kind not in "UO" and n):
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {types!r}; expected one class name per box"
+        )
+    types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
+    check_numbers(columns, lambda pos: f"frame {frame}, {name} row {pos}", require_score=True)
+    return columns, types
+
+
+def _column_problem(frame: str, name: str, col: str, raw, n: int) -> str:
+    values = np.asarray(raw)
+    where = f"frame {frame}, {name}, field {col!r}"
+    if values.ndim != 1 or (n >= 0 and len(values) != n):
+        return (
+            f"{where}: got {values.shape[0] if values.ndim else 'a scalar'} values; expected {n}"
+        )
+    if values.dtype.kind in "SUO":
+        for pos, v in enumerate(values.tolist()):  # the error path only: find the culprit
+            try:
+                float(v)
+            except (TypeError, ValueError):
+                return (
+                    f"frame {frame}, {name} row {pos}, field {col!r}: got {v!r}; expected a number"
+                )
+    return f"{where}: got {values.dtype} values; expected real numbers"
+
+
+def _arrays(columns: dict) -> dict:
+    out = {c: columns[c] for c in ("score", "x", "z", "ry", "h", "w", "l")}
+    out["box"] = np.column_stack([columns[c] for c in BOX_2D])
+    return out
+
+
+def _attach(lidar, out: dict, drop: bool):
+    """The input rows with the rescored columns, as the input's kind."""
+    keep = out["accepted"] if drop else None
+    if isinstance(lidar, pd.DataFrame):
+        data = {c: lidar[c].array for c in lidar.columns if c not in out}  # dtypes kept
+        table = pd.DataFrame({**data, **out}, index=lidar.index)
+        return table[keep] if drop else table
+    table = {k: np.asarray(v) for k, v in lidar.items() if k not in out}
+    table.update(out)
+    if drop:
+        table = {
+            k: (v[keep] if np.ndim(v) == 1 and len(v) == len(keep) else v)
+            for k, v in table.items()
+        }
+    return table
