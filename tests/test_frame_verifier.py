@@ -14,28 +14,24 @@ from valid_sklearn import (
     make_valid_pipeline,
     rescore_detections,
 )
+from valid_sklearn.frame_verifier import iter_frames
 from valid_sklearn.peers import PairFusion
 from valid_sklearn.pipeline import VaLIDPipeline
 from valid_sklearn.tables import KittiFormatError
 from valid_sklearn.training import fit_model
 from valid_sklearn.verifiers._trees import FlatTrees
 
-LIDAR_COLUMNS = ("frame", "type", "x1", "y1", "x2", "y2", "score", "h", "w", "l", "x", "y")
-LIDAR_COLUMNS += ("z", "ry")
 CAMERA_COLUMNS = ("type", "x1", "y1", "x2", "y2", "score")
 #: the columns whose values must agree bit for bit
 COMPARED = ("score_lidar", "p_valid", "accepted", "score", "distance", "camera_iou")
 COMPARED += ("camera_score", "camera")
 
 
-def frame_dicts(table: pd.DataFrame, columns) -> dict:
-    """Every frame's rows as a dict of numpy columns, as a perception stack hands them over."""
-    frames = table["frame"].astype(str).to_numpy()
-    order = np.argsort(frames, kind="stable")
-    names, starts = np.unique(frames[order], return_index=True)
-    cols = {c: table[c].to_numpy()[order] for c in columns if c in table.columns}
-    bounds = [*starts[1:], len(order)]
-    return {f: {c: v[a:b] for c, v in cols.items()} for f, a, b in zip(names, starts, bounds)}
+def one_frame(data, name: str, frame: str, cameras=None):
+    """A frame's LiDAR boxes and camera boxes as a perception stack hands them over."""
+    cameras = data.cameras if cameras is None else cameras
+    _, boxes, cams = next(iter_frames(data.lidar[name], cameras, frames=[frame]))
+    return boxes, cams
 
 
 def empty_camera():
@@ -68,13 +64,11 @@ def test_every_val_frame_equals_the_batch_bit_for_bit(kitti_val, name, kind):
     model = fitted(kind, data, lidar)
     batch = rescore_detections(model, lidar, drop_rejected=False, max_boxes=None)
     verifier = FrameVerifier(model, drop_rejected=False)
-    lidar_frames = frame_dicts(lidar, LIDAR_COLUMNS)
-    camera_frames = {n: frame_dicts(data.cameras[n], CAMERA_COLUMNS) for n in data.cameras}
-    parts = []
-    for frame in data.frames:  # every val frame, the ones without a LiDAR box too
-        boxes = lidar_frames.get(frame, {c: np.zeros(0) for c in LIDAR_COLUMNS})
-        cams = {n: camera_frames[n].get(frame, empty_camera()) for n in verifier.camera_names}
-        parts.append(verifier.verify(boxes, cams, frame=frame))
+    cameras = {n: data.cameras[n] for n in verifier.camera_names}
+    parts = [  # every val frame, the ones without a LiDAR box too
+        verifier.verify(boxes, cams, frame=frame)
+        for frame, boxes, cams in iter_frames(lidar, cameras, frames=data.frames)
+    ]
     assert sum(len(p["score"]) for p in parts) == len(lidar)
     # frames in sorted order, rows in table order within each: the batch's own order
     order = np.lexsort((np.arange(len(lidar)), lidar["frame"].astype(str).to_numpy()))
@@ -131,28 +125,23 @@ def test_a_model_file_verifies_frames_as_the_saved_model_rescores(kitti_val, tmp
     verifier = FrameVerifier.load(tmp_path / "m.skops", drop_rejected=False)
     sizes = data.image_sizes.set_index("frame")
     got = []
-    camera_frames = frame_dicts(cams["rgb"], CAMERA_COLUMNS)
-    for frame, boxes in frame_dicts(test, LIDAR_COLUMNS).items():
+    for frame, boxes, rgb in iter_frames(test, cams, frames=sorted(set(test["frame"]))):
         size = tuple(sizes.loc[frame, ["width", "height"]])  # the stack knows its image
-        rgb = camera_frames.get(frame, empty_camera())
-        got.append(verifier.verify(boxes, {"rgb": rgb}, image_size=size)["score"])
+        got.append(verifier.verify(boxes, rgb, image_size=size)["score"])
     order = np.lexsort((np.arange(len(test)), test["frame"].astype(str).to_numpy()))
     assert np.array_equal(np.concatenate(got), want["score"].to_numpy()[order])
     with pytest.raises(KittiFormatError, match=r"frame 000001: no image size known"):
-        verifier.verify({c: np.zeros(0) for c in LIDAR_COLUMNS}, {"rgb": empty_camera()},
+        verifier.verify({c: np.zeros(0) for c in CAMERA_COLUMNS}, {"rgb": empty_camera()},
                         frame=1)  # fmt: skip
 
 
 def test_rejected_boxes_are_dropped_when_asked(kitti_val, pointgnn_model):
-    lidar = kitti_val.lidar["pointgnn"]
-    frame = "000008"
-    boxes = frame_dicts(lidar, LIDAR_COLUMNS)[frame]
-    cams = {n: frame_dicts(c, CAMERA_COLUMNS)[frame] for n, c in kitti_val.cameras.items()}
-    every = FrameVerifier(pointgnn_model).verify(boxes, cams)  # the default demotes
-    kept = FrameVerifier(pointgnn_model, drop_rejected=True).verify(boxes, cams)
+    boxes, cams = one_frame(kitti_val, "pointgnn", "000008")
+    every = FrameVerifier(pointgnn_model).verify(boxes, cams, frame=8)  # the default demotes
+    kept = FrameVerifier(pointgnn_model, drop_rejected=True).verify(boxes, cams, frame=8)
     assert len(every["score"]) == len(boxes["score"]) > len(kept["score"])
     assert np.array_equal(kept["score"], every["score"][every["accepted"]])
-    assert np.array_equal(kept["frame"], boxes["frame"][every["accepted"]])
+    assert np.array_equal(kept["x1"], boxes["x1"][every["accepted"]])
 
 
 @pytest.mark.parametrize(
@@ -188,17 +177,15 @@ def test_rejected_boxes_are_dropped_when_asked(kitti_val, pointgnn_model):
 def test_a_bad_frame_is_one_line_naming_frame_row_and_field(
     kitti_val, pointgnn_model, change, message
 ):
-    lidar = kitti_val.lidar["pointgnn"]
-    boxes = dict(frame_dicts(lidar, LIDAR_COLUMNS)["000008"])
-    cams = {n: frame_dicts(c, CAMERA_COLUMNS)["000008"] for n, c in kitti_val.cameras.items()}
-    boxes["frame"] = boxes["frame"].astype(str)
+    boxes, cams = one_frame(kitti_val, "pointgnn", "000008")
+    boxes = {**boxes, "frame": np.full(len(boxes["score"]), "000008")}
     change(boxes)
     with pytest.raises(KittiFormatError, match=message):
         FrameVerifier(pointgnn_model).verify(boxes, cams)
 
 
 def test_the_cameras_must_be_the_models(kitti_val, pointgnn_model):
-    boxes = frame_dicts(kitti_val.lidar["pointgnn"], LIDAR_COLUMNS)["000008"]
+    boxes, _ = one_frame(kitti_val, "pointgnn", "000008")
     verifier = FrameVerifier(pointgnn_model)
     with pytest.raises(KittiFormatError, match=r"cameras \['fpointnet'\]; expected exactly"):
         verifier.verify(boxes, {"fpointnet": empty_camera()})
@@ -229,9 +216,8 @@ def test_steps_between_features_and_verifier_keep_the_features_evidence(kitti_va
     assert np.array_equal(whole["camera_iou"].to_numpy(), best)  # not the scaled features
     assert whole["camera_iou"].max() <= 1.0
     frame = data.frames[500]
-    boxes = frame_dicts(lidar, LIDAR_COLUMNS)[frame]
-    cams = {n: frame_dicts(c, CAMERA_COLUMNS)[frame] for n, c in data.cameras.items()}
-    got = FrameVerifier(pipe).verify(boxes, cams)
+    boxes, cams = one_frame(data, "pointgnn", frame)
+    got = FrameVerifier(pipe).verify(boxes, cams, frame=frame)
     rows = np.flatnonzero(lidar["frame"].to_numpy() == frame)
     assert np.array_equal(got["p_valid"], whole["p_valid"].to_numpy()[rows])
     assert np.array_equal(got["camera_iou"], whole["camera_iou"].to_numpy()[rows])

@@ -20,8 +20,11 @@ def _refuse_link(path: Path) -> None:
 
 
 @contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
+def atomic_file(path: str | os.PathLike, mode: str = "wb", sync: bool = True) -> Iterator:
     """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds.
+
+    ``sync=False`` skips the ``fsync`` before the rename: still complete or absent for every
+    reader, but not forced to disk (a stream's per-frame files, written at sensor rate).
 
     Examples
     --------
@@ -41,7 +44,8 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator:
         with os.fdopen(fd, mode) as f:
             yield f
             f.flush()
-            os.fsync(f.fileno())
+            if sync:
+                os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

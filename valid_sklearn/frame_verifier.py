@@ -31,11 +31,70 @@ from .tables import (
     image_size_table,
 )
 
-__all__ = ["FrameVerifier", "frame_id"]
+__all__ = ["FrameVerifier", "frame_id", "iter_frames"]
 
 #: The columns a frame's box table must hold; the other numeric columns default to NaN,
 #: as in a detection table.
 REQUIRED = ("type", *BOX_2D, "score")
+#: The columns :func:`iter_frames` hands over: what a detector emits per box.
+FRAME_COLUMNS = ("type", "truncated", "occluded", "alpha", *BOX_2D, "h", "w", "l", "x", "y")
+FRAME_COLUMNS += ("z", "ry", "score")
+
+
+def iter_frames(lidar: pd.DataFrame, cameras=None, frames=None):
+    """Replay detection tables frame by frame, as detectors emit them: one frame's LiDAR and
+    camera boxes together, as dicts of numpy columns.
+
+    Parameters
+    ----------
+    lidar : DataFrame
+        LiDAR detection table.
+    cameras : dict of str to DataFrame, default=None
+        Camera detection tables.
+    frames : list of str, default=None
+        The frames, in order (those without boxes give empty columns); ``None``: every
+        frame the LiDAR table knows.
+
+    Yields
+    ------
+    frame : str
+    lidar : dict of str to ndarray
+        :data:`FRAME_COLUMNS` of the frame's LiDAR boxes, in table order.
+    cameras : dict of str to dict of ndarray
+        The same for every camera.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.frame_verifier import iter_frames
+    >>> data = load_kitti_val()
+    >>> frame, boxes, cams = next(iter_frames(data.lidar["pointgnn"], data.cameras))
+    >>> frame, len(boxes["score"]), sorted(cams), len(cams["yolo"]["score"])
+    ('000001', 2, ['fpointnet', 'yolo'], 4)
+    """
+    from .tables import known_frames, validate_table
+
+    lidar = validate_table(lidar, require_score=True, name="lidar")
+    cameras = {
+        n: validate_table(c, require_score=True, name=f"cameras[{n!r}]")
+        for n, c in (cameras or {}).items()
+    }
+    frames = known_frames(lidar) if frames is None else [frame_id(f) for f in frames]
+    split = {n: _by_frame(t, frames) for n, t in {"": lidar, **cameras}.items()}
+    for k, frame in enumerate(frames):
+        yield frame, split[""](k), {n: split[n](k) for n in cameras}
+
+
+def _by_frame(table: pd.DataFrame, frames: list[str]):
+    """``k -> the columns of frames[k]'s rows``, from one sort of the table."""
+    own = table["frame"].astype(str).to_numpy()
+    order = np.argsort(own, kind="stable")
+    sorted_frames = own[order]
+    starts = np.searchsorted(sorted_frames, frames, side="left")
+    ends = np.searchsorted(sorted_frames, frames, side="right")
+    cols = {c: table[c].to_numpy()[order] for c in FRAME_COLUMNS}
+    cols["type"] = cols["type"].astype(str)
+    return lambda k: {c: v[starts[k] : ends[k]] for c, v in cols.items()}
 
 
 def frame_id(value) -> str:
@@ -332,7 +391,7 @@ def _frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
             values = np.asarray(raw, dtype=np.float64)
         except (TypeError, ValueError):
             values = None
-        if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bcSUO":
+        if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bc":
             raise KittiFormatError(_column_problem(frame, name, col, raw, n))
         columns[col] = values
     if n < 0 or (types.dtype.kind not in "UO" and n):

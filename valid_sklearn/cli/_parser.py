@@ -96,7 +96,7 @@ def add_scheduler(p) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import demo, evaluate, fit, verify  # each command adds its own options
+    from . import demo, evaluate, fit, stream, verify  # each command adds its own options
 
     parser = argparse.ArgumentParser(
         prog="valid-sklearn",
@@ -115,6 +115,6 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    for command in (demo, evaluate, fit, verify):
+    for command in (demo, evaluate, fit, verify, stream):
         command.add_parser(sub, common)
     return parser

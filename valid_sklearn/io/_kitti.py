@@ -298,6 +298,28 @@ def read_image_sizes(path: PathLike) -> pd.DataFrame:
 
 
 # --------------------------------------------------------------------------- writer
+def kitti_lines(table: pd.DataFrame) -> np.ndarray:
+    """Every row of a validated box table as its KITTI result line (newline included):
+    NaN fields as KITTI's placeholders, floats with full precision.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.io._kitti import kitti_lines
+    >>> from valid_sklearn.tables import validate_table
+    >>> det = validate_table(pd.DataFrame({"frame": ["000003"], "type": ["Car"], "x1": [1.5],
+    ...                                    "y1": [2.0], "x2": [30.25], "y2": [40.0],
+    ...                                    "score": [0.9]}))
+    >>> kitti_lines(det)[0].split()[4:8]
+    ['1.5', '2.0', '30.25', '40.0']
+    """
+    body = table[list(COLUMNS[1:])].copy()
+    for col, value in PLACEHOLDERS.items():
+        body[col] = body[col].fillna(value)
+    text = body.to_csv(sep=" ", header=False, index=False, lineterminator="\n")
+    return np.array(text.splitlines(keepends=True), dtype=object)
+
+
 def write_kitti_detections(
     table: pd.DataFrame,
     folder: PathLike,
@@ -372,11 +394,7 @@ def write_kitti_detections(
             f"detections: frame {sorted(outside)[0]} has boxes but is not "
             "among the frames to write; expected every box to be written"
         )
-    body = table[list(COLUMNS[1:])].copy()
-    for col, value in PLACEHOLDERS.items():
-        body[col] = body[col].fillna(value)
-    text = body.to_csv(sep=" ", header=False, index=False, lineterminator="\n")
-    lines = np.array(text.splitlines(keepends=True), dtype=object)
+    lines = kitti_lines(table)
     folder = Path(folder)
     row_frames = table["frame"].astype(str).to_numpy()
     order = np.argsort(row_frames, kind="stable")

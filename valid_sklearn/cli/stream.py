@@ -1,0 +1,229 @@
+"""``valid-sklearn stream``: verify frames as they arrive on standard input, one JSON object a
+line in and out, each frame written and flushed as soon as it is done.
+
+A record holds one frame's boxes, column by column (the detection table's columns)::
+
+    {"frame": "000008", "image_size": [1242, 375],
+     "lidar": {"type": ["Car", "Car"], "x1": [598.1, 712.4], "y1": [...], "x2": [...],
+               "y2": [...], "score": [14.2, 0.9], "h": [...], "w": [...], "l": [...],
+               "x": [...], "y": [...], "z": [...], "ry": [...]},
+     "cameras": {"fpointnet": {"type": ["Car"], "x1": [...], "y1": [...], "x2": [...],
+                               "y2": [...], "score": [0.97]}}}
+
+``image_size`` may be left out where the model knows the frame's size (``--image-sizes``).
+A box list (``"lidar": [{"type": "Car", "x1": ...}, ...]``) is read too. ``null`` is an
+unknown number (KITTI's placeholder). The answer is the frame's LiDAR boxes with
+``score`` (the final score), ``score_lidar``, ``p_valid``, ``accepted``, ``distance`` and the
+camera evidence, in the same column form.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ._parser import sub_parser
+
+__all__ = ["add_parser", "frame_record", "run"]
+
+
+def frame_record(frame, lidar, cameras, image_size=None) -> str:
+    """One input line of ``valid-sklearn stream`` from a frame's columns (what
+    :func:`~valid_sklearn.frame_verifier.iter_frames` yields).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.cli.stream import frame_record
+    >>> frame_record("000001", {"type": np.array(["Car"]), "score": np.array([0.5])}, {})
+    '{"frame": "000001", "lidar": {"type": ["Car"], "score": [0.5]}, "cameras": {}}'
+    """
+    record = {"frame": frame, "lidar": _columns(lidar)}
+    record["cameras"] = {name: _columns(cols) for name, cols in cameras.items()}
+    if image_size is not None:
+        record["image_size"] = [float(v) for v in image_size]
+    return json.dumps(record, allow_nan=False)
+
+
+def _columns(cols) -> dict:
+    """numpy columns -> JSON lists, NaN as null (valid JSON for jq and friends)."""
+    out = {}
+    for name, values in cols.items():
+        values = np.asarray(values)
+        if values.dtype.kind == "f" and np.isnan(values).any():
+            values = np.where(np.isnan(values), None, values.astype(object))
+        out[name] = values.tolist()
+    return out
+
+
+def _frame_input(record):
+    """A parsed record -> (frame, lidar columns, camera columns, image size)."""
+    if not isinstance(record, dict):
+        raise ValueError(f"got a JSON {type(record).__name__}; expected an object per frame")
+    frame = record.get("frame")
+    if frame is None:
+        raise ValueError("no 'frame' field; expected the frame id of every record")
+    if "lidar" not in record:
+        raise ValueError("no 'lidar' field; expected the frame's LiDAR boxes")
+    cameras = record.get("cameras", {})
+    if not isinstance(cameras, dict):
+        raise ValueError("field 'cameras': expected an object of camera name -> boxes")
+    return (
+        frame,
+        _box_columns(record["lidar"], "lidar"),
+        {name: _box_columns(boxes, f"camera {name!r}") for name, boxes in cameras.items()},
+        record.get("image_size"),
+    )
+
+
+def _box_columns(boxes, name: str) -> dict:
+    """Column form as it is; a list of box objects turned into columns."""
+    if isinstance(boxes, dict):
+        return {k: np.asarray(v, dtype=object if k == "type" else None) for k, v in boxes.items()}
+    if isinstance(boxes, list) and all(isinstance(b, dict) for b in boxes):
+        keys = list(dict.fromkeys(k for b in boxes for k in b))
+        return {k: np.asarray([b.get(k) for b in boxes]) for k in keys}
+    raise ValueError(f"field {name!r}: expected columns (an object of lists) or a list of boxes")
+
+
+def _output(frame: str, rescored: dict) -> str:
+    return json.dumps({"frame": frame, "lidar": _columns(rescored)}, allow_nan=False)
+
+
+def run(args) -> None:
+    from ..frame_verifier import FrameVerifier, frame_id
+    from ..io import read_image_sizes
+    from ..persistence import SavedModel
+    from ._inputs import Fail
+
+    sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
+    model = SavedModel.load(args.model)
+    drop = False if args.keep_rejected else None  # None: the model's own rule
+    verifier = FrameVerifier.from_saved(model, image_sizes=sizes, drop_rejected=drop)
+    out_dir = _out_folder(args) if args.out else None
+    stdin, stdout = sys.stdin.buffer, sys.stdout
+    done = failed = 0
+    line = 0
+    try:
+        while True:
+            raw = stdin.readline()  # one line at a time: a frame is answered as it comes
+            if not raw:
+                break
+            line += 1
+            if not raw.strip():
+                continue
+            frame = "?"
+            try:
+                record = json.loads(raw)
+                if isinstance(record, dict) and record.get("frame") is not None:
+                    frame = frame_id(record["frame"])  # named in any error that follows
+                _, lidar, cameras, size = _frame_input(record)
+                rescored = verifier.verify(lidar, cameras, frame=frame, image_size=size)
+                if out_dir is not None:
+                    _write_kitti(out_dir, frame, rescored)
+            except (ValueError, TypeError, KeyError) as exc:  # this frame only
+                failed += 1
+                text = " ".join(str(exc).split()) or type(exc).__name__
+                message = f"line {line} (frame {frame}): {text}"
+                if args.stop_on_error:
+                    raise Fail(message) from exc
+                print(f"valid-sklearn stream: error: {message}", file=sys.stderr, flush=True)
+                continue
+            stdout.write(_output(frame, rescored) + "\n")
+            stdout.flush()
+            done += 1
+    except BrokenPipeError:  # the reader went away (`| head`): end quietly
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no flush error at exit
+        return
+    except KeyboardInterrupt:  # every frame answered so far stays answered
+        print(f"valid-sklearn stream: interrupted after {done} frames", file=sys.stderr)
+        raise SystemExit(130) from None
+    if args.summary:
+        print(
+            f"valid-sklearn stream: {done} frames verified, {failed} refused",
+            file=sys.stderr,
+        )
+
+
+def _out_folder(args) -> Path:
+    from .._atomic import check_folder_target
+
+    folder = check_folder_target(Path(args.out), overwrite=args.overwrite)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def _write_kitti(folder: Path, frame: str, rescored: dict) -> None:
+    """The frame's KITTI result file, as ``verify`` writes it, written aside and renamed."""
+    import pandas as pd
+
+    from .._atomic import atomic_file
+    from ..io._kitti import kitti_lines
+    from ..tables import COLUMNS
+
+    types = np.asarray(rescored["type"], dtype=str)
+    spaced = np.char.count(types, " ") + np.char.count(types, "\t") > 0
+    if spaced.any() or (np.char.str_len(types) == 0).any():
+        raise ValueError(
+            f"lidar row {int(np.argmax(spaced))}, field 'type': a class name with white "
+            "space; expected one without (KITTI files are space-separated)"
+        )
+    # the rows passed the frame checks: the columns only need the table's order
+    table = pd.DataFrame({c: rescored[c] for c in COLUMNS[1:]})
+    text = "".join(kitti_lines(table)) if len(types) else ""
+    with atomic_file(folder / f"{frame}.txt", "w", sync=False) as f:  # complete or absent
+        f.write(text)
+
+
+def add_parser(sub, common) -> None:
+    """The ``stream`` subcommand and its options."""
+    p = sub_parser(
+        sub,
+        "stream",
+        [common],
+        "verify frames as they arrive on standard input (one JSON object a line)",
+        "Read one JSON object a line on standard input, each one frame's LiDAR and camera "
+        'boxes (column form: {"frame": "000008", "lidar": {"type": [...], "x1": '
+        '[...], ...}, "cameras": {"NAME": {...}}}; "image_size": [w, h] where '
+        "--image-sizes does not know the frame), and write each rescored frame to standard "
+        "output as one JSON line as soon as it is done, flushed: the LiDAR boxes with score "
+        "(final), score_lidar, p_valid, accepted, distance and the camera evidence. A bad "
+        "record is one line on standard error naming its line and frame, and the stream goes "
+        "on (--stop-on-error ends it, exit status 2). Ctrl-C ends it cleanly (exit status "
+        "130).",
+        (
+            "python make_frames.py | valid-sklearn stream --model model.skops "
+            "--image-sizes image_sizes.txt > rescored.jsonl",
+            "valid-sklearn stream --model model.skops --out verified/data < frames.jsonl "
+            "> /dev/null",
+        ),
+        reads_files=False,
+    )
+    p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
+    p.add_argument("--image-sizes", help="'frame width height' file for frames' image sizes")
+    p.add_argument(
+        "--out",
+        help="also write each frame's KITTI result file into this folder (new or empty), as "
+        "'verify' writes them",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="write into a non-empty --out, file by file"
+    )
+    p.add_argument(
+        "--keep-rejected",
+        action="store_true",
+        help="return the boxes a 'drop' model rejects too (by default such a model drops "
+        "them; the default model keeps every box, rejected ones scored below the rest)",
+    )
+    p.add_argument(
+        "--stop-on-error", action="store_true", help="end at the first bad record (exit 2)"
+    )
+    p.add_argument(
+        "--summary", action="store_true", help="count frames verified and refused at the end"
+    )
+    p.set_defaults(func=run)
