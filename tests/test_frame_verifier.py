@@ -14,7 +14,7 @@ from valid_sklearn import (
     make_valid_pipeline,
     rescore_detections,
 )
-from valid_sklearn.frame_verifier import iter_frames
+from valid_sklearn.frame_columns import iter_frames
 from valid_sklearn.peers import PairFusion
 from valid_sklearn.pipeline import VaLIDPipeline
 from valid_sklearn.tables import KittiFormatError

@@ -1,6 +1,6 @@
 """The house: every room on its floor of the data flow, no import running back up or in a
-circle, no module too long to read, the public names where users import them, and the old
-module paths still working (with a warning) for one release."""
+circle, no module too long to read, the public names where users import them, and the
+deprecated module paths gone."""
 
 import ast
 import importlib
@@ -15,29 +15,21 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 #: The data flow, bottom up: a module imports only from its floor or the ones below.
 FLOORS = [
     ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs",
-                     "_threads", "tables", "geometry"]),
+                     "_threads", "tables", "image_sizes", "geometry"]),
     ("files", ["io", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",
-                         "metrics._matching", "metrics._kitti"]),
+                         "metrics._matching", "metrics._plan", "metrics._kitti"]),
     ("labels and features", ["labels", "features"]),
     ("final scores", ["fusion"]),
     ("verifiers and peers", ["verifiers", "peers"]),
     ("pipeline and rescoring", ["pipeline", "_prepared", "rescoring"]),
     ("scorer", ["metrics._scorer", "metrics"]),
-    ("models, scale, reports", ["persistence", "training", "frame_verifier", "scale",
-                                "report"]),
+    ("models, scale, reports", ["persistence", "training", "scale", "report"]),
+    ("the deployed end", ["frame_columns", "frame_verifier"]),
     ("experiment", ["experiment"]),
     ("command line", ["cli", "__main__"]),
 ]  # fmt: skip
-#: Old paths that re-export their new homes for one release.
-MOVED = {
-    "verifier": ("verifiers", ["VaLIDVerifier", "PAPER_RECIPE", "tp_loss_threshold"]),
-    "hgb_verifier": ("verifiers", ["HGBVerifier"]),
-    "baselines": ("verifiers", ["MatchVerifier"]),
-    "operating_point": ("verifiers", ["OperatingPointMixin", "class_tp_loss_thresholds"]),
-    "pair_fusion": ("peers", ["PairFusion", "pair_features", "SENTINEL"]),
-}
-MAX_LINES = 500
+MAX_LINES = 450
 
 
 def _modules():
@@ -47,8 +39,6 @@ def _modules():
         if parts[-1] == "__init__":
             parts = parts[:-1]
         name = ".".join(parts)
-        if name in MOVED:
-            continue
         yield name, path
 
 
@@ -151,17 +141,11 @@ def test_public_names_import_from_the_top_and_stay_lean():
     ]
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_old_paths_reexport_their_new_homes_with_a_warning(old):
-    new, names = MOVED[old]
-    sys.modules.pop(f"valid_sklearn.{old}", None)
-    with pytest.warns(FutureWarning, match=f"valid_sklearn.{old} is deprecated.*{new}"):
-        module = importlib.import_module(f"valid_sklearn.{old}")
-    home = importlib.import_module(f"valid_sklearn.{new}")
-    for name in names:
-        assert getattr(module, name) is getattr(home, name)
-    with pytest.warns(FutureWarning, match="import it from valid_sklearn.training"):
-        from valid_sklearn.persistence import fit_model
-    from valid_sklearn.training import fit_model as moved
-
-    assert fit_model is moved
+@pytest.mark.parametrize(
+    "old", ["verifier", "hgb_verifier", "baselines", "operating_point", "pair_fusion"]
+)
+def test_the_deprecated_paths_are_gone(old):
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(f"valid_sklearn.{old}")
+    with pytest.raises(ImportError):
+        from valid_sklearn.persistence import fit_model  # noqa: F401 - valid_sklearn.training

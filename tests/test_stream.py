@@ -13,7 +13,7 @@ import pytest
 from conftest import KITTI
 from valid_sklearn.cli import main
 from valid_sklearn.cli.stream import frame_record
-from valid_sklearn.frame_verifier import iter_frames
+from valid_sklearn.frame_columns import iter_frames
 from valid_sklearn.training import fit_model
 
 

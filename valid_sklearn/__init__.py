@@ -15,7 +15,7 @@ pay neither for torch and skorch nor for scikit-learn.
 
 from ._lazy import lazy_exports
 
-__version__ = "0.4.0.dev0"
+__version__ = "0.5.0.dev0"
 
 __all__ = [
     "FeatureBuilder",

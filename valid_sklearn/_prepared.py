@@ -198,10 +198,8 @@ class PreparedModel:
     def _predict(self, X: np.ndarray) -> np.ndarray:
         """The verifier's ``p``: its own predict function on the array, or, for other
         steps, ``predict_proba`` after the steps between."""
-        from .verifiers._operating_point import OperatingPointMixin
-
         final = self._final
-        if not self._middle and isinstance(final, OperatingPointMixin) and len(X):
+        if not self._middle and hasattr(final, "_predict_p") and len(X):  # VaLID's verifiers
             return final._predict_p(X)
         for step in self._middle:
             X = step.transform(self._named(X, step))
@@ -217,8 +215,6 @@ class PreparedModel:
         return pd.DataFrame(X, columns=names)
 
     def _pair_fusion_proba(self, lidar, types, cameras, key, camera_keys, where) -> np.ndarray:
-        from .peers._pairs import box_distance, pair_matrix
-
         fusion = self.estimator
         known = np.isin(types, self.classes)
         if not known.all():
@@ -232,9 +228,7 @@ class PreparedModel:
             pairs = list(same_key_pair_blocks(key, ckey, None))
             i, j = pairs[0] if pairs else (np.zeros(0, np.int64), np.zeros(0, np.int64))
             blocks.append((cols["box"], cols["score"], i, j))
-        dist = box_distance(lidar["x"], lidar["z"])
-        pairs, owner = pair_matrix(lidar["box"], lidar["score"], dist, blocks)
-        return fusion.new_score(fusion._pooled_logits(pairs, owner, types))
+        return fusion._array_scores(lidar, types, blocks)
 
     # ------------------------------------------------------------------ detection tables
     def table_proba(self, table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray | None]:

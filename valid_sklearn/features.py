@@ -14,11 +14,11 @@ from sklearn.utils.validation import check_is_fitted
 
 from ._pairs import codes, table_pair_blocks
 from .geometry import iou_2d
+from .image_sizes import image_size_table
 from .tables import (
     BOX_2D,
     KittiFormatError,
     ValidSklearnWarning,
-    image_size_table,
     known_frames,
     validate_table,
 )

@@ -370,19 +370,3 @@ def _check_npy_header(path: Path, archive, info) -> None:
             f"{tuple(shape)}) in {info.file_size}; expected a model written by "
             "'valid-sklearn fit'"
         )
-
-
-def __getattr__(name: str):
-    if name == "fit_model":  # moved to valid_sklearn.training; kept here for one release
-        import warnings
-
-        warnings.warn(
-            "valid_sklearn.persistence.fit_model is deprecated and will be removed in the next "
-            "release; import it from valid_sklearn.training",
-            FutureWarning,
-            stacklevel=2,
-        )
-        from .training import fit_model
-
-        return fit_model
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

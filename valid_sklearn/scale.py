@@ -15,16 +15,8 @@ import pandas as pd
 
 from .metrics._devkit import METRICS, check_frames, check_gt_columns, check_request
 from .metrics._frames import _in_scope, _prepare
-from .metrics._kitti import (
-    _add,
-    _detection_flags,
-    _merge_flags,
-    _pass1,
-    _pass2,
-    _plan,
-    _results,
-    _thresholds_of,
-)
+from .metrics._kitti import _add, _pass1, _pass2, _results, _thresholds_of
+from .metrics._plan import _detection_flags, _merge_flags, _plan
 from .rescoring import rescore_detections
 from .tables import known_frames, validate_table
 

@@ -1,7 +1,8 @@
 """``valid-sklearn`` command line: parse, call the public functions, write files.
 
-One module per command (:mod:`.evaluate`, :mod:`.fit`, :mod:`.verify`, :mod:`.demo`) over
-one input grammar (:mod:`._inputs`) and one parser (:mod:`._parser`). Bad input ends with a
+One module per command (:mod:`.evaluate`, :mod:`.fit`, :mod:`.verify`, :mod:`.stream`,
+:mod:`.demo`), listed here (:data:`COMMANDS`), over one input grammar (:mod:`._inputs`) and
+the parser's helpers (:mod:`._parser`). Bad input ends with a
 one-line message and exit status 2, never a traceback.
 """
 
@@ -16,15 +17,43 @@ from collections.abc import Sequence
 # loads, would only burn CPU (0.1 s of it at start-up on 2 cores). A user's setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .._progress import ENV as PROGRESS_ENV  # noqa: E402 - after the BLAS setting
+import argparse  # noqa: E402 - after the BLAS setting
+
+from .. import __version__  # noqa: E402
+from .._progress import ENV as PROGRESS_ENV  # noqa: E402
+from . import demo, evaluate, fit, stream, verify  # noqa: E402
 from ._inputs import Fail  # noqa: E402
-from ._parser import build_parser  # noqa: E402
 
 __all__ = ["EXIT_BAD_INPUT", "build_parser", "main"]
 
+#: The commands, in the order ``--help`` lists them; each module adds its own parser.
+COMMANDS = (demo, evaluate, fit, verify, stream)
 EXIT_BAD_INPUT = 2
 #: the shell's status for a program ended by Ctrl-C (128 + SIGINT)
 EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="valid-sklearn",
+        description="VaLID late fusion: verify LiDAR 3D detections with camera 2D detections, "
+        "and evaluate them exactly as the KITTI devkit does. Run 'valid-sklearn COMMAND "
+        "--help' for each command.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bars (default: on a terminal only)",
+    )
+    common.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    for command in COMMANDS:  # each command adds its own options
+        command.add_parser(sub, common)
+    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,14 +1,13 @@
-"""The parser: the shared options (pip's ``cmdoptions``), the help formatter, and one
-subcommand per module."""
+"""The parser's helpers, shared by every command module (pip's ``cmdoptions``): the
+subcommand with its examples, the detection inputs, the scheduler option, the help
+formatter. A leaf: the command modules import it, it imports none of them."""
 
 from __future__ import annotations
 
 import argparse
 import textwrap
 
-from .. import __version__
-
-__all__ = ["add_detection_options", "add_scheduler", "build_parser", "sub_parser"]
+__all__ = ["add_detection_options", "add_scheduler", "sub_parser"]
 
 _PATHS = (
     "Every detection input (--det, --lidar, --camera) reads the same way: PATH is a folder "
@@ -93,28 +92,3 @@ def add_scheduler(p) -> None:
         help="run on Dask: a scheduler address (tcp://host:8786) or local:N for N local "
         "worker processes (needs the [dask] extra; default: in memory, one process)",
     )
-
-
-def build_parser() -> argparse.ArgumentParser:
-    from . import demo, evaluate, fit, stream, verify  # each command adds its own options
-
-    parser = argparse.ArgumentParser(
-        prog="valid-sklearn",
-        description="VaLID late fusion: verify LiDAR 3D detections with camera 2D detections, "
-        "and evaluate them exactly as the KITTI devkit does. Run 'valid-sklearn COMMAND "
-        "--help' for each command.",
-    )
-    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bars (default: on a terminal only)",
-    )
-    common.add_argument("--debug", action="store_true", help="show the full traceback of an error")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    for command in (demo, evaluate, fit, verify, stream):
-        command.add_parser(sub, common)
-    return parser

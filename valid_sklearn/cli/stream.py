@@ -32,7 +32,7 @@ __all__ = ["add_parser", "frame_record", "run"]
 
 def frame_record(frame, lidar, cameras, image_size=None) -> str:
     """One input line of ``valid-sklearn stream`` from a frame's columns (what
-    :func:`~valid_sklearn.frame_verifier.iter_frames` yields).
+    :func:`~valid_sklearn.frame_columns.iter_frames` yields).
 
     Examples
     --------
@@ -94,7 +94,8 @@ def _output(frame: str, rescored: dict) -> str:
 
 
 def run(args) -> None:
-    from ..frame_verifier import FrameVerifier, frame_id
+    from ..frame_columns import frame_id
+    from ..frame_verifier import FrameVerifier
     from ..io import read_image_sizes
     from ..persistence import SavedModel
     from ._inputs import Fail

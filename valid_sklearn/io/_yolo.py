@@ -7,7 +7,8 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from ..tables import COLUMNS, KittiFormatError, format_problem, image_size_table
+from ..image_sizes import image_size_table
+from ..tables import COLUMNS, KittiFormatError, format_problem
 from ._text import _finish, _frame_files
 
 __all__ = ["read_yolo_detections"]

@@ -168,3 +168,23 @@ def _rescored(data: _Frames, scores: np.ndarray) -> _Frames:
     score-free part of the memo (candidate sets) carries over."""
     cache = {k: v for k, v in data.cache.items() if isinstance(k[0], str)}
     return replace(data, det_score=scores[data.det_order], cache=cache)
+
+
+def _frame_chunks(det, gt, frames: Sequence[str], max_boxes: int | None) -> list[list[str]]:
+    """Consecutive frames holding about ``max_boxes`` detections and labels each."""
+    if max_boxes is None or len(det) + len(gt) <= max_boxes:
+        return [list(frames)]
+    index = pd.Index(frames)
+    per_frame = np.bincount(codes(det["frame"], index), minlength=len(frames)) + np.bincount(
+        codes(gt["frame"], index), minlength=len(frames)
+    )
+    cut = np.cumsum(per_frame) // max(int(max_boxes), 1)
+    return [list(index[cut == k]) for k in np.unique(cut)]
+
+
+def _chunk_data(det, gt, chunk: Sequence[str], geometric, classes, max_pairs) -> _Frames:
+    """The arrays of one chunk of frames."""
+    keep = pd.Index(chunk)
+    return _prepare(
+        _in_scope(det, keep), _in_scope(gt, keep), chunk, geometric, classes, max_pairs
+    )

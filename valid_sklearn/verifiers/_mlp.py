@@ -5,36 +5,25 @@ from __future__ import annotations
 from numbers import Integral, Real
 
 import numpy as np
-import torch
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
-from sklearn.model_selection import GroupShuffleSplit
 from sklearn.utils._param_validation import Interval, StrOptions
-from skorch.dataset import Dataset
-from skorch.helper import predefined_split
 
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
 from .._threads import native_threads
 from ._mlp_files import MLPFiles
+from ._mlp_training import MLPTraining
 from ._nn import (
-    _DTYPE,
-    MLP,
     PREDICT_BLOCK,
-    _EpochBar,
     _Net,
-    block_forward,
-    frame_early_stopping,
     torch_threads,
 )
 from ._operating_point import OperatingPointMixin
-from ._tabular import TabularMLP, feature_bins
+from ._tabular import feature_bins
 
 __all__ = ["PAPER_RECIPE", "VaLIDVerifier"]
 
-#: ``early_stopping='auto'`` holds out frames from this many rows on.
-_AUTO_EARLY_STOPPING = 1000
 
-
-class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimator):
+class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin, BaseEstimator):
     """Says whether a LiDAR box is real, from its VaLID feature vector.
 
     A 3-layer ReLU MLP that outputs a logit, trained by skorch's
@@ -297,101 +286,8 @@ class VaLIDVerifier(MLPFiles, OperatingPointMixin, ClassifierMixin, BaseEstimato
         """Whether the network is the tabular options' module rather than the paper's."""
         return self.embedding is not None or self.ensemble_size is not None
 
-    def _build_net(self, n_features: int, seed: int, valid: Dataset | None) -> _Net:
-        callbacks = [] if self.verbose else [("progress", _EpochBar())]
-        if valid is not None:
-            callbacks.append(frame_early_stopping(self.n_iter_no_change))
-        tabular = {}
-        if self._tabular():
-            tabular = {
-                "module__embedding": self.embedding,
-                "module__bins": self.bins_,
-                "module__ensemble_size": self.ensemble_size,
-            }
-        return _Net(
-            TabularMLP if tabular else MLP,
-            module__n_features=n_features,
-            module__hidden_sizes=self._check_hidden_sizes(),
-            **tabular,
-            criterion=torch.nn.BCEWithLogitsLoss,
-            criterion__pos_weight=torch.tensor(float(self.pos_weight), dtype=_DTYPE),
-            criterion__reduction="none",
-            optimizer=torch.optim.Adam,
-            lr=self.lr,
-            max_epochs=self.max_epochs,
-            batch_size=self.batch_size,
-            train_split=None if valid is None else predefined_split(valid),
-            device=self.device,
-            verbose=self.verbose,
-            callbacks=callbacks,
-            generator=torch.Generator().manual_seed(seed),
-        )
-
-    def _ranked(self, X: np.ndarray) -> np.ndarray:
-        """Features through their training quantiles to [0, 1] (ties to their mid-rank,
-        as scikit-learn's QuantileTransformer does); unchanged without ``quantiles``."""
-        q = getattr(self, "quantiles_", None)
-        if q is None:
-            return X
-        ref = np.linspace(0, 1, len(q))
-        out = np.empty_like(X, dtype=np.float64)
-        for j in range(X.shape[1]):  # a loop over features, each vectorised over rows
-            up = np.interp(X[:, j], q[:, j], ref)
-            down = -np.interp(-X[:, j], -q[::-1, j], -ref[::-1])
-            out[:, j] = 0.5 * (up + down)
-        return out
-
-    def _scaled(self, X: np.ndarray) -> torch.Tensor:
-        return torch.as_tensor((self._ranked(X) - self.mean_) / self.scale_, dtype=_DTYPE)
-
-    @staticmethod
-    def _inputs(X: torch.Tensor, w: np.ndarray | None) -> dict:
-        return {"X": X} if w is None else {"X": X, "sample_weight": torch.as_tensor(w)}
-
-    def _train(self, X, y, sw, weighted, groups, seed) -> tuple[_Net, int, int]:
-        """One network on rows ``X``; early stopping holds out a share of the groups."""
-        Xs = self._scaled(X)
-        yt = torch.as_tensor(y, dtype=_DTYPE)
-        valid = None
-        n_groups = len(np.unique(groups))
-        on = (
-            len(y) >= _AUTO_EARLY_STOPPING
-            if self.early_stopping == "auto"
-            else self.early_stopping
-        )
-        if on and n_groups >= 2:
-            split = GroupShuffleSplit(
-                n_splits=1, test_size=self.validation_fraction, random_state=seed
-            )
-            fit_idx, val_idx = next(split.split(X, y, groups))
-            if len(val_idx) and len(fit_idx):
-                valid = Dataset(self._inputs(Xs[val_idx], sw[val_idx]), yt[val_idx])
-                Xs, yt, sw = Xs[fit_idx], yt[fit_idx], sw[fit_idx]
-        net = self._build_net(X.shape[1], seed, valid)
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            net.initialize()
-            net.partial_fit(self._inputs(Xs, sw if weighted else None), yt)
-        n_epochs = len(net.history)
-        if valid is None:
-            return net, n_epochs, n_epochs
-        best = [h["epoch"] for h in net.history if h.get("valid_loss_best")]
-        return net, n_epochs, int(best[-1]) if best else n_epochs
-
-    def _proba(self, net: _Net, X: np.ndarray) -> np.ndarray:
-        # a few hundred thousand rows at a time: the scaled copy of millions never exists
-        # at once; block_forward makes every row's p independent of its neighbours
-        step = 1024 * PREDICT_BLOCK
-        parts = [
-            block_forward(net.module_, self._scaled(X[i : i + step]), torch.sigmoid).numpy()
-            for i in range(0, len(X), step)
-        ]
-        return np.concatenate(parts).astype(np.float64) if parts else np.zeros(0)
-
     def _fit_one(self, X, y, sw, weighted, groups, seed) -> _Net:
         return self._train(X, y, sw, weighted, groups, seed)[0]
-
-    _proba_one = _proba
 
     @_fit_context(prefer_skip_nested_validation=True)
     def fit(

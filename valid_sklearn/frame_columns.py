@@ -1,0 +1,193 @@
+"""One frame's boxes as columns: in from a perception stack (a small DataFrame or a dict of
+numpy arrays), checked as a detection table is; out with the rescored columns attached; and
+detection tables replayed frame by frame as such columns."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from numbers import Integral
+
+import numpy as np
+import pandas as pd
+
+from .tables import (
+    BOX_2D,
+    NUMERIC_COLUMNS,
+    KittiFormatError,
+    canonical_names,
+    check_numbers,
+)
+
+__all__ = [
+    "FRAME_COLUMNS",
+    "attach_columns",
+    "box_arrays",
+    "frame_columns",
+    "frame_id",
+    "iter_frames",
+]
+
+#: The columns a frame's box table must hold; the other numeric columns default to NaN,
+#: as in a detection table.
+REQUIRED = ("type", *BOX_2D, "score")
+#: The columns :func:`iter_frames` hands over: what a detector emits per box.
+FRAME_COLUMNS = ("type", "truncated", "occluded", "alpha", *BOX_2D, "h", "w", "l", "x", "y")
+FRAME_COLUMNS += ("z", "ry", "score")
+
+
+def iter_frames(lidar: pd.DataFrame, cameras=None, frames=None):
+    """Replay detection tables frame by frame, as detectors emit them: one frame's LiDAR and
+    camera boxes together, as dicts of numpy columns.
+
+    Parameters
+    ----------
+    lidar : DataFrame
+        LiDAR detection table.
+    cameras : dict of str to DataFrame, default=None
+        Camera detection tables.
+    frames : list of str, default=None
+        The frames, in order (those without boxes give empty columns); ``None``: every
+        frame the LiDAR table knows.
+
+    Yields
+    ------
+    frame : str
+    lidar : dict of str to ndarray
+        :data:`FRAME_COLUMNS` of the frame's LiDAR boxes, in table order.
+    cameras : dict of str to dict of ndarray
+        The same for every camera.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.frame_columns import iter_frames
+    >>> data = load_kitti_val()
+    >>> frame, boxes, cams = next(iter_frames(data.lidar["pointgnn"], data.cameras))
+    >>> frame, len(boxes["score"]), sorted(cams), len(cams["yolo"]["score"])
+    ('000001', 2, ['fpointnet', 'yolo'], 4)
+    """
+    from .tables import known_frames, validate_table
+
+    lidar = validate_table(lidar, require_score=True, name="lidar")
+    cameras = {
+        n: validate_table(c, require_score=True, name=f"cameras[{n!r}]")
+        for n, c in (cameras or {}).items()
+    }
+    frames = known_frames(lidar) if frames is None else [frame_id(f) for f in frames]
+    split = {n: _by_frame(t, frames) for n, t in {"": lidar, **cameras}.items()}
+    for k, frame in enumerate(frames):
+        yield frame, split[""](k), {n: split[n](k) for n in cameras}
+
+
+def _by_frame(table: pd.DataFrame, frames: list[str]):
+    """``k -> the columns of frames[k]'s rows``, from one sort of the table."""
+    own = table["frame"].astype(str).to_numpy()
+    order = np.argsort(own, kind="stable")
+    sorted_frames = own[order]
+    starts = np.searchsorted(sorted_frames, frames, side="left")
+    ends = np.searchsorted(sorted_frames, frames, side="right")
+    cols = {c: table[c].to_numpy()[order] for c in FRAME_COLUMNS}
+    cols["type"] = cols["type"].astype(str)
+    return lambda k: {c: v[starts[k] : ends[k]] for c, v in cols.items()}
+
+
+def frame_id(value) -> str:
+    """A KITTI frame id in its six-digit spelling (``7``, ``'7'`` and ``'000007'`` alike).
+
+    Examples
+    --------
+    >>> from valid_sklearn.frame_columns import frame_id
+    >>> frame_id(7), frame_id("000123"), frame_id("left_0001")
+    ('000007', '000123', 'left_0001')
+    """
+    if isinstance(value, Integral) and not isinstance(value, bool) and value >= 0:
+        return f"{int(value):06d}"
+    text = str(value)
+    return text.zfill(6) if text.isdigit() and len(text) < 6 else text
+
+
+def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
+    """One frame's box table (DataFrame or mapping of columns) as float64 columns, checked
+    as a detection table is, and its canonical class names."""
+    if isinstance(table, pd.DataFrame):
+        get, has = (lambda c: table[c].to_numpy()), table.columns.__contains__
+    elif isinstance(table, Mapping):
+        get, has = table.__getitem__, table.__contains__
+    else:
+        raise KittiFormatError(
+            f"frame {frame}, {name}: got a {type(table).__name__}; expected a DataFrame or a "
+            f"dict of columns ({', '.join(REQUIRED)})"
+        )
+    missing = [c for c in REQUIRED if not has(c)]
+    if missing:
+        raise KittiFormatError(
+            f"frame {frame}, {name}: missing column(s) {', '.join(map(repr, missing))}; "
+            f"expected the box-table columns {', '.join(REQUIRED)}"
+        )
+    types = np.asarray(get("type"))
+    n = len(types) if types.ndim == 1 else -1
+    columns = {}
+    unknown = np.full(max(n, 0), np.nan)  # one array for every column not given (read only)
+    for col in NUMERIC_COLUMNS:
+        if not has(col):
+            columns[col] = unknown
+            continue
+        raw = get(col)
+        if isinstance(raw, np.ndarray) and raw.dtype == np.float64 and raw.shape == (n,):
+            columns[col] = raw  # what a stack hands over: no copy, no conversion
+            continue
+        try:
+            values = np.asarray(raw, dtype=np.float64)
+        except (TypeError, ValueError):
+            values = None
+        if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bc":
+            raise KittiFormatError(_column_problem(frame, name, col, raw, n))
+        columns[col] = values
+    if n < 0 or (types.dtype.kind not in "UO" and n):
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {types!r}; expected one class name per box"
+        )
+    types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
+    check_numbers(columns, lambda pos: f"frame {frame}, {name} row {pos}", require_score=True)
+    return columns, types
+
+
+def _column_problem(frame: str, name: str, col: str, raw, n: int) -> str:
+    values = np.asarray(raw)
+    where = f"frame {frame}, {name}, field {col!r}"
+    if values.ndim != 1 or (n >= 0 and len(values) != n):
+        return (
+            f"{where}: got {values.shape[0] if values.ndim else 'a scalar'} values; expected {n}"
+        )
+    if values.dtype.kind in "SUO":
+        for pos, v in enumerate(values.tolist()):  # the error path only: find the culprit
+            try:
+                float(v)
+            except (TypeError, ValueError):
+                return (
+                    f"frame {frame}, {name} row {pos}, field {col!r}: got {v!r}; expected a number"
+                )
+    return f"{where}: got {values.dtype} values; expected real numbers"
+
+
+def box_arrays(columns: dict) -> dict:
+    out = {c: columns[c] for c in ("score", "x", "z", "ry", "h", "w", "l")}
+    out["box"] = np.column_stack([columns[c] for c in BOX_2D])
+    return out
+
+
+def attach_columns(lidar, out: dict, drop: bool):
+    """The input rows with the rescored columns, as the input's kind."""
+    keep = out["accepted"] if drop else None
+    if isinstance(lidar, pd.DataFrame):
+        data = {c: lidar[c].array for c in lidar.columns if c not in out}  # dtypes kept
+        table = pd.DataFrame({**data, **out}, index=lidar.index)
+        return table[keep] if drop else table
+    table = {k: np.asarray(v) for k, v in lidar.items() if k not in out}
+    table.update(out)
+    if drop:
+        table = {
+            k: (v[keep] if np.ndim(v) == 1 and len(v) == len(keep) else v)
+            for k, v in table.items()
+        }
+    return table
