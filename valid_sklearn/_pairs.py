@@ -5,6 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+#: Up to this many candidate pairs, pairs come from one comparison of every key with every
+#: other (the same pairs in the same order as the sorted join, with less set-up).
+_DENSE_PAIRS = 4096
+
 
 def codes(values: pd.Series, categories: pd.Index) -> np.ndarray:
     """Integer code of every value in ``categories`` (-1 when absent), fast for categoricals."""
@@ -35,6 +39,12 @@ def same_key_pair_blocks(key_a: np.ndarray, key_b: np.ndarray, max_pairs: int | 
     """
     key_a = np.asarray(key_a)
     key_b = np.asarray(key_b)
+    if len(key_a) * len(key_b) <= _DENSE_PAIRS:  # a frame's few boxes: compare them all
+        same = key_a[:, None] == key_b[None, :]
+        if max_pairs is None or same.sum() <= max_pairs:
+            if same.any():
+                yield np.nonzero(same)  # a-major, b's order within each row, as below
+            return
     order_b = np.argsort(key_b, kind="stable")
     sorted_b = key_b[order_b]
     lo = np.searchsorted(sorted_b, key_a, side="left")

@@ -125,6 +125,7 @@ def run(args) -> None:
                 rescored = verifier.verify(lidar, cameras, frame=frame, image_size=size)
                 if out_dir is not None:
                     _write_kitti(out_dir, frame, rescored)
+                done += 1  # before its answer goes out: an interrupt after it counts it
             except (ValueError, TypeError, KeyError) as exc:  # this frame only
                 failed += 1
                 text = " ".join(str(exc).split()) or type(exc).__name__
@@ -135,7 +136,6 @@ def run(args) -> None:
                 continue
             stdout.write(_output(frame, rescored) + "\n")
             stdout.flush()
-            done += 1
     except BrokenPipeError:  # the reader went away (`| head`): end quietly
         import os
 

@@ -171,7 +171,7 @@ class FlatTrees:
         missing = bool(np.isnan(flat).any())
         for _ in range(self.depth):
             x = flat[row_start + self.feature[node]]
-            right = ~(x <= self.threshold[node])
+            right = x > self.threshold[node]  # for numbers, not (x <= threshold)
             if missing:
                 right = np.where(np.isnan(x), ~self.missing_left[node], right)
             node = self.children[2 * node + right]
