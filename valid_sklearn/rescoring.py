@@ -7,7 +7,6 @@ import numpy as np
 import pandas as pd
 
 from ._prepared import PreparedModel, supports
-from .fusion import fuse_scores
 from .tables import validate_table
 
 __all__ = ["rescore_detections", "DEFAULT_THRESHOLD", "FAST_PATH_ROWS"]
@@ -33,7 +32,12 @@ def fused_scores(estimator, scores, p, classes, accepted) -> np.ndarray:
     final = _final(estimator)
     if hasattr(final, "fuse"):
         return final.fuse(scores, p, classes, accepted)
-    return fuse_scores(scores, p, accepted, "product")
+    scores, p = np.asarray(scores, dtype=np.float64), np.asarray(p, dtype=np.float64)
+    for name, values in (("score", scores), ("p", p)):  # as fusion.fuse_scores refuses them
+        if np.isnan(values).any():
+            raise ValueError(f"{name}: row {int(np.flatnonzero(np.isnan(values))[0])} is NaN; "
+                             "expected numbers")  # fmt: skip
+    return scores * p  # the paper's product
 
 
 def row_thresholds(estimator, classes) -> np.ndarray:
