@@ -80,3 +80,22 @@ def layer_weights(value, where: str, sizes: list[int]) -> dict[str, np.ndarray]:
         want[f"layers.{2 * i}.weight"], want[f"layers.{2 * i}.bias"] = (b, a), (b,)
     weights = fields(value, where, want, want)
     return {k: array(v, f"{where}, field '{k}'", want[k]) for k, v in weights.items()}
+
+
+def machine_threads(params: dict) -> dict:
+    """``params`` with ``n_threads`` at most this machine's cores: a model file's thread
+    count is a setting of the machine it was written on, and 100,000 threads are no model.
+
+    Examples
+    --------
+    >>> import os
+    >>> from valid_sklearn._schema import machine_threads
+    >>> machine_threads({"n_threads": 10**5})["n_threads"] == (os.cpu_count() or 1)
+    True
+    """
+    import os
+
+    n = params.get("n_threads")
+    if isinstance(n, (int, np.integer)) and not isinstance(n, bool):
+        params = {**params, "n_threads": min(int(n), os.cpu_count() or 1)} if n > 1 else params
+    return params

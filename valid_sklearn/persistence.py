@@ -276,7 +276,7 @@ class SavedModel:
         arrays = payload.get("verifier")
         kind = arrays.get("kind", "mlp") if isinstance(arrays, dict) else None
         kinds = {**{k: k for k in VERIFIERS}, PairFusion._KIND: PairFusion}
-        if kind not in kinds:
+        if not isinstance(kind, str) or kind not in kinds:
             raise ValueError(
                 f"{path}: field 'verifier.kind': got {kind!r}; expected one of {sorted(kinds)}"
             )

@@ -174,8 +174,15 @@ def input_paths(args, output: str | None = None) -> list[Path]:
 
 def check_out(out: Path, inputs: Sequence[Path], flag: str = "--out") -> None:
     """Refuse an output (file or folder) that is one of the inputs, holds one (a folder
-    written as a whole would clear it) or lies inside an input folder."""
+    written as a whole would clear it), lies inside an input folder, or lies inside (or
+    holds) the installed package."""
     target = Path(out).resolve()
+    package = Path(__file__).resolve().parents[1]
+    if target == package or target.is_relative_to(package) or package.is_relative_to(target):
+        raise Fail(
+            f"{flag} {out}: inside the installed valid_sklearn package ({package}); expected "
+            "a path outside it (no command writes into the package or its data)"
+        )
     for src in inputs:
         src = src.resolve()
         if target == src or src.is_relative_to(target) or target.is_relative_to(src):

@@ -13,8 +13,31 @@ __all__ = ["add_parser", "run"]
 _SETTINGS = {"fpointnet": "Frustum-PointNets", "yolo": "YOLO (saw val)", "both": "both cameras"}
 
 
+#: numpy's RandomState takes seeds in [0, 2**32)
+_MAX_SEED = 2**32 - 1
+
+
+def _check(args) -> None:
+    """Refuse, naming the option, what the experiment could not run."""
+    from ._inputs import Fail
+
+    if args.jobs == 0 or args.jobs < -1:
+        raise Fail(f"--jobs {args.jobs}: expected -1 (every core) or a positive number of fits")
+    seeds = args.seeds or []
+    bad = [s for s in seeds if not 0 <= s <= _MAX_SEED]
+    if bad:
+        raise Fail(f"--seeds {bad[0]}: expected seeds in [0, {_MAX_SEED}]")
+    twice = sorted({s for s in seeds if seeds.count(s) > 1})
+    if twice:
+        raise Fail(f"--seeds: seed {twice[0]} given twice; expected each frame split once")
+
+
 def run(args) -> None:
     from ..experiment import run_demo
+    from ._inputs import check_out
+
+    _check(args)
+    check_out(Path(args.out), [])
 
     run_demo(
         out=Path(args.out),

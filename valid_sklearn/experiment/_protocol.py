@@ -3,6 +3,7 @@ tidy rows on the test halves."""
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Mapping, Sequence
 
@@ -406,14 +407,16 @@ def run_experiment(
         ``rows``, ``curves`` and ``strata`` (all :func:`run_split` tables), ``summary``
         (:func:`~valid_sklearn.report.summarise_splits`) and the ``data``.
     """
-    from joblib import Parallel, delayed
+    from joblib import Parallel, delayed, effective_n_jobs
 
     data = _load() if data is None else data
     lidars = list(data.lidar) if lidars is None else list(lidars)
     jobs = [(lidar, seed) for lidar in lidars for seed in seeds]
     bar = progress_bar(total=len(jobs), show=progress, desc="frame splits")
     parts = []
-    for part in Parallel(n_jobs=n_jobs, return_as="generator")(
+    # never more workers than frame splits to run or cores to run them on
+    workers = max(1, min(len(jobs), effective_n_jobs(n_jobs), os.cpu_count() or 1))
+    for part in Parallel(n_jobs=workers, return_as="generator")(
         delayed(run_split)(
             data, lidar, seed, settings=settings, controls=controls, **pipeline_params
         )

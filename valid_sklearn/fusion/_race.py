@@ -48,6 +48,12 @@ def race_blends(
 
     p = np.asarray(p, dtype=np.float64)
     accepted = np.asarray(accepted, dtype=bool)
+    for name, values in (("p", p), ("accepted", accepted)):
+        if values.shape != (len(detections),):
+            raise ValueError(
+                f"race_blends: '{name}' has {values.shape[0] if values.ndim else 0} values for "
+                f"the {len(detections)} rows of 'detections'; expected one per row"
+            )
     score = detections["score"].to_numpy(dtype=np.float64)
     frames = known_frames(detections, with_rows=True)
     missing = sorted(set(frames) - set(known_frames(ground_truth)))

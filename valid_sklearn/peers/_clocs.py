@@ -18,11 +18,11 @@ import torch
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.model_selection import GroupShuffleSplit
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted
 from skorch.callbacks import LRScheduler
 
 from ..tables import validate_table
+from ..verifiers._constraints import Number
 from ..verifiers._nn import (
     frame_early_stopping,
     torch_threads,
@@ -104,18 +104,18 @@ class PairFusion(ClassifierMixin, BaseEstimator):
     _parameter_constraints: dict = {
         "cameras": [dict],
         "hidden_sizes": [tuple, list],
-        "lr": [Interval(Real, 0, None, closed="neither")],
-        "weight_decay": [Interval(Real, 0, None, closed="left")],
-        "max_epochs": [Interval(Integral, 1, None, closed="left")],
-        "batch_size": [Interval(Integral, 1, None, closed="left")],
-        "focal_gamma": [Interval(Real, 0, None, closed="left")],
-        "focal_alpha": [Interval(Real, 0, 1, closed="both")],
+        "lr": [Number(Real, 0, None, closed="neither")],
+        "weight_decay": [Number(Real, 0, None, closed="left")],
+        "max_epochs": [Number(Integral, 1, None, closed="left")],
+        "batch_size": [Number(Integral, 1, None, closed="left")],
+        "focal_gamma": [Number(Real, 0, None, closed="left")],
+        "focal_alpha": [Number(Real, 0, 1, closed="both")],
         "early_stopping": ["boolean"],
-        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
-        "n_iter_no_change": [Interval(Integral, 1, None, closed="left")],
-        "threshold": [Interval(Real, 0, 1, closed="both")],
+        "validation_fraction": [Number(Real, 0, 1, closed="neither")],
+        "n_iter_no_change": [Number(Integral, 1, None, closed="left")],
+        "threshold": [Number(Real, 0, 1, closed="both")],
         "random_state": ["random_state"],
-        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
+        "n_threads": [Number(Integral, 1, None, closed="left"), None],
     }
     #: what :func:`~valid_sklearn.rescore_detections` does with boxes below ``threshold``
     rejected = "drop"
@@ -357,6 +357,7 @@ class PairFusion(ClassifierMixin, BaseEstimator):
         )
         names = [n for n in cls._get_param_names() if n != "cameras"]
         params = _schema.fields(arrays["params"], f"{where} params", names)
+        params = _schema.machine_threads(params)
         if "hidden_sizes" in params:
             params["hidden_sizes"] = tuple(params["hidden_sizes"])
         self = cls(cameras={}, **params)

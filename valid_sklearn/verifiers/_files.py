@@ -70,6 +70,7 @@ class VerifierFiles:
             ("params", "fitted", *cls._SAVED_PARTS),
         )
         params = _schema.fields(arrays["params"], f"{where} params", cls._get_param_names())
+        params = _schema.machine_threads(params)
         self = cls(**params)
         try:
             self._validate_params()

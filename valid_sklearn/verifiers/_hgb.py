@@ -9,11 +9,11 @@ from numbers import Integral, Real
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.ensemble import HistGradientBoostingClassifier
-from sklearn.utils._param_validation import Interval
 
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
 from .._threads import native_threads
 from ._binning import one_call_bin_edges
+from ._constraints import Number
 from ._operating_point import OperatingPointMixin
 from ._trees import FlatTrees, check_tree_model
 
@@ -94,15 +94,15 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     """
 
     _parameter_constraints: dict = {
-        "max_iter": [Interval(Integral, 1, None, closed="left")],
-        "learning_rate": [Interval(Real, 0, None, closed="neither")],
-        "max_leaf_nodes": [Interval(Integral, 2, None, closed="left")],
-        "min_samples_leaf": [Interval(Integral, 1, None, closed="left")],
-        "l2_regularization": [Interval(Real, 0, None, closed="left")],
-        "pos_weight": [Interval(Real, 0, None, closed="neither")],
+        "max_iter": [Number(Integral, 1, None, closed="left")],
+        "learning_rate": [Number(Real, 0, None, closed="neither")],
+        "max_leaf_nodes": [Number(Integral, 2, None, closed="left")],
+        "min_samples_leaf": [Number(Integral, 1, None, closed="left")],
+        "l2_regularization": [Number(Real, 0, None, closed="left")],
+        "pos_weight": [Number(Real, 0, None, closed="neither")],
         **OperatingPointMixin._operating_point_constraints,
         "random_state": ["random_state"],
-        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
+        "n_threads": [Number(Integral, 1, None, closed="left"), None],
     }
 
     def __init__(

@@ -6,10 +6,11 @@ from numbers import Integral, Real
 
 import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
-from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._param_validation import StrOptions
 
 from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
 from .._threads import native_threads
+from ._constraints import Number
 from ._mlp_files import MLPFiles
 from ._mlp_training import MLPTraining
 from ._nn import (
@@ -201,21 +202,21 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
 
     _parameter_constraints: dict = {
         "hidden_sizes": [tuple, list],
-        "lr": [Interval(Real, 0, None, closed="neither")],
-        "max_epochs": [Interval(Integral, 1, None, closed="left")],
-        "batch_size": [Interval(Integral, 1, None, closed="left")],
-        "pos_weight": [Interval(Real, 0, None, closed="neither")],
+        "lr": [Number(Real, 0, None, closed="neither")],
+        "max_epochs": [Number(Integral, 1, None, closed="left")],
+        "batch_size": [Number(Integral, 1, None, closed="left")],
+        "pos_weight": [Number(Real, 0, None, closed="neither")],
         "early_stopping": [StrOptions({"auto"}), "boolean"],
-        "validation_fraction": [Interval(Real, 0, 1, closed="neither")],
-        "n_iter_no_change": [Interval(Integral, 1, None, closed="left")],
+        "validation_fraction": [Number(Real, 0, 1, closed="neither")],
+        "n_iter_no_change": [Number(Integral, 1, None, closed="left")],
         **OperatingPointMixin._operating_point_constraints,
-        "quantiles": [Interval(Integral, 2, 10_000, closed="both"), None],
+        "quantiles": [Number(Integral, 2, 10_000, closed="both"), None],
         "standardize": ["boolean"],
         "embedding": [StrOptions({"piecewise", "periodic"}), None],
-        "ensemble_size": [Interval(Integral, 1, 256, closed="both"), None],
+        "ensemble_size": [Number(Integral, 1, 256, closed="both"), None],
         "random_state": ["random_state"],
         "device": [StrOptions({"cpu", "cuda", "mps"}), str],
-        "n_threads": [Interval(Integral, 1, None, closed="left"), None],
+        "n_threads": [Number(Integral, 1, None, closed="left"), None],
         "verbose": ["verbose"],
     }
 

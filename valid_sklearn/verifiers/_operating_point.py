@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 from sklearn.model_selection import GroupKFold, check_cv
 from sklearn.utils import check_random_state
-from sklearn.utils._param_validation import Interval, StrOptions
+from sklearn.utils._param_validation import StrOptions
 from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
@@ -31,6 +31,7 @@ from ..fusion import (
     row_gammas,
 )
 from ..tables import ValidSklearnWarning
+from ._constraints import Number
 from ._files import MAX_GAMMA, VerifierFiles
 
 #: the KITTI metrics that may choose the blend
@@ -91,12 +92,12 @@ class OperatingPointMixin(VerifierFiles):
     """
 
     _operating_point_constraints: dict = {
-        "threshold": [Interval(Real, 0, 1, closed="both")],
-        "max_tp_loss": [Interval(Real, 0, 1, closed="left"), None],
+        "threshold": [Number(Real, 0, 1, closed="both")],
+        "max_tp_loss": [Number(Real, 0, 1, closed="left"), None],
         "cv": ["cv_object"],
         "fusion": [StrOptions(set(FUSIONS))],
-        "gamma": [StrOptions({"auto"}), Interval(Real, 0, MAX_GAMMA, closed="both")],
-        "b": [StrOptions({"auto"}), Interval(Real, 0, 1, closed="both")],
+        "gamma": [StrOptions({"auto"}), Number(Real, 0, MAX_GAMMA, closed="both")],
+        "b": [StrOptions({"auto"}), Number(Real, 0, 1, closed="both")],
         "rejected": [StrOptions(set(REJECTED))],
         "ground_truth": [pd.DataFrame, None],
         "metric": [StrOptions(set(RACE_METRICS))],

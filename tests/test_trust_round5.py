@@ -1,0 +1,135 @@
+"""Round 5's hostile sweep: each failure a one-line error naming the file, option or field
+(or a correct result)."""
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import tampered_model_file
+from valid_sklearn import HGBVerifier, VaLIDVerifier
+from valid_sklearn.cli import main
+from valid_sklearn.fusion import race_blends
+from valid_sklearn.persistence import SavedModel
+from valid_sklearn.training import fit_model
+
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "valid_sklearn" / "datasets" / "data"
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (
+            ["--out", str(PACKAGE_DATA), "--overwrite"],
+            "inside the installed valid_sklearn package",
+        ),
+        (["--jobs", "0"], r"--jobs 0: expected -1 \(every core\) or a positive number"),
+        (["--seeds", "0", "0"], "--seeds: seed 0 given twice; expected each frame split once"),
+        (["--seeds", "-1"], r"--seeds -1: expected seeds in \[0, 4294967295\]"),
+        (["--seeds", str(10**20)], r"--seeds 100000000000000000000: expected seeds in"),
+    ],
+)
+def test_demo_refuses_what_it_cannot_run_before_training(tmp_path, capsys, args, message):
+    before = sorted(p.name for p in PACKAGE_DATA.iterdir())
+    argv = ["demo", "--lidars", "pointgnn", *args]
+    if "--out" not in args:
+        argv += ["--out", str(tmp_path / "demo")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1
+    assert re.search(message, err)
+    assert sorted(p.name for p in PACKAGE_DATA.iterdir()) == before  # the data untouched
+    assert not (tmp_path / "demo").exists()
+
+
+def test_no_command_writes_into_the_package(tmp_path, capsys):
+    inside = PACKAGE_DATA.parent / "model.skops"
+    argv = ["fit", "--lidar", "x", "--gt", "y", "--image-sizes", "z", "--model", str(inside)]
+    assert main(argv) == 2
+    assert "inside the installed valid_sklearn package" in capsys.readouterr().err
+    assert not inside.exists()
+
+
+@pytest.fixture(scope="module")
+def clocs_model(kitti_val):
+    frames = kitti_val.frames[:200]
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(frames)]
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    return fit_model(
+        part, cams, kitti_val.ground_truth, kitti_val.image_sizes, method="clocs", max_epochs=2
+    )
+
+
+def test_a_model_file_asking_for_100000_threads_gets_the_machines(tmp_path, clocs_model):
+    path = tampered_model_file(
+        tmp_path, clocs_model, lambda v: v["params"].update(n_threads=10**5)
+    )
+    assert SavedModel.load(path).verifier.n_threads == (os.cpu_count() or 1)
+
+
+def test_a_model_kind_of_the_wrong_type_is_named(tmp_path, clocs_model):
+    path = tampered_model_file(tmp_path, clocs_model, lambda v: v.update(kind=["hgb"]))
+    with pytest.raises(ValueError, match=r"field 'verifier.kind': got \['hgb'\]; expected one"):
+        SavedModel.load(path)
+
+
+def test_race_blends_names_the_argument_of_the_wrong_length(kitti_val):
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:50])]
+    p, ok = np.full(len(part), 0.5), np.ones(len(part), bool)
+    n = len(part)
+    with pytest.raises(ValueError, match=rf"'accepted' has {n - 1} values for the {n} rows"):
+        race_blends(part, p, ok[:-1], kitti_val.ground_truth)
+    with pytest.raises(ValueError, match=rf"'p' has {n - 1} values for the {n} rows"):
+        race_blends(part, p[:-1], ok, kitti_val.ground_truth)
+
+
+@pytest.mark.parametrize(
+    "estimator, name",
+    [
+        (HGBVerifier(b=True), "b"),
+        (HGBVerifier(max_iter=True), "max_iter"),
+        (VaLIDVerifier(ensemble_size=True), "ensemble_size"),
+        (VaLIDVerifier(threshold=False), "threshold"),
+    ],
+)
+def test_a_bool_is_no_number(estimator, name):
+    X = np.random.RandomState(0).normal(size=(60, 3))
+    y = np.r_[np.zeros(30), np.ones(30)]
+    with pytest.raises(ValueError, match=rf"The '{name}' parameter of .* Got (True|False)"):
+        estimator.fit(X, y)
+
+
+def test_a_tree_splitting_one_past_the_last_feature_is_refused(tmp_path, kitti_val):
+    import io
+    import zipfile
+
+    from sklearn.ensemble._hist_gradient_boosting.common import PREDICTOR_RECORD_DTYPE
+
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:200])]
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    model = fit_model(part, cams, kitti_val.ground_truth, kitti_val.image_sizes, max_iter=5)
+    model.save(tmp_path / "m.skops")
+    n = model.verifier.n_features_in_
+    source = zipfile.ZipFile(tmp_path / "m.skops")
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as target:
+        tampered = 0
+        for name in source.namelist():
+            data = source.read(name)
+            if name.endswith(".npy"):
+                nodes = np.load(io.BytesIO(data), allow_pickle=False)
+                if nodes.dtype == PREDICTOR_RECORD_DTYPE and (nodes["is_leaf"] == 0).any():
+                    nodes["feature_idx"][np.flatnonzero(nodes["is_leaf"] == 0)[-1]] = n
+                    buffer = io.BytesIO()
+                    np.save(buffer, nodes)
+                    data, tampered = buffer.getvalue(), tampered + 1
+            target.writestr(name, data)
+    assert tampered == 5  # every tree
+    (tmp_path / "bad.skops").write_bytes(out.getvalue())
+    with pytest.raises(ValueError, match=rf"nodes: expected split features in \[0, {n}\)"):
+        SavedModel.load(tmp_path / "bad.skops")
