@@ -2,9 +2,14 @@
 
 import os
 import sys
+import warnings
 
 sys.path.insert(0, os.path.abspath(".."))
 import valid_sklearn  # noqa: E402
+from valid_sklearn.tables import ValidSklearnWarning  # noqa: E402
+
+# the gallery is the first code a user copies: the package's own warning fails the build
+warnings.filterwarnings("error", category=ValidSklearnWarning)
 
 project = "valid_sklearn"
 author = "the valid_sklearn developers"

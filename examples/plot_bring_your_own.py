@@ -60,7 +60,9 @@ assert len(lidar) == len(data.lidar["pointgnn"]) and len(camera) == len(cam)
 # ---------------------------------------------------------------
 y = label_detections(lidar, data.ground_truth)
 first = lidar["frame"].isin(data.frames[::2]).to_numpy()
-pipe = make_valid_pipeline({"rgb": camera}, image_sizes, random_state=0)
+pipe = make_valid_pipeline(
+    {"rgb": camera}, image_sizes, ground_truth=data.ground_truth, random_state=0
+)
 pipe.fit(lidar[first], y[first])
 rescored = rescore_detections(pipe, lidar[~first])
 paths = write_kitti_detections(rescored, work / "verified" / "data", frames=data.frames[1::2])

@@ -22,7 +22,7 @@ lidar, gt = data.lidar["pointgnn"], data.ground_truth
 y = label_detections(lidar, gt)
 train_frames, _ = split_frames(data.frames, seed=0)
 train = lidar["frame"].isin(train_frames).to_numpy()
-pipe = make_valid_pipeline(data.cameras, data.image_sizes, random_state=0)
+pipe = make_valid_pipeline(data.cameras, data.image_sizes, ground_truth=gt, random_state=0)
 pipe.fit(lidar[train], y[train])
 test = rescore_detections(pipe, lidar[~train], drop_rejected=False)
 test["real"] = y[~train] == 1

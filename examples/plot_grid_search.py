@@ -26,7 +26,13 @@ train_frames, _ = split_frames(data.frames, seed=0)
 train = lidar["frame"].isin(train_frames).to_numpy()
 
 pipe = make_valid_pipeline(
-    data.cameras, data.image_sizes, verifier="mlp", max_epochs=20, max_tp_loss=None, random_state=0
+    data.cameras,
+    data.image_sizes,
+    verifier="mlp",
+    max_epochs=20,
+    max_tp_loss=None,
+    ground_truth=gt,
+    random_state=0,
 )
 grid = {
     "features__iou_threshold": [0.5, 0.7],

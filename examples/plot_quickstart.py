@@ -34,7 +34,9 @@ print(f"positives: {y.mean():.1%} of all boxes")
 # %%
 # Fit FeatureBuilder -> HGBVerifier with the YOLO camera (it likely saw val: optimistic)
 # ---------------------------------------------------------------------------------------
-pipe = make_valid_pipeline({"yolo": data.cameras["yolo"]}, data.image_sizes, random_state=0)
+pipe = make_valid_pipeline(
+    {"yolo": data.cameras["yolo"]}, data.image_sizes, ground_truth=gt, random_state=0
+)
 pipe.fit(lidar[train], y[train])
 
 rescored = rescore_detections(pipe, lidar[~train])  # every box; rejected ones demoted
@@ -73,7 +75,7 @@ KittiPRCurveDisplay.from_results(
 multi = data.lidar["pointrcnn"]
 y_multi = label_detections(multi, gt)
 train_multi = multi["frame"].isin(train_frames).to_numpy()
-pipe3 = make_valid_pipeline(data.cameras, data.image_sizes, random_state=0)
+pipe3 = make_valid_pipeline(data.cameras, data.image_sizes, ground_truth=gt, random_state=0)
 pipe3.fit(multi[train_multi], y_multi[train_multi])
 print("thresholds per class:", pipe3.named_steps["verifier"].class_thresholds_)
 scored = rescore_detections(pipe3, multi[~train_multi])

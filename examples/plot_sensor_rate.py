@@ -55,7 +55,9 @@ print(
 held_out = lidar[lidar["frame"].isin([f for f, _, _ in frames])]
 batch = rescore_detections(pipe, held_out)
 order = np.lexsort((np.arange(len(held_out)), held_out["frame"].astype(str).to_numpy()))
-same = np.array_equal(np.concatenate([r["score"] for r in results]), batch["score"].to_numpy()[order])
+same = np.array_equal(
+    np.concatenate([r["score"] for r in results]), batch["score"].to_numpy()[order]
+)
 print(f"{len(held_out)} boxes, final scores equal to rescore_detections' bit for bit: {same}")
 
 # %%

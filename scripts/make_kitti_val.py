@@ -66,6 +66,8 @@ def main() -> None:
     sizes = {ln.split()[0]: ln for ln in (src / "image_sizes.txt").read_text().splitlines()}
     with gzip.GzipFile(OUT / "image_sizes_val.txt.gz", "wb", mtime=0) as gz:
         gz.write(("\n".join(sizes[f] for f in val) + "\n").encode())
+    with gzip.GzipFile(OUT / "kitti_image_sizes.txt.gz", "wb", mtime=0) as gz:
+        gz.write((src / "image_sizes.txt").read_bytes())  # all 7481 training frames
     (OUT / "val.txt").write_text("\n".join(val) + "\n")
     for p in sorted(OUT.iterdir()):
         print(f"{p.name:32s} {p.stat().st_size / 1e6:6.2f} MB")

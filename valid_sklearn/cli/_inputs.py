@@ -15,6 +15,7 @@ __all__ = [
     "Fail",
     "check_camera_classes",
     "check_out",
+    "read_sizes",
     "detection_format",
     "input_paths",
     "parse_cameras",
@@ -80,12 +81,35 @@ def read_detections(spec: str, frames, class_map=None, image_sizes=None, default
     if fmt == "coco":  # category ids through --class-map, image ids are frame numbers
         return read_coco_detections(path, categories=class_map, frames=frames)
     if fmt == "yolo":
-        if class_map is None or image_sizes is None:
-            raise Fail(f"{path}: YOLO results need --class-map ID=NAME,... and --image-sizes")
-        from ..io import read_image_sizes
-
-        return read_yolo_detections(path, read_image_sizes(image_sizes), class_map, frames)
+        if class_map is None:
+            raise Fail(f"{path}: YOLO results need --class-map ID=NAME,...")
+        return read_yolo_detections(path, read_sizes(image_sizes, frames), class_map, frames)
     return read_kitti_detections(path, frames=frames)
+
+
+def read_sizes(spec: str | None, frames=None):
+    """``--image-sizes``: a ``frame width height`` file, a folder of the frames' images (their
+    PNG / JPEG headers), one ``WIDTHxHEIGHT`` for every frame of ``frames``, or (``None``)
+    KITTI's own sizes of its 7481 frames."""
+    import re
+
+    from ..datasets import load_kitti_image_sizes
+    from ..io import read_image_folder_sizes, read_image_sizes
+
+    if spec is None:
+        return load_kitti_image_sizes()
+    one = re.fullmatch(r"(\d+)x(\d+)", spec.strip())
+    if one:
+        width, height = (int(v) for v in one.groups())
+        if not width or not height or frames is None:
+            raise Fail(
+                f"--image-sizes {spec}: expected WIDTHxHEIGHT in positive pixels"
+                + ("" if frames is not None else " and the frames it applies to (--frames)")
+            )
+        return pd.DataFrame({"frame": list(frames), "width": width, "height": height})
+    if Path(spec).is_dir():
+        return read_image_folder_sizes(spec)
+    return read_image_sizes(spec)
 
 
 def read_ground_truth(spec: str, frames):
@@ -123,8 +147,11 @@ def _read_result_pickle(path: str, frames):
 
 
 def detection_format(path: str) -> str:
-    """A one-list file is a single .txt / .txt.gz; anything else is per-frame KITTI files."""
+    """A one-list file is a single .txt / .txt.gz, a result pickle (OpenPCDet,
+    mmdetection3d) a .pkl / .pkl.gz; anything else is per-frame KITTI files."""
     p = Path(path)
+    if p.is_file() and p.name.endswith((".pkl", ".pkl.gz")):
+        return "openpcdet"
     return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
 
 

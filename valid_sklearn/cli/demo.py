@@ -66,7 +66,7 @@ def add_parser(sub, common) -> None:
         "by side with both cameras, the paper's Tables I and III and its TED-S rows beside "
         "ours; prints the tables and writes CSV tables and PNG figures. About 2 minutes on 2 "
         "cores. --full is the whole study (every camera setting, the controls, three frame "
-        "splits, frame views): about 30 minutes there.",
+        "splits, frame views): about 9 minutes there (README).",
         (
             "valid-sklearn demo --out demo_out",
             "valid-sklearn demo --full --out study   # the README's tables",
@@ -79,7 +79,7 @@ def add_parser(sub, common) -> None:
         "--full",
         action="store_true",
         help="the whole study: --settings fpointnet yolo both --controls --frame-views "
-        "--seeds 0 1 2 (about 15x the default's time)",
+        "--seeds 0 1 2 (about 4-5x the default's time)",
     )
     p.add_argument(
         "--lidars",

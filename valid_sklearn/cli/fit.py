@@ -15,6 +15,7 @@ from ._inputs import (
     parse_class_map,
     read_detections,
     read_ground_truth,
+    read_sizes,
 )
 from ._parser import add_detection_options, sub_parser
 
@@ -22,7 +23,7 @@ __all__ = ["add_parser", "run"]
 
 
 def run(args) -> None:
-    from ..io import read_frame_list, read_image_sizes
+    from ..io import read_frame_list
     from ..tables import known_frames
     from ..training import fit_model
 
@@ -41,7 +42,7 @@ def run(args) -> None:
             f"({', '.join(uncovered[:5])}{', ...' if len(uncovered) > 5 else ''}); expected "
             "labels for every training frame (or --frames to pick them)"
         )
-    sizes = read_image_sizes(args.image_sizes)
+    sizes = read_sizes(args.image_sizes, known_frames(lidar))
     if args.method == "clocs":
         valid_only = {
             "--verifier": args.verifier != "hgb",
@@ -164,7 +165,12 @@ def add_parser(sub, common) -> None:
     )
     add_detection_options(p)
     p.add_argument("--gt", required=True, help="ground truth: label_2 PATH")
-    p.add_argument("--image-sizes", required=True, help="text file of 'frame width height' lines")
+    p.add_argument(
+        "--image-sizes",
+        help="the frames' image sizes: a 'frame width height' file, a folder of the frames' "
+        "images (PNG / JPEG headers are read), or one WIDTHxHEIGHT for every frame "
+        "(default: KITTI's own sizes, all 7481 frames of its object training set, shipped)",
+    )
     p.add_argument("--frames", help="split file: the training frames (default: all found)")
     p.add_argument("--model", required=True, help="model file to write (.skops)")
     p.add_argument(

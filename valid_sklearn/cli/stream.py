@@ -94,13 +94,16 @@ def _output(frame: str, rescored: dict) -> str:
 
 
 def run(args) -> None:
+    import re
+
     from ..frame_columns import frame_id
     from ..frame_verifier import FrameVerifier
-    from ..io import read_image_sizes
     from ..persistence import SavedModel
-    from ._inputs import Fail
+    from ._inputs import Fail, read_sizes
 
-    sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
+    one = re.fullmatch(r"(\d+)x(\d+)", (args.image_sizes or "").strip())
+    every = tuple(int(v) for v in one.groups()) if one else None  # one size for every frame
+    sizes = read_sizes(None if every else args.image_sizes)
     model = SavedModel.load(args.model)
     drop = False if args.keep_rejected else None  # None: the model's own rule
     verifier = FrameVerifier.from_saved(model, image_sizes=sizes, drop_rejected=drop)
@@ -122,6 +125,7 @@ def run(args) -> None:
                 if isinstance(record, dict) and record.get("frame") is not None:
                     frame = frame_id(record["frame"])  # named in any error that follows
                 _, lidar, cameras, size = _frame_input(record)
+                size = every if size is None else size
                 rescored = verifier.verify(lidar, cameras, frame=frame, image_size=size)
                 if out_dir is not None:
                     _write_kitti(out_dir, frame, rescored)
@@ -206,7 +210,13 @@ def add_parser(sub, common) -> None:
         reads_files=False,
     )
     p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
-    p.add_argument("--image-sizes", help="'frame width height' file for frames' image sizes")
+    p.add_argument(
+        "--image-sizes",
+        help="the frames' image sizes: a 'frame width height' file, a folder of the frames' "
+        "images (PNG / JPEG headers are read), or one WIDTHxHEIGHT for every frame "
+        "(default: KITTI's own sizes, all 7481 frames of its object training set, shipped)"
+        ", for records without an image_size",
+    )
     p.add_argument(
         "--out",
         help="also write each frame's KITTI result file into this folder (new or empty), as "

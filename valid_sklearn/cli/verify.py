@@ -12,6 +12,7 @@ from ._inputs import (
     parse_cameras,
     parse_class_map,
     read_detections,
+    read_sizes,
 )
 from ._parser import add_detection_options, add_scheduler, sub_parser
 
@@ -21,7 +22,6 @@ __all__ = ["add_parser", "run"]
 def run(args) -> None:
     from ..io import (
         read_frame_list,
-        read_image_sizes,
         write_kitti_detections,
     )
     from ..persistence import SavedModel
@@ -34,7 +34,7 @@ def run(args) -> None:
     lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
-    sizes = read_image_sizes(args.image_sizes) if args.image_sizes else None
+    sizes = read_sizes(args.image_sizes, known_frames(lidar))
     if args.scheduler:
         from ..scale import rescore_detections_dask
 
@@ -92,14 +92,21 @@ def add_parser(sub, common) -> None:
     )
     p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
     add_detection_options(p)
-    p.add_argument("--image-sizes", help="'frame width height' file (needed by most models)")
+    p.add_argument(
+        "--image-sizes",
+        help="the frames' image sizes: a 'frame width height' file, a folder of the frames' "
+        "images (PNG / JPEG headers are read), or one WIDTHxHEIGHT for every frame "
+        "(default: KITTI's own sizes, all 7481 frames of its object training set, shipped)",
+    )
     p.add_argument("--frames", help="split file: the frames to verify (default: all found)")
     p.add_argument("--out", required=True, help="output folder (new or empty)")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out as a whole")
     p.add_argument(
         "--keep-rejected",
         action="store_true",
-        help="write rejected boxes too (rescored), instead of dropping them",
+        help="write the boxes a model fitted with --rejected drop rejects too (rescored). By "
+        "default a model keeps every box and scores the rejected ones below every accepted "
+        "one, in [-1, 0): they are written either way",
     )
     add_scheduler(p)
     p.set_defaults(func=run)

@@ -55,6 +55,23 @@ def _data_dir() -> Path:
     return Path(str(resources.files("valid_sklearn.datasets") / "data"))
 
 
+def load_kitti_image_sizes():
+    """KITTI's own image sizes: width and height of all 7481 frames of the object training
+    set (``frame, width, height``), the sizes used when none are given.
+
+    KITTI's images are not all one size (1224x370 to 1242x376); the table is KITTI's, CC
+    BY-NC-SA 3.0 (see :func:`load_kitti_val`).
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_image_sizes
+    >>> sizes = load_kitti_image_sizes()
+    >>> len(sizes), sizes["width"].min(), sizes["width"].max()
+    (7481, np.int64(1224), np.int64(1242))
+    """
+    return read_image_sizes(_data_dir() / "kitti_image_sizes.txt.gz")
+
+
 def load_kitti_val() -> Bunch:
     """Load the embedded KITTI val split: ground truth, a LiDAR and two camera detectors.
 

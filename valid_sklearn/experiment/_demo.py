@@ -124,16 +124,21 @@ def _figures(out: Path, exp: Bunch, bands: pd.DataFrame, seed: int, settings) ->
 
 
 def _frame_views(
-    out: Path, data: Bunch, seed: int, lidar: str = "pointgnn", n_fp_frames: int = 3
+    out: Path,
+    data: Bunch,
+    seed: int,
+    lidar: str = "pointgnn",
+    setting: str = "both cameras",
+    n_fp_frames: int = 3,
 ) -> list[str]:
-    """Frames of the test half where VaLID (``lidar``, both cameras) removed false
-    positives, and one where it removed a true positive: ``frame_<id>.png``."""
+    """Frames of the test half where VaLID (``lidar``, the cameras of ``setting``) removed
+    false positives, and one where it removed a true positive: ``frame_<id>.png``."""
     import matplotlib.pyplot as plt
 
     from ..report import FrameDisplay
 
     split = _Split(data, lidar, seed)
-    pipe = split.pipeline(SETTINGS["both cameras"])
+    pipe = split.pipeline(SETTINGS[setting])
     r = rescore_detections(pipe, split.X_te, drop_rejected=False)
     rejected = ~r["accepted"].to_numpy()
     frame = r["frame"].astype(str).to_numpy()
@@ -142,12 +147,12 @@ def _frame_views(
     lost = np.unique(frame[rejected & (split.y_te == 1)])
     if len(lost):
         picks.append(str(lost[0]))
-    cams = {c: data.cameras[c] for c in SETTINGS["both cameras"]}
+    cams = {c: data.cameras[c] for c in SETTINGS[setting]}
     for f in picks:
         disp = FrameDisplay.from_detections(r, data.ground_truth, f, cams, data.image_sizes)
         what = "a true positive removed" if f in lost else f"{int(fp[f])} false positives removed"
         name = LIDARS.get(lidar, lidar)
-        disp.figure_.suptitle(f"{name} + both cameras, test half (seed {seed}): {what}")
+        disp.figure_.suptitle(f"{name} + {setting}, test half (seed {seed}): {what}")
         disp.figure_.tight_layout()
         disp.figure_.savefig(out / f"frame_{f}.png", dpi=100)
         plt.close(disp.figure_)
@@ -255,7 +260,8 @@ def run_demo(
         Also the controls (no camera, a LiDAR score cut, the MatchVerifier, the MLP, the
         paper's features without the LiDAR-side block); ``None``: with ``full``.
     frame_views : bool, default=None
-        Draw a few test frames (Point-GNN, both cameras; one more fit); ``None``: with
+        Draw a few test frames (Point-GNN, or the first LiDAR run without it; both cameras,
+        or the first camera setting run without them; one more fit); ``None``: with
         ``full``.
     progress : bool, default=None
     overwrite : bool, default=False
@@ -379,7 +385,8 @@ def run_demo(
         _figures(tmp, exp, bands, seeds[0], settings)
         keys = [k for k in LIDARS if LIDARS[k] in set(exp.rows["lidar"])]
         view = "pointgnn" if "pointgnn" in keys else keys[0]
-        frames = _frame_views(tmp, exp.data, seeds[0], view) if frame_views else []
+        shown = "both cameras" if "both cameras" in settings else settings[0]
+        frames = _frame_views(tmp, exp.data, seeds[0], view, shown) if frame_views else []
     if frames:
         print(f"frame views: {', '.join(f'frame_{f}.png' for f in frames)}")
     print(f"tables and figures written to {out}/")
