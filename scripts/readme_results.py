@@ -1,4 +1,4 @@
-"""Write the demo's results into README.md, so that the numbers there cannot drift.
+"""Write the demo's results into docs/results.md, so that the numbers there cannot drift.
 
     valid-sklearn demo --out demo_out          # the three default frame splits
     python scripts/readme_results.py demo_out  # rewrites the block between the markers
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "results.md"
 START, END = "<!-- demo-results:start -->", "<!-- demo-results:end -->"
 MAIN = ["VaLID Frustum-PointNets", "VaLID YOLO (saw val)", "VaLID both cameras"]
 CONTROLS = [

@@ -11,6 +11,7 @@ from conftest import frames_subset
 from valid_sklearn import kitti_evaluate, label_detections
 from valid_sklearn.cli import main
 from valid_sklearn.experiment import split_frames
+from valid_sklearn.report._tables import OCCLUSION_LEVELS
 from valid_sklearn.tables import known_frames
 
 PAIRS = {
@@ -164,9 +165,6 @@ def test_where_the_camera_helps(demo, small):
     assert {"n_gt", "LiDAR only AP", "VaLID gain", "CLOCs-style gain"} <= set(gains)
     assert set(gains["stratum"]) == {"0-20 m", "20-40 m", "40+ m"}
     assert (out / "ap_by_distance.png").stat().st_size > 10_000
-    assert set(pd.read_csv(out / "occlusion_gains.csv")["stratum"].astype(str)) <= {
-        "0",
-        "1",
-        "2",
-        "3",
-    }
+    occlusion = pd.read_csv(out / "occlusion_gains.csv")
+    assert set(occlusion["stratum"]) <= set(OCCLUSION_LEVELS.values())  # KITTI's levels, named
+    assert occlusion.loc[occlusion["n_gt"] == 0, "LiDAR only AP"].isna().all()  # no labels

@@ -187,7 +187,7 @@ def print_table(table: pd.DataFrame) -> None:
 
 
 #: Every option that names an input file or folder.
-_INPUT_OPTIONS = ("model", "lidar", "det", "gt", "image_sizes", "frames")
+_INPUT_OPTIONS = ("model", "lidar", "det", "baseline", "gt", "image_sizes", "frames")
 
 
 def input_paths(args, output: str | None = None) -> list[Path]:

@@ -67,12 +67,66 @@ def run(args) -> None:
             bands=bands,
         )
     table = res.drop(columns="precision")
+    if args.by is not None and "stratum" in table:
+        table.loc[table["n_gt"] == 0, ["ap_r11", "ap_r40"]] = float("nan")  # no labels, no AP
+        if args.by in ("occlusion", "truncation"):
+            print(
+                f"by {args.by}: only labels have it, so every unmatched detection counts as a "
+                f"false positive in every {args.by} stratum (the strata do not add up); AP is "
+                "blank where a stratum has no labels"
+            )
+    if args.baseline:
+        table = _against_baseline(args, table, det, gt, frames, classes, class_map)
     print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
     if args.output:
         from .._atomic import atomic_file
 
         with atomic_file(args.output, "w") as f:
             table.to_csv(f, index=False)
+
+
+#: the columns one evaluation row is known by
+_KEYS = ["class", "metric", "difficulty"]
+
+
+def _against_baseline(args, table, det, gt, frames, classes, class_map):
+    """``table`` beside the baseline's AP with the gain and, where the verifier rejected
+    boxes (demoted: scores below 0), the paper's Table I: the false positives the rejection
+    removed and the true positives it lost, counted with the rejected boxes left out."""
+    import pandas as pd
+
+    from ..metrics import kitti_evaluate
+
+    if args.by is not None:
+        raise Fail("--baseline compares whole-set AP; drop --by")
+    base = read_detections(args.baseline, frames, class_map, args.image_sizes, args.det_format)
+    keys = [k for k in _KEYS if k in table.columns]
+    ours = table.set_index(keys)
+    theirs = kitti_evaluate(base, gt, frames=frames, classes=classes, progress=args.progress)
+    theirs = theirs.set_index(keys).reindex(ours.index)
+    out = pd.DataFrame(index=ours.index)
+    out["baseline_AP_R40"] = theirs["ap_r40"]
+    out["AP_R40"] = ours["ap_r40"]
+    out["gain"] = ours["ap_r40"] - theirs["ap_r40"]
+    rejected = det["score"].to_numpy() < 0  # VaLID's demoted boxes score in [-1, 0)
+    if rejected.any():
+        kept = kitti_evaluate(det[~rejected], gt, frames=frames, classes=classes, progress=False)
+        kept = kept.set_index(keys).reindex(ours.index)
+        tp, fp = theirs["tp"], theirs["fp"]
+        out["tp"], out["fp"] = tp, fp
+        out["tp_kept"], out["fp_kept"] = kept["tp"], kept["fp"]
+        out["FP_removed_%"] = 100 * (fp - kept["fp"]) / fp.where(fp > 0)
+        out["TP_lost_%"] = 100 * (tp - kept["tp"]) / tp.where(tp > 0)
+    print(
+        f"{args.det} against the baseline {args.baseline}"
+        + (
+            f"; {int(rejected.sum())} of {len(det)} boxes rejected by the verifier (demoted "
+            "below 0): FP removed and TP lost count them left out"
+            if rejected.any()
+            else "; no rejected (demoted) box in the detections"
+        )
+    )
+    return out.reset_index().round(4)
 
 
 def _bands(spec: str) -> list[float]:
@@ -101,6 +155,8 @@ def add_parser(sub, common) -> None:
             "val.txt   # an OpenPCDet / mmdetection3d result pickle",
             "valid-sklearn evaluate --gt label_2 --det coco:results.json --class-map "
             "1=Car --frames val.txt   # COCO results, 2D",
+            "valid-sklearn evaluate --gt label_2 --det verified/data --baseline lidar/data "
+            "--frames val.txt   # what verification did",
         ),
     )
     p.add_argument("--gt", required=True, help="ground truth: KITTI labels, PATH or kitti:PATH")
@@ -137,6 +193,13 @@ def add_parser(sub, common) -> None:
         metavar="EDGES",
         help="band edges of --by distance / truncation / height, e.g. 0,30,50 (Waymo's "
         "range bands; the last band is open)",
+    )
+    p.add_argument(
+        "--baseline",
+        metavar="DET",
+        help="the same detections before verification (e.g. the LiDAR files given to "
+        "'verify'): AP side by side with the gain, and the boxes the verifier rejected "
+        "(demoted below 0) counted as FP removed / TP lost, the paper's Table I",
     )
     p.add_argument("--output", help="CSV with class, metric, difficulty, AP and counts")
     add_scheduler(p)

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from ._dask import as_partitions, dask_client, n_partitions
 from ._inputs import (
+    Fail,
     check_camera_classes,
     check_out,
     input_paths,
@@ -23,6 +24,7 @@ def run(args) -> None:
     from ..io import (
         read_frame_list,
         write_kitti_detections,
+        write_openpcdet_results,
     )
     from ..persistence import SavedModel
     from ..tables import known_frames
@@ -49,16 +51,21 @@ def run(args) -> None:
     accepted = rescored["accepted"].to_numpy()
     demoted = getattr(model.verifier, "rejected", "drop") != "drop"  # kept, below the rest
     written = rescored if args.keep_rejected or demoted else rescored[accepted]
-    paths = write_kitti_detections(
-        written.drop(columns=["score_lidar", "p_valid", "accepted"]),
-        out,
-        frames=known_frames(lidar),
-        overwrite=args.overwrite,
-    )
+    boxes = written.drop(columns=["score_lidar", "p_valid", "accepted"])
+    if args.out_format == "openpcdet":  # one result pickle, as OpenPCDet and mmdet3d read it
+        if out.exists() and not args.overwrite:
+            raise Fail(f"--out {out}: exists; pass --overwrite to replace it")
+        write_openpcdet_results(boxes, out, frames=known_frames(lidar))
+        paths = [out]
+    else:
+        paths = write_kitti_detections(
+            boxes, out, frames=known_frames(lidar), overwrite=args.overwrite
+        )
     per_class = ", ".join(f"{c} {t:.4f}" for c, t in sorted(model.class_thresholds.items()))
     print(
-        f"wrote {len(paths)} files to {out}: {len(written)} boxes; the verifier accepted "
-        f"{int(accepted.sum())} of {len(lidar)} (threshold {model.threshold:.4f}"
+        f"wrote {len(paths)} file{'s' * (len(paths) != 1)} to {out}: {len(written)} boxes; "
+        f"the verifier accepted {int(accepted.sum())} of {len(lidar)} "
+        f"(threshold {model.threshold:.4f}"
         + (f"; per class: {per_class}" if per_class else "")
         + ")"
         + ("; rejected boxes written too (--keep-rejected)" if args.keep_rejected else "")
@@ -99,7 +106,19 @@ def add_parser(sub, common) -> None:
         "(default: KITTI's own sizes, all 7481 frames of its object training set, shipped)",
     )
     p.add_argument("--frames", help="split file: the frames to verify (default: all found)")
-    p.add_argument("--out", required=True, help="output folder (new or empty)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output folder (new or empty) of KITTI files, or with --out-format openpcdet "
+        "the result pickle to write",
+    )
+    p.add_argument(
+        "--out-format",
+        choices=["kitti", "openpcdet"],
+        default="kitti",
+        help="kitti: one NNNNNN.txt per frame; openpcdet: one result.pkl that OpenPCDet's and "
+        "mmdetection3d's KITTI evaluation read (and 'evaluate --det openpcdet:')",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty --out as a whole")
     p.add_argument(
         "--keep-rejected",

@@ -360,12 +360,19 @@ def run_demo(
         print(readable(ted).to_string(), "\n")
     where = {by: strata_table(exp.strata, by=by) for by in ("distance", "occlusion")}
     print(
-        "Where does the camera help? 3D AP R40 moderate of the LiDAR detector per distance band "
-        "and occlusion level (ground truth outside a stratum neutral, false positives in their "
-        "own stratum; every stratum sums to the whole), and the gains of VaLID and the "
-        "CLOCs-style fusion there"
+        "Where does the camera help? 3D AP R40 moderate of the LiDAR detector per stratum and "
+        "the gains of VaLID and the CLOCs-style fusion there; ground truth outside a stratum "
+        "is neutral, as for the devkit's difficulties"
     )
-    for table in where.values():
+    notes = {
+        "distance": "by distance band: an unmatched detection is a false positive in the band "
+        "of its own box, so the bands add up to the whole",
+        "occlusion": "by occlusion level: detections carry no occlusion, so every unmatched "
+        "detection counts as a false positive in every level (the levels do not add up); "
+        "AP is blank where a level has no labels",
+    }
+    for by, table in where.items():
+        print(notes[by])
         print(readable(table).to_string(), "\n")
     bands = _bands(exp.data, seeds[0])
     with atomic_folder(out, overwrite=overwrite) as tmp:

@@ -28,7 +28,7 @@ from ._kitti import (
     read_kitti_labels,
     write_kitti_detections,
 )
-from ._openpcdet import read_openpcdet_results
+from ._openpcdet import read_openpcdet_results, write_openpcdet_results
 from ._text import read_frame_list
 from ._yolo import read_yolo_detections
 
@@ -47,4 +47,5 @@ __all__ = [
     "read_yolo_detections",
     "write_coco_detections",
     "write_kitti_detections",
+    "write_openpcdet_results",
 ]

@@ -15,10 +15,17 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..tables import COLUMNS, KittiFormatError, check_rows, empty_table
+from ..tables import (
+    COLUMNS,
+    KittiFormatError,
+    check_rows,
+    empty_table,
+    known_frames,
+    validate_table,
+)
 from ._archive import decompress, read_regular
 
-__all__ = ["read_openpcdet_results"]
+__all__ = ["read_openpcdet_results", "write_openpcdet_results"]
 
 #: The globals a pickle of numpy arrays in lists and dicts needs, and nothing else.
 _ALLOWED = {
@@ -359,3 +366,68 @@ def read_openpcdet_results(path) -> pd.DataFrame:
         table = check_rows(table, require_score=True, name=str(path), where=where)[list(COLUMNS)]
     table.attrs["unnamed_empty_frames"] = anonymous
     return table
+
+
+def write_openpcdet_results(table: pd.DataFrame, path, frames=None) -> None:
+    """Write a box table as an OpenPCDet / mmdetection3d KITTI result pickle, atomically.
+
+    One dict per frame, in frame order, as OpenPCDet's ``kitti_eval`` and mmdetection3d's
+    ``KittiMetric`` read them: ``name``, ``truncated``, ``occluded``, ``alpha``, ``bbox``
+    (n, 4), ``dimensions`` (n, 3, as l, h, w), ``location`` (n, 3), ``rotation_y``,
+    ``score``, ``frame_id`` and ``sample_idx``; plain lists, strings and numpy arrays only,
+    so :func:`read_openpcdet_results` (and the tools) read it back to the same table.
+
+    Parameters
+    ----------
+    table : DataFrame
+        Detections in the box-table schema.
+    path : str or path-like
+        The file to write (replaced only when complete).
+    frames : iterable of str, default=None
+        Frames to write (those without boxes get an empty entry); ``None``: every frame the
+        table knows.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> import pandas as pd
+    >>> from valid_sklearn.io import read_openpcdet_results, write_openpcdet_results
+    >>> det = pd.DataFrame({"frame": ["000003"], "type": ["Car"], "x1": [1.5], "y1": [2.0],
+    ...                     "x2": [30.25], "y2": [40.0], "h": [1.5], "w": [1.6], "l": [3.9],
+    ...                     "x": [1.0], "y": [1.7], "z": [20.0], "ry": [0.3], "score": [0.9]})
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "result.pkl"
+    >>> write_openpcdet_results(det, path, frames=["000003", "000004"])
+    >>> read_openpcdet_results(path)[["frame", "type", "l", "score"]]
+        frame type    l  score
+    0  000003  Car  3.9    0.9
+    """
+    from .._atomic import atomic_file
+
+    table = validate_table(table, require_score=True, name="detections")
+    frames = known_frames(table) if frames is None else sorted(set(map(str, frames)))
+    own = table["frame"].astype(str).to_numpy()
+    order = np.argsort(own, kind="stable")
+    starts = np.searchsorted(own[order], frames, side="left")
+    ends = np.searchsorted(own[order], frames, side="right")
+    cols = {c: table[c].to_numpy(dtype=np.float64)[order] for c in COLUMNS[2:]}
+    names = table["type"].to_numpy(dtype=str)[order]
+    entries = []
+    for frame, a, b in zip(frames, starts, ends):  # one dict per frame, as the tools want
+        c = {k: v[a:b] for k, v in cols.items()}
+        entries.append(
+            {
+                "name": names[a:b],
+                "truncated": c["truncated"],
+                "occluded": c["occluded"],
+                "alpha": c["alpha"],
+                "bbox": np.column_stack([c["x1"], c["y1"], c["x2"], c["y2"]]),
+                "dimensions": np.column_stack([c["l"], c["h"], c["w"]]),
+                "location": np.column_stack([c["x"], c["y"], c["z"]]),
+                "rotation_y": c["ry"],
+                "score": c["score"],
+                "frame_id": frame,
+                "sample_idx": np.full(b - a, int(frame) if frame.isdigit() else -1),
+            }
+        )
+    with atomic_file(path, "wb") as f:
+        pickle.dump(entries, f, protocol=4)

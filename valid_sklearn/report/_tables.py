@@ -275,6 +275,15 @@ def _cell(value, whole: bool, decimals: int) -> str:
     return f"{value:.0f}" if whole else f"{value:.{decimals}f}"
 
 
+#: KITTI's occlusion levels (the labels' ``occluded`` field)
+OCCLUSION_LEVELS = {
+    "0": "0 fully visible",
+    "1": "1 partly occluded",
+    "2": "2 largely occluded",
+    "3": "3 unknown",
+}
+
+
 def strata_table(
     strata: pd.DataFrame,
     by: str = "distance",
@@ -349,4 +358,8 @@ def strata_table(
         )
     )
     table.columns.name = None
+    # a stratum without labels has no AP (0 would read as a verdict)
+    table.loc[table["n_gt"] == 0, [c for c in table if c != "n_gt"]] = np.nan
+    if by == "occlusion":  # KITTI's occlusion levels, named
+        table = table.rename(index=OCCLUSION_LEVELS, level="stratum")
     return table
