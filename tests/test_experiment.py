@@ -121,6 +121,11 @@ def test_tables_a_person_reads(demo, capsys):
     assert paper["AP moderate"] == "87.98" and paper["TP easy"] == ""  # blank, not NaN
     methods = pd.read_csv(out / "methods.csv")
     assert set(methods["method"]) == {"LiDAR only", "VaLID", "VaLID paper recipe", "CLOCs-style"}
+    own = methods[methods["method"] == "LiDAR only"]
+    assert own["gain mod"].isna().all() and own["FP removed %"].isna().all()  # no +0.00
+    assert methods.loc[methods["method"] == "VaLID", "gain mod"].notna().all()
+    rows = table.set_index(["lidar", "class"]).index
+    assert all(rows[i] == rows[i + 1] for i in range(0, len(rows) - 1, 2))  # before, after
     # tidy machine tables keep every digit; one split: summary says so
     assert (summary["n_splits"] == 1).all()
     gain = summary[(summary["measure"] == "gain_moderate") & (summary["setting"] == "LiDAR only")]

@@ -108,6 +108,11 @@ def run(args) -> None:
     drop = False if args.keep_rejected else None  # None: the model's own rule
     verifier = FrameVerifier.from_saved(model, image_sizes=sizes, drop_rejected=drop)
     out_dir = _out_folder(args) if args.out else None
+    import signal
+
+    # Ctrl-C ends the stream even where the shell started it with SIGINT ignored (a
+    # background job): Python keeps an ignored signal ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     stdin, stdout = sys.stdin.buffer, sys.stdout
     done = failed = 0
     line = 0

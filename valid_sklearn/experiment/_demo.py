@@ -159,6 +159,25 @@ def _frame_views(
     return picks
 
 
+#: The printed tables fit a terminal this wide (wider ones wrap into column blocks; the CSV
+#: files keep every column)
+WIDTH = 100
+#: What only a verified setting has
+_VERIFIED = ("FP removed %", "TP lost %")
+
+
+def _text(table: pd.DataFrame) -> str:
+    return table.to_string(line_width=WIDTH)
+
+
+def _by_class(table: pd.DataFrame) -> pd.DataFrame:
+    """Rows regrouped by (LiDAR, class), each group in its original order."""
+    keys = [table.index.get_level_values(n) for n in ("lidar", "class")]
+    first = {}
+    rank = [first.setdefault(k, len(first)) for k in zip(*keys)]
+    return table.iloc[np.argsort(rank, kind="stable")]
+
+
 def _pct(v: float) -> str:
     return f"{100 * v:.1f}"
 
@@ -300,7 +319,7 @@ def run_demo(
         progress=progress,
         n_jobs=n_jobs,
     )
-    pd.set_option("display.width", 220, "display.max_rows", 400, "display.max_columns", 30)
+    pd.set_option("display.width", WIDTH, "display.max_rows", 400, "display.max_columns", 30)
     n = len(seeds)
     print(
         f"VaLID on the embedded KITTI val data: {n} frame split(s) (seeds "
@@ -314,15 +333,18 @@ def run_demo(
         "VaLID recipe and the CLOCs-style fusion: 3D AP R40 and gains over LiDAR only, FP "
         "removed / TP lost (CLOCs-style at VaLID's true positives), training CPU seconds"
     )
-    print(readable(methods).to_string(), "\n")
+    gains = [c for c in methods.columns if c.startswith("gain") or c in _VERIFIED]
+    own = methods.index.get_level_values("method") == LIDAR_ONLY
+    methods.loc[own, gains] = np.nan  # LiDAR only against itself: nothing to show
+    print(_text(readable(methods)), "\n")
     finals = _final_scores(exp.rows)
     if len(finals):
         print("VaLID's final score per class, as each fit chose it (b of score**(1-b) * p**b):")
-        print(finals.to_string(), "\n")
-    table1 = paper_table(exp.rows, settings=main)
+        print(_text(finals), "\n")
+    table1 = _by_class(paper_table(exp.rows, settings=main))  # before, after of one class
     shown = table1.drop(columns="+-") if n == 1 else table1  # one split: no spread
     print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
-    print(readable(shown).to_string(), "\n")
+    print(_text(readable(shown)), "\n")
     summary = exp.summary
     view = pd.DataFrame(
         {
@@ -338,7 +360,7 @@ def run_demo(
         view = view.drop(columns=[c for c in view.columns if c.startswith("+-")])
     title = "Table III" + (" and controls" if controls else "")
     print(f"{title}: FP removed / TP lost (3D IoU labels), 3D AP R40 moderate gain")
-    print(view.to_string(), "\n")
+    print(_text(view), "\n")
     ted = None
     if "TED-S" in set(exp.rows["lidar"]):
         ted = ted_table(
@@ -357,7 +379,7 @@ def run_demo(
             "and 2D AP R40), ours beside the paper's published rows (its cameras are MonoDETR, "
             "YOLO-NAS and GroundingDINO, not ours)"
         )
-        print(readable(ted).to_string(), "\n")
+        print(_text(readable(ted)), "\n")
     where = {by: strata_table(exp.strata, by=by) for by in ("distance", "occlusion")}
     print(
         "Where does the camera help? 3D AP R40 moderate of the LiDAR detector per stratum and "
@@ -373,7 +395,7 @@ def run_demo(
     }
     for by, table in where.items():
         print(notes[by])
-        print(readable(table).to_string(), "\n")
+        print(_text(readable(table)), "\n")
     bands = _bands(exp.data, seeds[0])
     with atomic_folder(out, overwrite=overwrite) as tmp:
         exp.strata.to_csv(tmp / "strata.csv", index=False)
