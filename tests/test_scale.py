@@ -27,6 +27,7 @@ def client():
         processes=True,
         memory_limit="3GiB",
         dashboard_address=None,
+        scheduler_kwargs={"dashboard_address": ":0"},
     )
     with distributed.Client(cluster) as c:
         yield c

@@ -20,7 +20,11 @@ def dask_client(spec: str):
         if not n.isdigit() or int(n) < 1:
             raise Fail(f"--scheduler {spec!r}: expected local:N with N >= 1, or an address")
         cluster = LocalCluster(
-            n_workers=int(n), threads_per_worker=1, dashboard_address=None, processes=True
+            n_workers=int(n),
+            threads_per_worker=1,
+            dashboard_address=None,  # no dashboard; its HTTP server on any free port
+            scheduler_kwargs={"dashboard_address": ":0"},  # not 8787, maybe taken
+            processes=True,
         )
         return _OwnedClient(Client(cluster), cluster)
     return _OwnedClient(Client(spec), None)
