@@ -3,6 +3,7 @@ frame views, printed and written by :func:`run_demo`."""
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -166,8 +167,13 @@ WIDTH = 100
 _VERIFIED = ("FP removed %", "TP lost %")
 
 
+def _say(text: str) -> None:
+    """A paragraph of the demo's output, wrapped to the terminal width."""
+    print(textwrap.fill(text.rstrip("\n"), WIDTH) + ("\n" if text.endswith("\n") else ""))
+
+
 def _text(table: pd.DataFrame) -> str:
-    return table.to_string(line_width=WIDTH)
+    return table.to_string(line_width=WIDTH - 4)  # pandas pads a few spaces past it
 
 
 def _by_class(table: pd.DataFrame) -> pd.DataFrame:
@@ -321,14 +327,14 @@ def run_demo(
     )
     pd.set_option("display.width", WIDTH, "display.max_rows", 400, "display.max_columns", 30)
     n = len(seeds)
-    print(
+    _say(
         f"VaLID on the embedded KITTI val data: {n} frame split(s) (seeds "
         f"{', '.join(map(str, seeds))}), each training on half of the 3769 frames and "
         "testing on the other half; means over the splits.\n"
     )
     main = [f"{DEFAULT} {name}" for name in settings]
     methods = methods_table(exp.summary, settings={name: SETTINGS[name] for name in settings})
-    print(
+    _say(
         "Does it help, and against what? LiDAR only, VaLID (the package's default), the paper's "
         "VaLID recipe and the CLOCs-style fusion: 3D AP R40 and gains over LiDAR only, FP "
         "removed / TP lost (CLOCs-style at VaLID's true positives), training CPU seconds"
@@ -342,6 +348,8 @@ def run_demo(
         print("VaLID's final score per class, as each fit chose it (b of score**(1-b) * p**b):")
         print(_text(finals), "\n")
     table1 = _by_class(paper_table(exp.rows, settings=main))  # before, after of one class
+    base = table1.index.get_level_values("setting") == LIDAR_ONLY
+    table1.loc[base, [c for c in ("gain moderate", "+-") if c in table1]] = np.nan
     shown = table1.drop(columns="+-") if n == 1 else table1  # one split: no spread
     print("Table I: the devkit's 3D TP/FP (Easy, Hard) and 3D AP R40, before and after")
     print(_text(readable(shown)), "\n")
@@ -374,14 +382,14 @@ def run_demo(
                 and "no camera" not in n
             ],
         )
-        print(
+        _say(
             "TED-S, the paper's own LiDAR detector: Table I (devkit TP/FP) and Table II (3D "
             "and 2D AP R40), ours beside the paper's published rows (its cameras are MonoDETR, "
             "YOLO-NAS and GroundingDINO, not ours)"
         )
         print(_text(readable(ted)), "\n")
     where = {by: strata_table(exp.strata, by=by) for by in ("distance", "occlusion")}
-    print(
+    _say(
         "Where does the camera help? 3D AP R40 moderate of the LiDAR detector per stratum and "
         "the gains of VaLID and the CLOCs-style fusion there; ground truth outside a stratum "
         "is neutral, as for the devkit's difficulties"
@@ -394,7 +402,7 @@ def run_demo(
         "AP is blank where a level has no labels",
     }
     for by, table in where.items():
-        print(notes[by])
+        _say(notes[by])
         print(_text(readable(table)), "\n")
     bands = _bands(exp.data, seeds[0])
     with atomic_folder(out, overwrite=overwrite) as tmp:
