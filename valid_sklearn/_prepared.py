@@ -91,12 +91,7 @@ class PreparedModel:
         self._class_code = {c: i for i, c in enumerate(map(str, features.classes_))}
         self.normalised = features._sizes_ is not None
         self.evidence = True
-        names = list(features.get_feature_names_out())
-        self._evidence_cols = np.asarray(
-            [[names.index(f"{c}_iou"), names.index(f"{c}_score")] for c in self.camera_names],
-            dtype=np.intp,
-        ).reshape(-1)
-        self._names = np.asarray(names, dtype=object)
+        self._evidence_cols = features.evidence_columns()
         self._middle = [
             step for _, step in estimator.steps[1:-1] if step is not None and step != "passthrough"
         ]

@@ -423,6 +423,18 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
             names += [f"class_{c}" for c in self.classes_]
         return np.asarray(names, dtype=object)
 
+    def evidence_columns(self) -> np.ndarray:
+        """Positions of ``<camera>_iou`` and ``<camera>_score`` of every camera in the output
+        (cameras in block order): the camera evidence of every box.
+
+        Returns
+        -------
+        columns : ndarray of int of shape (2 * n_cameras,)
+        """
+        names = list(self.get_feature_names_out())
+        pairs = [[names.index(f"{c}_iou"), names.index(f"{c}_score")] for c in self.camera_names_]
+        return np.asarray(pairs, dtype=np.intp).reshape(-1)
+
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.input_tags.two_d_array = False  # a box table, not a numeric matrix

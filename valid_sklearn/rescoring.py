@@ -74,11 +74,9 @@ def _proba_and_evidence(estimator, table) -> tuple[np.ndarray, np.ndarray | None
     F = features.transform(table)
     X = estimator[1:-1].transform(F) if len(estimator.steps) > 2 else F
     p = np.asarray(estimator[-1].predict_proba(X))[:, 1].astype(np.float64)
-    names = list(features.get_feature_names_out())
-    cams = features.camera_names_
-    cols = [[names.index(f"{c}_iou"), names.index(f"{c}_score")] for c in cams]
     F = np.asarray(F, dtype=np.float64)
-    return p, F[:, np.asarray(cols, dtype=int).reshape(-1)].reshape(len(F), len(cams), 2)
+    n_cameras = len(features.camera_names_)
+    return p, F[:, features.evidence_columns()].reshape(len(F), n_cameras, 2)
 
 
 def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes):
