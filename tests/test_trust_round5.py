@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import KITTI as KITTI_DIR
 from conftest import tampered_model_file
 from valid_sklearn import HGBVerifier, VaLIDVerifier
 from valid_sklearn.cli import main
@@ -133,3 +134,29 @@ def test_a_tree_splitting_one_past_the_last_feature_is_refused(tmp_path, kitti_v
     (tmp_path / "bad.skops").write_bytes(out.getvalue())
     with pytest.raises(ValueError, match=rf"nodes: expected split features in \[0, {n}\)"):
         SavedModel.load(tmp_path / "bad.skops")
+
+
+def test_bands_are_refused_where_they_cannot_apply(kitti_val, capsys):
+    from valid_sklearn import kitti_evaluate
+    from valid_sklearn.tables import KittiFormatError
+
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    with pytest.raises(KittiFormatError, match=r"bands: given for by='occlusion'; expected"):
+        kitti_evaluate(lidar, gt, classes=["Car"], metrics=["3d"], by="occlusion", bands=[0, 1])
+    with pytest.raises(KittiFormatError, match=r"bands: got '0,20'; expected a sequence"):
+        kitti_evaluate(lidar, gt, classes=["Car"], metrics=["3d"], by="distance", bands="0,20")
+    argv = ["evaluate", "--gt", str(KITTI_DIR / "label_2.tar.gz"), "--det"]
+    argv += [str(KITTI_DIR / "lidar" / "pointgnn_val.tar.gz"), "--by", "distance", "--bands", ""]
+    assert main(argv) == 2
+    assert "--bands '': expected increasing numbers" in capsys.readouterr().err
+
+
+def test_a_model_of_a_future_format_says_it_is_newer(tmp_path, clocs_model):
+    from skops.io import dumps, loads
+
+    clocs_model.save(tmp_path / "m.skops")
+    payload = loads((tmp_path / "m.skops").read_bytes(), trusted=[])
+    payload["format_version"] = 99
+    (tmp_path / "future.skops").write_bytes(dumps(payload))
+    with pytest.raises(ValueError, match=r"model format 99, written by a newer valid_sklearn"):
+        SavedModel.load(tmp_path / "future.skops")

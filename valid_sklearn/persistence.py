@@ -259,6 +259,12 @@ class SavedModel:
                 "'valid-sklearn fit'"
             )
         version = payload.get("format_version")
+        if isinstance(version, int) and not isinstance(version, bool) and version > FORMAT_VERSION:
+            raise ValueError(
+                f"{path}: model format {version}, written by a newer valid_sklearn release "
+                f"(this one reads formats {list(_READABLE_VERSIONS)}); expected the release "
+                "that wrote it, or a newer one (pip install -U valid_sklearn)"
+            )
         if isinstance(version, bool) or version not in _READABLE_VERSIONS:
             raise ValueError(
                 f"{path}: model format {version!r}; expected one of "

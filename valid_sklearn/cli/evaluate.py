@@ -45,7 +45,7 @@ def run(args) -> None:
             )
     gt = read_ground_truth(args.gt, frames)
     classes = args.classes.split(",") if args.classes else None
-    bands = _bands(args.bands) if args.bands else None
+    bands = _bands(args.bands) if args.bands is not None else None
     if bands is not None and args.by is None:
         raise Fail("--bands applies to --by distance, truncation or height")
     if args.scheduler:
@@ -131,6 +131,8 @@ def _against_baseline(args, table, det, gt, frames, classes, class_map):
 
 def _bands(spec: str) -> list[float]:
     """``0,20,40`` -> band edges ``[0, 20, 40, inf]`` (an open last band)."""
+    if not spec.strip():
+        raise Fail("--bands '': expected increasing numbers, e.g. 0,20,40")
     try:
         edges = [float(v) for v in spec.split(",")]
     except ValueError:

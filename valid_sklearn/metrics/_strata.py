@@ -114,6 +114,15 @@ def strata(
             f"by: got {by!r}; expected one of {', '.join(STRATA)}, a ground-truth column or "
             "a function of a box table"
         )
+    if bands is not None and by not in DEFAULT_BANDS:
+        raise KittiFormatError(
+            f"bands: given for by={by!r}; expected bands only with a numeric stratum "
+            f"({', '.join(DEFAULT_BANDS)}): {by!r} has levels of its own"
+        )
+    if bands is not None and (isinstance(bands, str) or not np.ndim(bands)):
+        raise KittiFormatError(
+            f"bands: got {bands!r}; expected a sequence of increasing numbers, e.g. [0, 20, 40]"
+        )
     if by == "occlusion":
         names = ["0", "1", "2", "3"]
         gt = _banded(_values(by, ground_truth), np.arange(5.0) - 0.5, NOWHERE)
