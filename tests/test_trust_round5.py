@@ -160,3 +160,51 @@ def test_a_model_of_a_future_format_says_it_is_newer(tmp_path, clocs_model):
     (tmp_path / "future.skops").write_bytes(dumps(payload))
     with pytest.raises(ValueError, match=r"model format 99, written by a newer valid_sklearn"):
         SavedModel.load(tmp_path / "future.skops")
+
+
+def _rewritten(tmp_path, model, change):
+    """``model`` saved, its whole payload changed by ``change``, written back."""
+    from skops.io import dumps, get_untrusted_types, loads
+
+    model.save(tmp_path / "m.skops")
+    data = (tmp_path / "m.skops").read_bytes()
+    payload = loads(data, trusted=get_untrusted_types(data=data))
+    change(payload)
+    (tmp_path / "bad.skops").write_bytes(dumps(payload))
+    return tmp_path / "bad.skops"
+
+
+def test_class_lists_that_disagree_are_refused(tmp_path, kitti_val, clocs_model):
+    lidar = kitti_val.lidar["pointrcnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:200])]
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    trees = fit_model(part, cams, kitti_val.ground_truth, kitti_val.image_sizes, max_iter=5)
+    assert trees.features["classes"] == ["Car", "Cyclist", "Pedestrian"]
+
+    def swap(payload):
+        payload["features"]["classes"] = ["Car", "Pedestrian", "Cyclist"]
+
+    with pytest.raises(ValueError, match=r"field 'features.classes': got .*; expected the"):
+        SavedModel.load(_rewritten(tmp_path, trees, swap))
+
+    def rename(payload):
+        payload["features"]["classes"] = ["Aar", "Car", "Cyclist"]
+
+    with pytest.raises(ValueError, match=r"one-hot columns for \['Car', 'Cyclist', 'Pedestr"):
+        SavedModel.load(_rewritten(tmp_path, trees, rename))
+
+    def reorder(payload):
+        payload["verifier"]["fitted"]["class_names_"] = ["Car", "Bus"]
+
+    with pytest.raises(ValueError, match=r"'verifier.fitted.class_names_': got \[.Car., .Bus."):
+        SavedModel.load(_rewritten(tmp_path, clocs_model, reorder))
+
+
+def test_labels_with_frame_ids_of_another_spelling_are_named(kitti_val):
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:50])]
+    gt = kitti_val.ground_truth.copy()
+    gt["frame"] = gt["frame"].astype(str).astype(int)  # 1 instead of '000001'
+    p, ok = np.full(len(part), 0.5), np.ones(len(part), bool)
+    with pytest.raises(ValueError, match=r"ground_truth row 0 .*field 'frame'.*six-digit"):
+        race_blends(part, p, ok, gt)

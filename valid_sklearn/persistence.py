@@ -271,6 +271,7 @@ class SavedModel:
                 f"{list(_READABLE_VERSIONS)} (retrain with this version)"
             )
         _check_payload_fields(path, payload)
+        _check_class_lists(path, payload)
         now, then = _versions(), payload["versions"]
         differ = [f"{k} {then.get(k)} (now {now[k]})" for k in _CHECKED if then.get(k) != now[k]]
         if differ:
@@ -329,6 +330,36 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
             raise ValueError(f"{path}: field '{name}': expected a list of strings")
     if not isinstance(payload.get("features"), dict):
         raise ValueError(f"{path}: field 'features': expected a dict of feature settings")
+
+
+def _check_class_lists(path: Path, payload: dict) -> None:
+    """The classes as ``fit`` writes them: sorted, each once, and the one-hot columns of
+    ``feature_names`` those classes in that order (a reordered list would give a box another
+    class's one-hot)."""
+    features = payload["features"]
+    classes = features.get("classes")
+    arrays = payload.get("verifier")
+    fitted = arrays.get("fitted") if isinstance(arrays, dict) else None
+    where = "features.classes"
+    if isinstance(fitted, dict) and "class_names_" in fitted:  # the CLOCs-style peer's
+        classes, where = fitted["class_names_"], "verifier.fitted.class_names_"
+    if classes is None:
+        return
+    if not isinstance(classes, list) or not all(isinstance(c, str) for c in classes):
+        raise ValueError(f"{path}: field '{where}': expected a list of class names")
+    if classes != sorted(set(classes)):
+        raise ValueError(
+            f"{path}: field '{where}': got {classes}; expected the classes sorted, each once, "
+            "as 'valid-sklearn fit' writes them"
+        )
+    one_hot = [
+        n.removeprefix("class_") for n in payload["feature_names"] if n.startswith("class_")
+    ]
+    if features.get("class_feature") and one_hot != classes:
+        raise ValueError(
+            f"{path}: field 'feature_names': one-hot columns for {one_hot}, but "
+            f"'features.classes' is {classes}; expected the same classes in the same order"
+        )
 
 
 def _check_inflation(path: Path, data: bytes) -> None:

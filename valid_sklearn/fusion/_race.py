@@ -44,7 +44,7 @@ def race_blends(
 
     from ..metrics._kitti import _evaluate
     from ..metrics._matching import resampled_ap
-    from ..tables import known_frames
+    from ..tables import known_frames, validate_table
 
     p = np.asarray(p, dtype=np.float64)
     accepted = np.asarray(accepted, dtype=bool)
@@ -54,6 +54,8 @@ def race_blends(
                 f"race_blends: '{name}' has {values.shape[0] if values.ndim else 0} values for "
                 f"the {len(detections)} rows of 'detections'; expected one per row"
             )
+    # six-digit frame ids, as the detections have them: '1' is refused by name, not missed
+    ground_truth = validate_table(ground_truth, name="ground_truth")
     score = detections["score"].to_numpy(dtype=np.float64)
     frames = known_frames(detections, with_rows=True)
     missing = sorted(set(frames) - set(known_frames(ground_truth)))
