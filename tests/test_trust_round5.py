@@ -208,3 +208,31 @@ def test_labels_with_frame_ids_of_another_spelling_are_named(kitti_val):
     p, ok = np.full(len(part), 0.5), np.ones(len(part), bool)
     with pytest.raises(ValueError, match=r"ground_truth row 0 .*field 'frame'.*six-digit"):
         race_blends(part, p, ok, gt)
+
+
+def test_strata_of_the_wrong_length_or_by_the_thousand_are_refused(kitti_val):
+    from valid_sklearn import kitti_evaluate
+    from valid_sklearn.tables import KittiFormatError
+
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    with pytest.raises(KittiFormatError, match=r"by: the function gave 3 labels for the \d+ "):
+        kitti_evaluate(lidar, gt, classes=["Car"], metrics=["3d"], by=lambda t: ["a", "b", "c"])
+    with pytest.raises(KittiFormatError, match=r"by: 'score' gives \d+ strata; expected at most"):
+        kitti_evaluate(lidar, gt, classes=["Car"], metrics=["3d"], by="score")
+
+
+@pytest.mark.parametrize("name, text", [("empty.txt", ""), ("empty.json", "[]")])
+def test_an_empty_detection_file_gives_ap_0_and_the_label_counts(tmp_path, capsys, name, text):
+    (tmp_path / name).write_text(text)
+    fmt = "list" if name.endswith(".txt") else "coco"
+    argv = ["evaluate", "--gt", str(KITTI_DIR / "label_2.tar.gz")]
+    argv += [
+        "--det",
+        f"{fmt}:{tmp_path / name}",
+        "--frames",
+        str(KITTI_DIR / "splits" / "val.txt"),
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "AP 0 for every class and difficulty; labels: Car 14385, Pedestrian 2280" in out
+    assert "Empty DataFrame" not in out

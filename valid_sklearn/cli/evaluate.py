@@ -25,7 +25,7 @@ __all__ = ["add_parser", "run"]
 
 def run(args) -> None:
     from ..io import read_frame_list
-    from ..metrics import kitti_evaluate
+    from ..metrics import CLASSES, kitti_evaluate
     from ..tables import known_frames
 
     if args.output:  # before the evaluation: never write over what it reads
@@ -67,7 +67,15 @@ def run(args) -> None:
             bands=bands,
         )
     table = res.drop(columns="precision")
-    if args.by is not None and "stratum" in table:
+    if table.empty:  # the devkit evaluates only the classes detected
+        labels = gt["type"].value_counts()
+        asked = list(classes or CLASSES)
+        counts = ", ".join(f"{c} {int(labels[c])}" for c in asked if c in labels)
+        print(
+            f"{args.det}: no detection of {', '.join(asked)} on the {len(frames)} frames: AP 0 "
+            f"for every class and difficulty; labels: {counts or 'none of those classes'}"
+        )
+    elif args.by is not None and "stratum" in table:
         table.loc[table["n_gt"] == 0, ["ap_r11", "ap_r40"]] = float("nan")  # no labels, no AP
         if args.by in ("occlusion", "truncation"):
             print(
@@ -75,9 +83,10 @@ def run(args) -> None:
                 f"false positive in every {args.by} stratum (the strata do not add up); AP is "
                 "blank where a stratum has no labels"
             )
-    if args.baseline:
+    if args.baseline and not table.empty:
         table = _against_baseline(args, table, det, gt, frames, classes, class_map)
-    print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
+    if not table.empty:
+        print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
     if args.output:
         from .._atomic import atomic_file
 

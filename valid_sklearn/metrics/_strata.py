@@ -107,8 +107,17 @@ def strata(
     strata : Strata
     """
     if callable(by):
-        names, gt, det = _labelled(by(ground_truth), by(detections))
-        return Strata(getattr(by, "__name__", "by"), names, gt, det)
+        labels = {}
+        for table, what in ((ground_truth, "ground-truth"), (detections, "detection")):
+            got = by(table)
+            if np.ndim(got) != 1 or len(got) != len(table):
+                raise KittiFormatError(
+                    f"by: the function gave {len(got) if np.ndim(got) else 'a scalar'} labels "
+                    f"for the {len(table)} {what} rows; expected one label per row"
+                )
+            labels[what] = got
+        names, gt, det = _labelled(labels["ground-truth"], labels["detection"])
+        return Strata(getattr(by, "__name__", "by"), _few(names, by), gt, det)
     if not isinstance(by, str):
         raise KittiFormatError(
             f"by: got {by!r}; expected one of {', '.join(STRATA)}, a ground-truth column or "
@@ -144,4 +153,20 @@ def strata(
         )
     det_labels = detections[by] if by in detections.columns else [None] * len(detections)
     names, gt, det = _labelled(ground_truth[by], det_labels)
-    return Strata(by, names, gt, det)
+    return Strata(by, _few(names, by), gt, det)
+
+
+#: More strata than this read as a column of values, not of levels
+MAX_STRATA = 100
+
+
+def _few(names: list[str], by) -> list[str]:
+    """Refuse a breakdown into thousands of strata (``by='score'``): a column of values needs
+    bands, not one stratum per value."""
+    if len(names) > MAX_STRATA:
+        raise KittiFormatError(
+            f"by: {getattr(by, '__name__', by)!r} gives {len(names)} strata; expected at most "
+            f"{MAX_STRATA} levels (a numeric column needs a function that bins it, e.g. "
+            "lambda t: pd.cut(t['score'], [0, 0.5, 1]))"
+        )
+    return names
