@@ -236,3 +236,30 @@ def test_an_empty_detection_file_gives_ap_0_and_the_label_counts(tmp_path, capsy
     out = capsys.readouterr().out
     assert "AP 0 for every class and difficulty; labels: Car 14385, Pedestrian 2280" in out
     assert "Empty DataFrame" not in out
+
+
+def test_what_a_killed_write_left_is_removed_by_the_next_and_said(tmp_path):
+    from valid_sklearn._atomic import STALE_SECONDS, atomic_file, atomic_folder
+    from valid_sklearn.tables import ValidSklearnWarning
+
+    old_file = tmp_path / ".m.skops.k1l2.tmp"
+    old_folder = tmp_path / ".verified.x9y8.tmp"
+    young = tmp_path / ".m.skops.busy.tmp"  # another run may still be writing it
+    old_file.write_bytes(b"half a model")
+    old_folder.mkdir()
+    (old_folder / "000001.txt").write_text("")
+    young.write_bytes(b"")
+    then = os.path.getmtime(young) - STALE_SECONDS - 60
+    for p in (old_file, old_folder):
+        os.utime(p, (then, then))
+    with pytest.warns(ValidSklearnWarning, match=r"removed 1 leftover\(s\) of an interrupted"):
+        with atomic_file(tmp_path / "m.skops") as f:
+            f.write(b"model")
+    with pytest.warns(ValidSklearnWarning, match=r"\.verified\.x9y8\.tmp"):
+        with atomic_folder(tmp_path / "verified") as out:
+            (out / "000001.txt").write_text("")
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        ".m.skops.busy.tmp",
+        "m.skops",
+        "verified",
+    ]

@@ -19,6 +19,37 @@ def _refuse_link(path: Path) -> None:
         raise FileExistsError(f"{path}: is a symbolic link; expected a plain path to write to")
 
 
+#: A temporary file or folder of a target this much older than now was left by a run that
+#: was killed (SIGKILL, power loss); a younger one may be another run's, still writing.
+STALE_SECONDS = 600
+
+
+def _clear_leftovers(path: Path) -> None:
+    """Remove, and say so, what a killed earlier write into ``path`` left beside it
+    (``.NAME.xxxx.tmp`` / ``.old``), never anything younger than :data:`STALE_SECONDS`."""
+    import time
+    import warnings
+
+    from .tables import ValidSklearnWarning
+
+    now = time.time()
+    stale = [
+        p
+        for pattern in (f".{path.name}.*.tmp", f".{path.name}.*.old")
+        for p in path.parent.glob(pattern)
+        if not p.is_symlink() and now - p.lstat().st_mtime > STALE_SECONDS
+    ]
+    for p in stale:
+        shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+    if stale:
+        warnings.warn(
+            f"{path.parent}: removed {len(stale)} leftover(s) of an interrupted write of "
+            f"{path.name} ({', '.join(sorted(p.name for p in stale)[:3])})",
+            ValidSklearnWarning,
+            stacklevel=4,
+        )
+
+
 @contextmanager
 def atomic_file(path: str | os.PathLike, mode: str = "wb", sync: bool = True) -> Iterator:
     """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds.
@@ -39,6 +70,7 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb", sync: bool = True) ->
     path = Path(path)
     _refuse_link(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    _clear_leftovers(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, mode) as f:
@@ -87,6 +119,7 @@ def atomic_folder(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     """
     path = check_folder_target(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
+    _clear_leftovers(path)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
