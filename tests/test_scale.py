@@ -214,3 +214,21 @@ def test_chunked_verification_equals_one_piece(kitti_val):
     whole = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=None)
     chunked = rescore_detections(pipe, lidar, drop_rejected=False, max_boxes=3000)
     pd.testing.assert_frame_equal(whole, chunked)  # whole frames: the crowding feature agrees
+
+
+def test_verify_on_dask_writes_the_same_bytes_as_in_memory(tmp_path, shared, val_frames):
+    from conftest import KITTI
+    from valid_sklearn.cli import main
+
+    lidar = str(KITTI / "lidar" / "pointgnn_val.tar.gz")
+    camera = f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}"
+    frames = tmp_path / "frames.txt"
+    frames.write_text("\n".join(val_frames[:300]) + "\n")
+    common = ["--lidar", lidar, "--camera", camera, "--frames", str(frames)]
+    fit = ["fit", *common, "--gt", str(KITTI / "label_2.tar.gz"), "--verifier", "mlp"]
+    assert main([*fit, "--epochs", "3", "--model", str(tmp_path / "m.skops")]) == 0
+    verify = ["verify", "--model", str(tmp_path / "m.skops"), *common]
+    assert main([*verify, "--out", str(tmp_path / "memory")]) == 0
+    assert main([*verify, "--out", str(tmp_path / "dask"), "--scheduler", "local:1"]) == 0
+    for f in sorted((tmp_path / "memory").iterdir()):  # the MLP's scores too, byte for byte
+        assert f.read_bytes() == (tmp_path / "dask" / f.name).read_bytes(), f.name
