@@ -263,3 +263,46 @@ def test_what_a_killed_write_left_is_removed_by_the_next_and_said(tmp_path):
         "m.skops",
         "verified",
     ]
+
+
+def test_a_huge_array_is_refused_from_its_header_before_the_file_is_read(tmp_path, clocs_model):
+    import subprocess
+    import sys
+    import zipfile
+
+    from numpy.lib import format as npy
+
+    clocs_model.save(tmp_path / "m.skops")
+    n = 40_000_000  # 320 MB of float64, stored uncompressed as skops stores its members
+    with (
+        zipfile.ZipFile(tmp_path / "m.skops") as src,
+        zipfile.ZipFile(tmp_path / "big.skops", "w", zipfile.ZIP_STORED) as out,
+    ):
+        for info in src.infolist():
+            out.writestr(info, src.read(info))
+        with out.open("huge.npy", "w", force_zip64=True) as f:
+            header = {"descr": "<f8", "fortran_order": False, "shape": (n,)}
+            npy.write_array_header_1_0(f, header)
+            zeros = bytes(1 << 24)
+            for _ in range(n * 8 // len(zeros)):
+                f.write(zeros)
+    code = (
+        "import resource, sys; from valid_sklearn.persistence import SavedModel\n"
+        "try:\n    SavedModel.load(sys.argv[1])\nexcept ValueError as e:\n    print(e)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)"
+    )
+
+    def load(name):
+        done = subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path / name)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        *message, peak_mib = done.stdout.strip().splitlines()
+        return " ".join(message), int(peak_mib)
+
+    message, peak = load("big.skops")
+    assert "member 'huge.npy' declares an array of 320000000 bytes" in message
+    _, small = load("m.skops")
+    assert peak < small + 100  # refused before the 320 MB file was read

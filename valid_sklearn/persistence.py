@@ -34,6 +34,9 @@ _TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredic
 #: A model file's members may unpack to at most this many times the file's size (plus
 #: this floor): a damaged or crafted file must not inflate in memory.
 _MAX_INFLATION, _INFLATION_FLOOR = 16, 1 << 24
+#: No array of a VaLID model comes near this (the trees of 1,000 iterations with 255 leaves
+#: hold about 30 MB of nodes): a larger one is refused from its header, before it is read.
+_MAX_ARRAY_BYTES = 1 << 28
 #: Libraries whose versions are recorded and compared on load.
 _CHECKED = ("valid_sklearn", "scikit-learn", "torch", "skorch")
 
@@ -230,12 +233,12 @@ class SavedModel:
         path = Path(path)
         try:
             _check_regular_file(path)
-            data = path.read_bytes()
-            if not data:
+            if not path.stat().st_size:
                 raise ValueError(
                     f"{path}: empty file; expected a model written by 'valid-sklearn fit'"
                 )
-            _check_inflation(path, data)
+            _check_inflation(path)  # from the declared sizes, before a byte is read whole
+            data = path.read_bytes()
             untrusted = [t for t in get_untrusted_types(data=data) if t not in _TRUSTED_TYPES]
             if untrusted:
                 raise ValueError(
@@ -362,28 +365,29 @@ def _check_class_lists(path: Path, payload: dict) -> None:
         )
 
 
-def _check_inflation(path: Path, data: bytes) -> None:
-    """Refuse a zip whose members declare more bytes than a model of its size can hold, and
-    a numpy member whose header declares a larger array than the member holds (numpy
-    allocates the declared array before it reads a byte of it)."""
-    import io
+def _check_inflation(path: Path) -> None:
+    """Refuse, from the zip's directory and the numpy headers alone, a zip whose members
+    declare more bytes than a model of its size can hold, a numpy member whose header
+    declares a larger array than the member holds (numpy allocates the declared array before
+    it reads a byte of it), and an array larger than any VaLID model holds."""
     import zipfile
 
+    size = path.stat().st_size
     try:
-        archive = zipfile.ZipFile(io.BytesIO(data))
-        members = archive.infolist()
-    except (zipfile.BadZipFile, ValueError, OSError):
+        with zipfile.ZipFile(path) as archive:
+            members = archive.infolist()
+            declared = sum(i.file_size for i in members)
+            limit = _MAX_INFLATION * size + _INFLATION_FLOOR
+            if declared > limit:
+                raise ValueError(
+                    f"{path}: its members unpack to {declared} bytes, more than {limit} for a "
+                    f"file of {size} bytes; expected a model written by 'valid-sklearn fit'"
+                )
+            for info in members:
+                if info.filename.endswith(".npy"):
+                    _check_npy_header(path, archive, info)
+    except (zipfile.BadZipFile, OSError):
         return  # not a zip: skops says so in its own words
-    declared = sum(i.file_size for i in members)
-    limit = _MAX_INFLATION * len(data) + _INFLATION_FLOOR
-    if declared > limit:
-        raise ValueError(
-            f"{path}: its members unpack to {declared} bytes, more than {limit} for a file of "
-            f"{len(data)} bytes; expected a model written by 'valid-sklearn fit'"
-        )
-    for info in members:
-        if info.filename.endswith(".npy"):
-            _check_npy_header(path, archive, info)
 
 
 def _check_npy_header(path: Path, archive, info) -> None:
@@ -401,6 +405,12 @@ def _check_npy_header(path: Path, archive, info) -> None:
             "written by 'valid-sklearn fit'"
         ) from exc
     size = int(np.prod(shape, dtype=object)) * (8 if dtype.hasobject else dtype.itemsize)
+    if size > _MAX_ARRAY_BYTES:
+        raise ValueError(
+            f"{path}: member {info.filename!r} declares an array of {size} bytes (shape "
+            f"{tuple(shape)}), more than the {_MAX_ARRAY_BYTES} any VaLID model holds; "
+            "expected a model written by 'valid-sklearn fit'"
+        )
     if size > info.file_size:
         raise ValueError(
             f"{path}: member {info.filename!r} declares an array of {size} bytes (shape "
