@@ -86,7 +86,8 @@ class PreparedModel:
         features = estimator.steps[0][1]
         self.features = features
         self.camera_names = list(features.camera_names_)
-        self.thresholds = [features._thresholds()[c] for c in self.camera_names]
+        thresholds = features._thresholds()
+        self.thresholds = [thresholds[c] for c in self.camera_names]
         self.classes = np.asarray(features.classes_, dtype=str) if features.class_feature else None
         self._class_code = {c: i for i, c in enumerate(map(str, features.classes_))}
         self.normalised = features._sizes_ is not None
@@ -147,7 +148,8 @@ class PreparedModel:
             return self._pair_fusion_proba(lidar, types, cameras, key, camera_keys, where), None
         from .features import feature_matrix
 
-        code = self._codes(types, where)
+        features = self.features
+        code = self._codes(types, where) if features.class_feature else None  # the one-hot's
         blocks = [
             (
                 cols["box"],
@@ -157,7 +159,6 @@ class PreparedModel:
             )
             for (cols, _), ckey, threshold in zip(cameras, camera_keys, self.thresholds)
         ]
-        features = self.features
         self_pairs = (
             same_key_pair_blocks(frame_key, frame_key, _PAIR_BLOCK) if features.lidar_3d else None
         )
@@ -166,7 +167,7 @@ class PreparedModel:
             sizes,
             blocks,
             self_pairs,
-            code if features.class_feature else None,
+            code,
             len(features.classes_),
             features.matched_flag,
         )
@@ -174,11 +175,12 @@ class PreparedModel:
         return self._predict(X), evidence
 
     def _codes(self, types: np.ndarray, where) -> np.ndarray:
-        """Every box's position among the FeatureBuilder's classes (-1: none)."""
+        """Every box's position among the FeatureBuilder's one-hot classes, or an error
+        naming the first box of another class."""
         distinct, row = np.unique(types, return_inverse=True)
         code = np.array([self._class_code.get(c, -1) for c in distinct], dtype=np.intp)
         code = code[row.reshape(-1)] if len(distinct) else np.zeros(0, dtype=np.intp)
-        if self.features.class_feature and (code < 0).any():
+        if (code < 0).any():
             pos = int(np.flatnonzero(code < 0)[0])
             raise KittiFormatError(
                 format_problem(

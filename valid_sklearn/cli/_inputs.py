@@ -15,6 +15,7 @@ __all__ = [
     "Fail",
     "check_camera_classes",
     "check_out",
+    "one_size",
     "read_sizes",
     "detection_format",
     "input_paths",
@@ -87,20 +88,26 @@ def read_detections(spec: str, frames, class_map=None, image_sizes=None, default
     return read_kitti_detections(path, frames=frames)
 
 
+def one_size(spec: str | None) -> tuple[int, int] | None:
+    """``'1242x375'`` -> ``(1242, 375)``: one image size for every frame; else ``None``."""
+    import re
+
+    one = re.fullmatch(r"(\d+)x(\d+)", (spec or "").strip())
+    return None if one is None else (int(one.group(1)), int(one.group(2)))
+
+
 def read_sizes(spec: str | None, frames=None):
     """``--image-sizes``: a ``frame width height`` file, a folder of the frames' images (their
     PNG / JPEG headers), one ``WIDTHxHEIGHT`` for every frame of ``frames``, or (``None``)
     KITTI's own sizes of its 7481 frames."""
-    import re
-
     from ..datasets import load_kitti_image_sizes
     from ..io import read_image_folder_sizes, read_image_sizes
 
     if spec is None:
         return load_kitti_image_sizes()
-    one = re.fullmatch(r"(\d+)x(\d+)", spec.strip())
+    one = one_size(spec)
     if one:
-        width, height = (int(v) for v in one.groups())
+        width, height = one
         if not width or not height or frames is None:
             raise Fail(
                 f"--image-sizes {spec}: expected WIDTHxHEIGHT in positive pixels"

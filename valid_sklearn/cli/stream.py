@@ -94,15 +94,12 @@ def _output(frame: str, rescored: dict) -> str:
 
 
 def run(args) -> None:
-    import re
-
     from ..frame_columns import frame_id
     from ..frame_verifier import FrameVerifier
     from ..persistence import SavedModel
-    from ._inputs import Fail, read_sizes
+    from ._inputs import Fail, one_size, read_sizes
 
-    one = re.fullmatch(r"(\d+)x(\d+)", (args.image_sizes or "").strip())
-    every = tuple(int(v) for v in one.groups()) if one else None  # one size for every frame
+    every = one_size(args.image_sizes)  # one size for every frame
     sizes = read_sizes(None if every else args.image_sizes)
     model = SavedModel.load(args.model)
     drop = False if args.keep_rejected else None  # None: the model's own rule
