@@ -104,7 +104,9 @@ def tampered_model_file(tmp_path, model, change):
 
     path = tmp_path / "m.skops"
     model.save(path)
-    payload = loads(path.read_bytes(), trusted=[])
+    # the trees' node arrays: checked by the package's own loader, not by this helper
+    trees = ["sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor"]
+    payload = loads(path.read_bytes(), trusted=trees)
     change(payload["verifier"])
     path.write_bytes(dumps(payload))
     return path

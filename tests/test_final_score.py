@@ -7,7 +7,13 @@ import pandas as pd
 import pytest
 
 from valid_sklearn import kitti_evaluate, label_detections, rescore_detections
-from valid_sklearn.fusion import BLEND_GRID, choose_blends, fuse_scores, race_blends
+from valid_sklearn.fusion import (
+    BLEND_GRID,
+    choose_blends,
+    fuse_scores,
+    race_blends,
+    race_choice,
+)
 from valid_sklearn.metrics import kitti_evaluate_scorings
 from valid_sklearn.metrics._kitti import _evaluate
 from valid_sklearn.metrics._matching import resampled_ap
@@ -67,9 +73,9 @@ def test_per_frame_counts_add_up_and_resample(kitti_val):
     frames = sorted(kitti_val.frames)[:900]
     for max_boxes in (500_000, 2_000):
         ((table, counts),) = _evaluate(
-            det, gt, frames, None, ["3d", "bev", "2d"], False, max_boxes, by_frame=True
+            det, gt, frames, None, ["3d", "bev", "2d", "aos"], False, max_boxes, by_frame=True
         )
-        assert len(counts) == 27  # 3 classes x 3 metrics x 3 difficulties
+        assert len(counts) == 36  # 3 classes x 4 metrics x 3 difficulties
         for (cls, metric, difficulty), c in counts.items():
             row = table[
                 (table["class"] == cls)
@@ -78,7 +84,9 @@ def test_per_frame_counts_add_up_and_resample(kitti_val):
             ].iloc[0]
             assert c["tp"].shape == (c["n_thresholds"] + 1, len(frames))
             assert c["tp"][-1].sum() == row["tp"] and c["fp"][-1].sum() == row["fp"]
-            # weights of ones give the evaluation's AP; a frame weighted twice counts twice
+            # weights of ones give the evaluation's AP (AOS's from the similarity sums); a
+            # frame weighted twice counts twice
+            assert ("sim" in c) == (metric == "aos")
             assert resampled_ap(c, np.ones(len(frames)))[0] == pytest.approx(
                 row["ap_r40"], abs=1e-9
             )
@@ -112,29 +120,40 @@ def test_every_candidate_is_monotone_in_p_and_in_the_score():
 
 
 def test_the_criterion_is_kitti_ap_of_the_out_of_fold_rescored_boxes(kitti_val, small, fitted):
+    """Every metric raced (the default guards all four) is the evaluator's AP of the
+    out-of-fold rescored boxes, with the thresholds and image weight each class raced with."""
     det, _ = small
     v = fitted.named_steps["verifier"]
     race = v.fusion_race_
+    metrics = ["2d", "bev", "3d", "aos"]
     assert sorted(race["class"].unique()) == ["Car", "Cyclist", "Pedestrian"]
     assert sorted(race["b"].unique()) == list(BLEND_GRID)
+    assert sorted(race["metric"].unique()) == sorted(metrics)
+    assert (race["weight_2d"] == v.weight_2d_).all()
     classes = det["type"].astype(str).to_numpy()
-    accepted = v.oof_proba_ >= v.row_thresholds(classes)
+    thresholds = race.groupby("class")["threshold"].first()
+    accepted = v.oof_proba_ >= thresholds.reindex(classes).to_numpy()
     frames = sorted(det["frame"].astype(str).unique())
-    lidar = kitti_evaluate(det, kitti_val.ground_truth, frames=frames, metrics=["3d"])
-    lidar = lidar.set_index(["class", "difficulty"])["ap_r40"]
+    keys = ["class", "metric", "difficulty"]
+    lidar = kitti_evaluate(det, kitti_val.ground_truth, frames=frames, metrics=metrics)
+    lidar = lidar.set_index(keys)["ap_r40"]
     for b in (0.0, 0.3, 1.0):
         fused = fuse_scores(
             det["score"].to_numpy(), v.oof_proba_, accepted, "blend", rejected="demote", b=b
         )
         want = kitti_evaluate(
-            det.assign(score=fused), kitti_val.ground_truth, frames=frames, metrics=["3d"]
-        ).set_index(["class", "difficulty"])["ap_r40"]
-        got = race[race["b"] == b].set_index(["class", "difficulty"])
+            det.assign(score=fused), kitti_val.ground_truth, frames=frames, metrics=metrics
+        ).set_index(keys)["ap_r40"]
+        got = race[race["b"] == b].set_index(keys)
         np.testing.assert_allclose(got["ap"], want.loc[got.index], atol=1e-12)
         np.testing.assert_allclose(got["lidar_ap"], lidar.loc[got.index], atol=1e-12)
     assert (race["gain_se"] > 0).all()  # resampled frames move every candidate's gain
     # the choice is the race's, and the rescored table follows it
-    assert {c: v.fusion_b_[c] for c in ("Car", "Cyclist", "Pedestrian")} == choose_blends(race)
+    choice = race_choice(race).set_index("class")["b"]
+    for cls in ("Car", "Cyclist", "Pedestrian"):
+        lidar_kept = np.isnan(choice[cls])
+        assert v.fusion_b_[cls] == (0.0 if lidar_kept else choice[cls])
+        assert (v.class_thresholds_[cls] == 0.0) == lidar_kept or thresholds[cls] == 0.0
     r = rescore_detections(fitted, det)
     for cls in ("Car", "Pedestrian"):
         own = (r["type"] == cls).to_numpy()
@@ -161,7 +180,8 @@ def test_each_fit_races_on_the_frames_it_is_given(kitti_val, small):
     frames = sorted(det.loc[half, "frame"].astype(str).unique())
     want = kitti_evaluate(det[half], kitti_val.ground_truth, frames=frames, metrics=["3d"])
     want = want.set_index(["class", "difficulty"])["ap_r40"]
-    got = race[race["b"] == 0.0].set_index(["class", "difficulty"])["lidar_ap"]
+    got = race[(race["b"] == 0.0) & (race["metric"] == "3d")]
+    got = got.set_index(["class", "difficulty"])["lidar_ap"]
     np.testing.assert_allclose(got, want.loc[got.index], atol=1e-12)
     gt = kitti_val.ground_truth.astype({"frame": str})  # a plain column knows its rows only
     with pytest.raises(ValueError, match=r"ground_truth: no labels for frame \d{6} \(300 of"):

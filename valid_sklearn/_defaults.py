@@ -35,6 +35,11 @@ DEFAULT_VERIFIER = "hgb"
 DEFAULT_FUSION = "blend"
 DEFAULT_B = "auto"
 DEFAULT_REJECTED = "demote"
+#: The KITTI metrics the final score's race may not lower (``metrics``), 3D AP being the
+#: objective (``metric``): every metric ``evaluate`` prints. Guarding 2D and orientation AP
+#: trains the tree verifier an image model too (is the box right in the image?), whose
+#: probability the race may weigh in (``benchmarks/measure_final_score.py``).
+DEFAULT_METRICS = ("2d", "bev", "3d", "aos")
 #: The LiDAR-side features of FeatureBuilder (range, 3D size, yaw, crowding) are on in the
 #: pipeline: with the final score chosen by KITTI AP they lifted every shared pair's mean
 #: Moderate gain (+0.54 on average over 15 pairs x 7 splits) and lowered no pair's mean by

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .._defaults import DEFAULT_MAX_TP_LOSS, PAPER_RECIPE
+from .._defaults import DEFAULT_MAX_TP_LOSS, DEFAULT_METRICS, PAPER_RECIPE
 from ._inputs import (
     Fail,
     check_camera_classes,
@@ -58,6 +58,7 @@ def run(args) -> None:
             "--blend": args.blend is not None,
             "--gamma": args.gamma is not None,
             "--rejected": args.rejected is not None,
+            "--metrics": args.metrics is not None,
             "--lidar-3d": args.lidar_3d is not None,
             "--iou-threshold": args.iou_threshold != 0.5,
         }
@@ -113,6 +114,10 @@ def run(args) -> None:
         params["fusion"], params["b"] = "blend", args.blend
     if args.threshold is not None:
         params["threshold"], params["max_tp_loss"] = args.threshold, None
+    if args.metrics is not None:
+        if params.get("fusion", "blend") != "blend" or "b" in params:
+            raise Fail("--metrics guards the race of --fusion blend; a fixed rule is not raced")
+        params["metrics"] = tuple(dict.fromkeys(args.metrics))
     model = fit_model(
         lidar,
         cameras,
@@ -237,8 +242,18 @@ def add_parser(sub, common) -> None:
         choices=["blend", "product", "power", "lidar"],
         default=None,
         help="final score: blend = score**(1-b) * p**b with b chosen per class by 3D AP of "
-        "the --gt frames held out in turn (the default), product = score * p (the paper), "
-        "power = score * p**gamma, lidar = the LiDAR score",
+        "the --gt frames held out in turn, lowering none of --metrics (the default), "
+        "product = score * p (the paper), power = score * p**gamma, lidar = the LiDAR score",
+    )
+    p.add_argument(
+        "--metrics",
+        nargs="+",
+        choices=list(DEFAULT_METRICS),  # every KITTI metric
+        default=None,
+        metavar="METRIC",
+        help="the KITTI APs the final score's race may not lower at any difficulty, 3D AP "
+        f"being its objective (default: {' '.join(DEFAULT_METRICS)}, every metric evaluate "
+        "prints; 3d alone gains most in 3D, and costs 2D and AOS AP at Easy)",
     )
     p.add_argument(
         "--blend",

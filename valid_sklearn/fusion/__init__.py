@@ -5,7 +5,14 @@ becomes of rejected boxes); :mod:`._race` chooses the blend per class by KITTI A
 out-of-fold frames. Free of torch and scikit-learn.
 """
 
-from ._race import BLEND_GRID, RACE_SIGMAS, RACE_TOLERANCE, choose_blends, race_blends
+from ._race import (
+    BLEND_GRID,
+    RACE_SIGMAS,
+    RACE_TOLERANCE,
+    choose_blends,
+    race_blends,
+    race_choice,
+)
 from ._rules import (
     FUSIONS,
     GAMMA_GRID,
@@ -32,5 +39,6 @@ __all__ = [
     "fuse_scores",
     "label_ap",
     "race_blends",
+    "race_choice",
     "row_gammas",
 ]

@@ -1,5 +1,6 @@
 """The final score's race: every blend ``score**(1 - b) * p**b`` scored by exact KITTI AP on
-frames with their own ground truth, and the choice per class that gains most without harm."""
+frames with their own ground truth, on every metric asked for, and the choice per class that
+gains most on the objective metric without lowering any of them."""
 
 from __future__ import annotations
 
@@ -7,7 +8,14 @@ import numpy as np
 
 from ._rules import fuse_scores
 
-__all__ = ["BLEND_GRID", "RACE_SIGMAS", "RACE_TOLERANCE", "choose_blends", "race_blends"]
+__all__ = [
+    "BLEND_GRID",
+    "RACE_SIGMAS",
+    "RACE_TOLERANCE",
+    "choose_blends",
+    "race_blends",
+    "race_choice",
+]
 
 #: The blend exponents ``b`` of ``score**(1 - b) * p**b`` that :func:`race_blends` tries:
 #: 0 ranks by the LiDAR score, 0.5 as the paper's product, 1 by the verifier's ``p`` alone.
@@ -23,6 +31,7 @@ def race_blends(
     grid=BLEND_GRID,
     rejected: str = "demote",
     metric: str = "3d",
+    metrics=None,
     n_resamples: int = 200,
     random_state=0,
 ):
@@ -34,11 +43,18 @@ def race_blends(
     resampled over frames (``n_resamples`` Poisson bootstrap draws, the same draws for every
     candidate) for its standard error.
 
+    Parameters
+    ----------
+    metric : {'3d', 'bev', '2d', 'aos'}, default='3d'
+        The KITTI metric scored (the objective of :func:`choose_blends`).
+    metrics : iterable of str, default=None
+        Every metric scored (``metric`` among them); ``None``: ``metric`` alone.
+
     Returns
     -------
     race : DataFrame
-        One row per (class, b, difficulty): ``ap`` (AP R40), ``lidar_ap``, ``gain`` and
-        ``gain_se``.
+        One row per (class, b, metric, difficulty): ``ap`` (AP R40), ``lidar_ap``, ``gain``
+        and ``gain_se``.
     """
     import pandas as pd
 
@@ -65,12 +81,13 @@ def race_blends(
             f"{len(frames)} frames the detections are on); expected the labels of every "
             "frame the final score is chosen on"
         )
+    metrics = [metric] if metrics is None else list(dict.fromkeys([metric, *metrics]))
     kept = accepted if rejected == "drop" else np.ones(len(score), dtype=bool)
     blends = [fuse_scores(score, p, accepted, "blend", rejected=rejected, b=b)[kept] for b in grid]
 
     def evaluate(table, scorings):
         return _evaluate(
-            table, ground_truth, frames, None, [metric], False, 500_000, scorings, by_frame=True
+            table, ground_truth, frames, None, metrics, False, 500_000, scorings, by_frame=True
         )
 
     # the LiDAR ranking keeps every box; a dropping rule is scored on the boxes it keeps
@@ -78,23 +95,17 @@ def race_blends(
     draws = np.random.default_rng(random_state).poisson(1.0, (n_resamples, len(frames)))
     (base, base_counts), rows = results[0], []
     for b, (table, counts) in zip(grid, results[1:]):
+        base_ap = base.set_index(["class", "metric", "difficulty"])["ap_r40"]
+        own_ap = table.set_index(["class", "metric", "difficulty"])["ap_r40"]
         for key, c in counts.items():
-            cls, _, difficulty = key
-            lidar_ap = float(
-                base.loc[
-                    (base["class"] == cls) & (base["difficulty"] == difficulty), "ap_r40"
-                ].iloc[0]
-            )
-            ap = float(
-                table.loc[
-                    (table["class"] == cls) & (table["difficulty"] == difficulty), "ap_r40"
-                ].iloc[0]
-            )
+            cls, m, difficulty = key
+            lidar_ap, ap = float(base_ap.loc[key]), float(own_ap.loc[key])
             spread = resampled_ap(c, draws) - resampled_ap(base_counts[key], draws)
             rows.append(
                 {
                     "class": cls,
                     "b": float(b),
+                    "metric": m,
                     "difficulty": difficulty,
                     "ap": ap,
                     "lidar_ap": lidar_ap,
@@ -103,7 +114,8 @@ def race_blends(
                 }
             )
     return pd.DataFrame(
-        rows, columns=["class", "b", "difficulty", "ap", "lidar_ap", "gain", "gain_se"]
+        rows,
+        columns=["class", "b", "metric", "difficulty", "ap", "lidar_ap", "gain", "gain_se"],
     )
 
 
@@ -114,17 +126,54 @@ RACE_SIGMAS = 1.0
 RACE_TOLERANCE = 0.1
 
 
+def race_choice(
+    race,
+    objective: str | None = None,
+    sigmas: float = RACE_SIGMAS,
+    tolerance: float = RACE_TOLERANCE,
+):
+    """The candidate per class that :func:`race_blends` found best without harm, with its
+    value: one row per class, ``b`` (NaN: the LiDAR ranking, nothing demoted) and ``value``.
+
+    Every candidate's gain at each metric and difficulty is discounted by ``sigmas``
+    standard errors (``gain - sigmas * gain_se``, a lower bound: a rule whose gain is noise
+    ranks below a steadier one). A candidate is admitted when no metric's and difficulty's
+    bound is below ``-tolerance``; its value is its mean bound over the difficulties of
+    ``objective`` (default: ``'3d'`` where raced, else the race's first metric). The
+    admitted candidate of the best value wins, ties going to the smaller ``b`` (the ranking
+    closer to the LiDAR detector's); when none has a positive value, the LiDAR ranking
+    (value 0) stands.
+    """
+    import pandas as pd
+
+    if "metric" not in race:  # a race of one metric
+        race = race.assign(metric=objective or "3d")
+    metrics = list(dict.fromkeys(race["metric"]))
+    objective = objective or ("3d" if "3d" in metrics else metrics[0])
+    if objective not in metrics:
+        raise ValueError(f"objective {objective!r} was not raced; the race has {metrics}")
+    bound = race.assign(bound=race["gain"] - sigmas * race["gain_se"])
+    rows = []
+    for cls, block in bound.groupby("class", sort=True):
+        table = block.pivot_table(
+            index="b", columns=["metric", "difficulty"], values="bound"
+        ).sort_index()
+        ok = table.notna().all(axis=1) & (table.min(axis=1) >= -tolerance)
+        value = table[objective].mean(axis=1)[ok]
+        best = int(np.argmax(value.to_numpy())) if len(value) else -1
+        if best < 0 or value.iloc[best] <= 0:
+            rows.append({"class": str(cls), "b": np.nan, "value": 0.0})
+        else:
+            rows.append({"class": str(cls), "b": float(value.index[best]),
+                         "value": float(value.iloc[best])})  # fmt: skip
+    return pd.DataFrame(rows, columns=["class", "b", "value"])
+
+
 def choose_blends(
     race, sigmas: float = RACE_SIGMAS, tolerance: float = RACE_TOLERANCE
 ) -> dict[str, float]:
-    """The blend per class that :func:`race_blends` found best without harm.
-
-    Every candidate's gain at each difficulty is discounted by ``sigmas`` standard errors
-    (``gain - sigmas * gain_se``, a lower bound: a rule whose gain is noise ranks below
-    a steadier one). Among the candidates with no difficulty's bound below
-    ``-tolerance``, the one with the best mean bound over the difficulties wins, ties
-    going to the smaller ``b`` (the ranking closer to the LiDAR detector's). With none
-    admitted, ``b = 0``: the LiDAR ranking.
+    """The blend per class that :func:`race_blends` found best without harm
+    (:func:`race_choice`; ``b = 0``, the LiDAR ranking, where no candidate gains).
 
     Examples
     --------
@@ -137,11 +186,5 @@ def choose_blends(
     >>> choose_blends(race)  # b = 1 gains most, but its Easy gain may well be a loss
     {'Car': 0.5}
     """
-    bound = race.assign(bound=race["gain"] - sigmas * race["gain_se"])
-    out: dict[str, float] = {}
-    for cls, block in bound.groupby("class", sort=True):
-        table = block.pivot_table(index="b", columns="difficulty", values="bound").sort_index()
-        ok = table.notna().all(axis=1) & (table.min(axis=1) >= -tolerance)
-        mean = table.mean(axis=1)[ok]
-        out[str(cls)] = float(mean.index[np.argmax(mean.to_numpy())]) if len(mean) else 0.0
-    return out
+    choice = race_choice(race, sigmas=sigmas, tolerance=tolerance)
+    return {c: 0.0 if np.isnan(b) else b for c, b in zip(choice["class"], choice["b"])}

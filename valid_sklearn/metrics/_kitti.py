@@ -65,17 +65,18 @@ def _add(a: list[dict], b: list[dict]) -> list[dict]:
 
 
 def _frame_counts(plan: _Plan, thresholds, totals, frames: Sequence[str]) -> dict:
-    """Per-frame TP/FP counts of every non-AOS row: (class, metric, difficulty) ->
-    ``{'tp', 'fp'}`` of shape (T + 1, n_frames) and the evaluated ``frames``."""
+    """Per-frame TP/FP counts of every row: (class, metric, difficulty) -> ``{'tp', 'fp'}``
+    of shape (T + 1, n_frames) (AOS rows: ``'sim'`` too) and the evaluated ``frames``."""
     out = {}
     for (cls, m, d, _, _), t, tot in zip(plan.units, thresholds, totals):
-        if m != "aos" and "tp_frame" in tot:
-            out[(cls, m, DIFFICULTIES[d])] = {
-                "tp": tot["tp_frame"],
-                "fp": tot["fp_frame"],
-                "n_thresholds": len(t),
-                "frames": list(frames),
-            }
+        if "tp_frame" not in tot:
+            continue
+        own = {"tp": tot["tp_frame"], "fp": tot["fp_frame"], "n_thresholds": len(t),
+               "frames": list(frames)}  # fmt: skip
+        if m != "aos":
+            out[(cls, m, DIFFICULTIES[d])] = own
+        if "sim_frame" in tot:
+            out[(cls, "aos", DIFFICULTIES[d])] = {**own, "sim": tot["sim_frame"]}
     return out
 
 

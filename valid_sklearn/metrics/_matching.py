@@ -269,7 +269,8 @@ def _threshold_counts(
     Returns additive counts: ``tp``, ``fp``, ``found`` (length T + 1), ``sim`` (AOS
     similarity sums, length T) and ``n_gt``: sums over frame chunks give the whole. With
     ``n_frames``, also ``tp_frame`` and ``fp_frame``: the same ``tp`` and ``fp`` split by
-    frame, shape (T + 1, n_frames), for resampling frames. With ``stratum``, the counts of
+    frame, shape (T + 1, n_frames), for resampling frames (and ``sim_frame``, the AOS
+    similarity sums so split). With ``stratum``, the counts of
     that stratum: its ground truth is evaluated (the rest neutral) and its detections may
     be false positives (see :mod:`._strata`); the matching is the unstratified one.
     """
@@ -308,6 +309,12 @@ def _threshold_counts(
 
         level, rec = np.nonzero(held & is_tp)
         out["tp_frame"] = per_frame(level, data.gt_frame[gt[rec]]).reshape(shape)
+        if aos:  # the similarity sums by frame: AOS resampled as precision is
+            out["sim_frame"] = np.bincount(
+                level * n_frames + data.gt_frame[gt[rec]],
+                weights=sim[rec],
+                minlength=len(levels) * n_frames,
+            ).reshape(shape)
         # an open detection counts from the first level its score reaches, down to -inf
         mine = np.flatnonzero(open_det)
         first = np.searchsorted(-levels, -score[mine], side="left")
@@ -347,8 +354,9 @@ def resampled_ap(counts: Mapping, weights: np.ndarray) -> np.ndarray:
     w = np.atleast_2d(np.asarray(weights, dtype=np.float64))
     tp = w @ counts["tp"][:n].T.astype(np.float64)
     fp = w @ counts["fp"][:n].T.astype(np.float64)
+    hits = tp if "sim" not in counts else w @ counts["sim"][:n].T  # AOS: similarity sums
     curve = np.zeros((len(w), N_SAMPLE_PTS))
     with np.errstate(invalid="ignore", divide="ignore"):
-        curve[:, :n] = np.nan_to_num(tp / (tp + fp))
+        curve[:, :n] = np.nan_to_num(hits / (tp + fp))
     curve = np.maximum.accumulate(curve[:, ::-1], axis=1)[:, ::-1]
     return 100.0 * curve[:, R40].mean(axis=1)

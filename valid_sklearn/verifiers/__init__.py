@@ -18,6 +18,7 @@ __all__ = [
     "PAPER_RECIPE",
     "VaLIDVerifier",
     "class_tp_loss_thresholds",
+    "mix_2d",
     "tp_loss_threshold",
 ]
 
@@ -30,6 +31,7 @@ __getattr__, __dir__ = lazy_exports(
         "PAPER_RECIPE": ".._defaults",
         "VaLIDVerifier": "._mlp",
         "class_tp_loss_thresholds": "._operating_point",
+        "mix_2d": "._operating_point",
         "tp_loss_threshold": "._operating_point",
     },
     globals(),

@@ -35,6 +35,8 @@ class VerifierFiles:
     _KIND = ""
     _SAVED_FITTED: tuple[str, ...] = ()
     _SAVED_PARTS: tuple[str, ...] = ()
+    #: stored parts a model file holds only where fitted (newer options)
+    _OPTIONAL_PARTS: tuple[str, ...] = ()
     #: fitted attributes saved only where they are not None (newer options)
     _SAVED_OPTIONAL: tuple[str, ...] = ()
 
@@ -66,7 +68,7 @@ class VerifierFiles:
         arrays = _schema.fields(
             arrays,
             where,
-            ("kind", "params", "fitted", *cls._SAVED_PARTS),
+            ("kind", "params", "fitted", *cls._SAVED_PARTS, *cls._OPTIONAL_PARTS),
             ("params", "fitted", *cls._SAVED_PARTS),
         )
         params = _schema.fields(arrays["params"], f"{where} params", cls._get_param_names())

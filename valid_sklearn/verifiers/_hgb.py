@@ -10,11 +10,18 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.ensemble import HistGradientBoostingClassifier
 
-from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED
+from .. import _schema
+from .._defaults import (
+    DEFAULT_B,
+    DEFAULT_FUSION,
+    DEFAULT_GAMMA,
+    DEFAULT_METRICS,
+    DEFAULT_REJECTED,
+)
 from .._threads import native_threads
 from ._binning import one_call_bin_edges
 from ._constraints import Number
-from ._operating_point import OperatingPointMixin
+from ._operating_point import OperatingPointMixin, mix_2d
 from ._trees import FlatTrees, check_tree_model
 
 __all__ = ["FLAT_ROWS", "HGBVerifier"]
@@ -48,8 +55,12 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     l2_regularization : float, default=0.0
     pos_weight : float, default=10.0
         Weight of real boxes relative to false ones (the paper's 1:10).
-    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric
-        As :class:`~valid_sklearn.VaLIDVerifier`'s.
+    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric, metrics
+        As :class:`~valid_sklearn.VaLIDVerifier`'s. Where ``metrics`` holds ``'2d'`` or
+        ``'aos'``, the race also trains an image model on the 2D label (the box's 2D IoU
+        with a ground-truth box of its class >= 0.7 for Car, 0.5 otherwise) and tries
+        ``p = p_3d**0.5 * p_2d**0.5`` beside ``p_3d``: a box right in the image but wrong
+        in depth is then not pushed below the boxes it outranked in 2D.
     gamma : float or 'auto', default=0.25
         The exponent of ``fusion='power'`` and of the final score without ground truth: the
         largest that lowered no difficulty of any shared pair, class and frame split with
@@ -65,6 +76,11 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     ----------
     classes_ : ndarray of shape (2,)
     model_ : HistGradientBoostingClassifier
+    model_2d_ : HistGradientBoostingClassifier or None
+        The image model, where the race chose to weigh it in (``weight_2d_ > 0``).
+    weight_2d_ : float
+        ``a`` of ``p = p_3d**(1 - a) * p_2d**a`` (0: the 3D model alone);
+        :func:`~valid_sklearn.verifiers.mix_2d`.
     threshold_ : float
     class_thresholds_ : dict of str to float
     fusion_, fusion_b_, fusion_gamma_, fusion_race_
@@ -122,6 +138,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         rejected=DEFAULT_REJECTED,
         ground_truth=None,
         metric="3d",
+        metrics=DEFAULT_METRICS,
         random_state=None,
         n_threads=1,
     ):
@@ -140,6 +157,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.rejected = rejected
         self.ground_truth = ground_truth
         self.metric = metric
+        self.metrics = metrics
         self.random_state = random_state
         self.n_threads = n_threads
 
@@ -197,39 +215,61 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
 
     _KIND = "hgb"
     _SAVED_PARTS = ("model",)
+    _OPTIONAL_PARTS = ("model_2d",)
+    _SAVED_OPTIONAL = ("weight_2d_",)
+    _IMAGE_MODEL = True
 
     def _saved_parts(self) -> dict:
-        return {"model": self.model_}
+        image = {} if self.model_2d_ is None else {"model_2d": self.model_2d_}
+        return {"model": self.model_, **image}
 
     def _restore(self, fitted: dict, arrays: dict, where: str, n_features: int) -> None:
-        model = arrays["model"]
-        if (
-            not isinstance(model, HistGradientBoostingClassifier)
-            or getattr(model, "n_features_in_", None) != n_features
-        ):
+        for part in ("model", "model_2d"):
+            model = arrays.get(part)
+            if part == "model_2d" and model is None:
+                continue
+            if (
+                not isinstance(model, HistGradientBoostingClassifier)
+                or getattr(model, "n_features_in_", None) != n_features
+            ):
+                raise ValueError(
+                    f"{where}, field '{part}': expected a fitted "
+                    f"HistGradientBoostingClassifier on {n_features} features"
+                )
+            check_tree_model(model, n_features, int(self.max_iter), where)  # before predicting
+        self.model_, self.model_2d_ = arrays["model"], arrays.get("model_2d")
+        self.n_iter_ = int(self.model_.n_iter_)
+        self.weight_2d_ = _schema.number(
+            fitted.get("weight_2d_", 0.0), f"{where} fitted, field 'weight_2d_'", 0.0, 1.0
+        )
+        if self.weight_2d_ > 0 and self.model_2d_ is None:
             raise ValueError(
-                f"{where}, field 'model': expected a fitted HistGradientBoostingClassifier "
-                f"on {n_features} features"
+                f"{where}, field 'model_2d': missing; expected the image model that "
+                f"weight_2d_={self.weight_2d_:g} weighs in"
             )
-        check_tree_model(model, n_features, int(self.max_iter), where)  # before predicting
-        self.model_ = model
-        self.n_iter_ = int(model.n_iter_)
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
-        if len(X) <= FLAT_ROWS:  # a frame's boxes: set-up would cost more than the trees
-            return self._flat_trees().predict_p(X)
-        with native_threads(self.n_threads):
-            return self._proba_one(self.model_, X)
+        p = self._model_p(self.model_, X)
+        if self.weight_2d_ > 0:
+            p = mix_2d(p, self._model_p(self.model_2d_, X), self.weight_2d_)
+        return p
 
-    def _flat_trees(self) -> FlatTrees:
-        """The fitted trees as flat arrays, laid out once per fitted ensemble (kept beside
-        it, not in it: predicting leaves the estimator as it was)."""
-        flat = _FLAT.get(self.model_)
-        if flat is None:
-            flat = _FLAT[self.model_] = FlatTrees(self.model_)
-        return flat
+    def _model_p(self, model, X: np.ndarray) -> np.ndarray:
+        if len(X) <= FLAT_ROWS:  # a frame's boxes: set-up would cost more than the trees
+            return _flat_trees(model).predict_p(X)
+        with native_threads(self.n_threads):
+            return self._proba_one(model, X)
 
     def __sklearn_tags__(self):
         tags = super().__sklearn_tags__()
         tags.classifier_tags.multi_class = False
         return tags
+
+
+def _flat_trees(model) -> FlatTrees:
+    """A fitted ensemble's trees as flat arrays, laid out once per ensemble (kept beside it,
+    not in it: predicting leaves the estimator as it was)."""
+    flat = _FLAT.get(model)
+    if flat is None:
+        flat = _FLAT[model] = FlatTrees(model)
+    return flat

@@ -8,7 +8,14 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils._param_validation import StrOptions
 
-from .._defaults import DEFAULT_B, DEFAULT_FUSION, DEFAULT_GAMMA, DEFAULT_REJECTED, PAPER_RECIPE
+from .._defaults import (
+    DEFAULT_B,
+    DEFAULT_FUSION,
+    DEFAULT_GAMMA,
+    DEFAULT_METRICS,
+    DEFAULT_REJECTED,
+    PAPER_RECIPE,
+)
 from .._threads import native_threads
 from ._constraints import Number
 from ._mlp_files import MLPFiles
@@ -94,8 +101,14 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         KITTI labels (a box table) of the training frames, for ``b='auto'``; each ``fit``
         uses the labels of the frames its detections are on, so the folds of a search stay
         apart. Not kept in model files.
-    metric : {'3d', 'bev', '2d'}, default='3d'
-        The KITTI AP that chooses ``b`` (AP R40).
+    metric : {'3d', 'bev', '2d', 'aos'}, default='3d'
+        The KITTI AP that chooses ``b`` (AP R40): the race's objective.
+    metrics : tuple of str or None, default=('2d', 'bev', '3d', 'aos')
+        The KITTI APs no candidate may lower (at any difficulty, by more than
+        :data:`~valid_sklearn.fusion.RACE_TOLERANCE` after its standard error): every
+        metric ``evaluate`` prints. Where every candidate lowers one of them for a class,
+        that class keeps the LiDAR ranking and nothing of it is demoted. ``None`` or
+        ``('3d',)``: ``metric`` alone, as before 0.5.
     rejected : {'demote', 'drop', 'keep'}, default='demote'
         Rejected boxes are kept below every accepted box (their true positives still count
         at the recall tail), dropped (the paper), or kept with their fused score.
@@ -151,9 +164,11 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         The ``'power'`` exponent per class (``''``: every class).
     fusion_race_ : DataFrame
         With ``b='auto'`` and ground truth: the out-of-fold KITTI AP of every candidate
-        (:func:`~valid_sklearn.fusion.race_blends`).
+        (:func:`~valid_sklearn.fusion.race_blends`) on every metric raced, with the
+        ``threshold`` each class raced with and the image model's ``weight_2d``.
     class_thresholds_ : dict of str to float
-        Threshold per class when ``max_tp_loss`` was set and ``classes`` were given.
+        Threshold per class when ``max_tp_loss`` was set and ``classes`` were given; 0 for
+        a class the race left to the LiDAR ranking (no candidate gained without harm).
     oof_proba_ : ndarray of shape (n_samples,)
         Out-of-fold probabilities that chose the threshold (only with ``max_tp_loss``).
     mean_ : ndarray of shape (n_features,)
@@ -239,6 +254,7 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         rejected=DEFAULT_REJECTED,
         ground_truth=None,
         metric="3d",
+        metrics=DEFAULT_METRICS,
         quantiles=None,
         standardize=True,
         embedding=None,
@@ -265,6 +281,7 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         self.rejected = rejected
         self.ground_truth = ground_truth
         self.metric = metric
+        self.metrics = metrics
         self.quantiles = quantiles
         self.standardize = standardize
         self.embedding = embedding

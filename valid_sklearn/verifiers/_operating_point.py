@@ -22,22 +22,41 @@ from sklearn.utils.validation import _check_sample_weight, check_is_fitted, vali
 from ..fusion import (
     FUSIONS,
     REJECTED,
-    choose_blends,
     choose_gamma,
     class_values,
     describe_blend,
     fuse_scores,
     race_blends,
+    race_choice,
     row_gammas,
 )
 from ..tables import ValidSklearnWarning
 from ._constraints import Number
 from ._files import MAX_GAMMA, VerifierFiles
 
-#: the KITTI metrics that may choose the blend
-RACE_METRICS = ("3d", "bev", "2d")
+#: the KITTI metrics that may choose the blend, or guard it
+RACE_METRICS = ("3d", "bev", "2d", "aos")
+#: the weights ``a`` of the image model's probability in ``p = p_3d**(1 - a) * p_2d**a``
+#: that the race tries when it guards 2D or orientation AP
+WEIGHTS_2D = (0.0, 0.5)
 
-__all__ = ["OperatingPointMixin", "class_tp_loss_thresholds", "tp_loss_threshold"]
+__all__ = ["OperatingPointMixin", "class_tp_loss_thresholds", "mix_2d", "tp_loss_threshold"]
+
+
+def mix_2d(p: np.ndarray, p_2d: np.ndarray, a: float) -> np.ndarray:
+    """``p**(1 - a) * p_2d**a``: the verifier's probability that a box is right in 3D,
+    weighed with its image model's that the box is right in the image.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.verifiers import mix_2d
+    >>> mix_2d(np.array([0.04, 0.9]), np.array([1.0, 0.9]), 0.5).round(6).tolist()
+    [0.2, 0.9]
+    """
+    if a == 0:
+        return p
+    return np.power(p, 1.0 - a) * np.power(p_2d, a)
 
 
 def tp_loss_threshold(p: np.ndarray, y: np.ndarray, max_tp_loss: float) -> float:
@@ -101,7 +120,16 @@ class OperatingPointMixin(VerifierFiles):
         "rejected": [StrOptions(set(REJECTED))],
         "ground_truth": [pd.DataFrame, None],
         "metric": [StrOptions(set(RACE_METRICS))],
+        "metrics": [tuple, list, None],
     }
+
+    #: whether the verifier trains an image model (``model_2d_``) when 2D AP is guarded
+    _IMAGE_MODEL = False
+
+    def _set_model_2d(self, model) -> None:
+        """Keep the image model (``None``: none); verifiers without one keep nothing."""
+        if self._IMAGE_MODEL:
+            self.model_2d_ = model
 
     #: Rows are cut into this many contiguous blocks when no frame groups are given.
     _FALLBACK_BLOCKS = 20
@@ -175,6 +203,8 @@ class OperatingPointMixin(VerifierFiles):
         self.class_thresholds_ = {}
         self.threshold_ = float(self.threshold)
         self.fusion_ = self.fusion
+        self.weight_2d_ = 0.0
+        self._set_model_2d(None)
         race = self.fusion == "blend" and self.b == "auto"
         self.fusion_b_ = {"": float(self.b)} if self.fusion == "blend" and not race else {}
         if race and (self.ground_truth is None or detections is None):
@@ -197,45 +227,100 @@ class OperatingPointMixin(VerifierFiles):
             model = self._fit_one(X[tr], y[tr], sw[tr], weighted, groups[tr], seed + 1 + k)
             oof[te] = self._proba_one(model, X[te])
         self.oof_proba_ = oof
-        if self.max_tp_loss is not None:
-            if classes is not None:
-                self.class_thresholds_ = class_tp_loss_thresholds(
-                    oof, y, classes, self.max_tp_loss
-                )
-            overall = tp_loss_threshold(oof, y, self.max_tp_loss)
-            self.threshold_ = min([overall, *self.class_thresholds_.values()])
-        accepted = oof >= self.row_thresholds(classes)
         if auto_gamma:
+            self._set_thresholds(oof, y, classes)
             if scores is None:
                 raise ValueError(
                     f"{type(self).__name__} with fusion='power', gamma='auto' needs the LiDAR "
                     "score of every row to choose gamma ('scores' in fit; VaLIDPipeline passes "
                     "the detection table's 'score' column)"
                 )
+            accepted = oof >= self.row_thresholds(classes)
             self.fusion_gamma_ = choose_gamma(
                 scores, oof, y, accepted, heights, classes, rejected=self.rejected
             )
-        if race:
-            if not isinstance(detections, pd.DataFrame) or len(detections) != len(y):
-                raise ValueError(
-                    f"{type(self).__name__}.fit: 'detections' must be the detection table of "
-                    f"the {len(y)} rows of X (VaLIDPipeline passes it); got "
-                    f"{type(detections).__name__} of length {len(detections)}"
-                )
-            self.fusion_race_ = race_blends(
+        elif race:
+            self._race(X, y, sw, weighted, groups, classes, seed, detections, oof)
+        else:
+            self._set_thresholds(oof, y, classes)
+
+    def _set_thresholds(self, p, y, classes) -> None:
+        if self.max_tp_loss is not None:
+            if classes is not None:
+                self.class_thresholds_ = class_tp_loss_thresholds(p, y, classes, self.max_tp_loss)
+            overall = tp_loss_threshold(p, y, self.max_tp_loss)
+            self.threshold_ = min([overall, *self.class_thresholds_.values()])
+
+    def _race_metrics(self) -> list[str]:
+        """The objective ``metric`` and the ``metrics`` it may not lower, checked."""
+        metrics = [self.metric] if self.metrics is None else list(self.metrics)
+        bad = [m for m in metrics if m not in RACE_METRICS]
+        if bad or not metrics:
+            raise ValueError(
+                f"The 'metrics' parameter of {type(self).__name__} must be KITTI metrics out "
+                f"of {list(RACE_METRICS)}; got {self.metrics!r}"
+            )
+        return list(dict.fromkeys([self.metric, *metrics]))
+
+    def _race(self, X, y, sw, weighted, groups, classes, seed, detections, oof) -> None:
+        """Choose the final score per class by KITTI AP of the out-of-fold rescored frames:
+        the blend ``b``, and, where 2D or orientation AP is guarded and the verifier has an
+        image model, the weight ``a`` of its ``p_2d`` (the box is right in the image)."""
+        if not isinstance(detections, pd.DataFrame) or len(detections) != len(y):
+            raise ValueError(
+                f"{type(self).__name__}.fit: 'detections' must be the detection table of "
+                f"the {len(y)} rows of X (VaLIDPipeline passes it); got "
+                f"{type(detections).__name__} of length {len(detections)}"
+            )
+        metrics = self._race_metrics()
+        y_2d, oof_2d = None, None
+        if self._IMAGE_MODEL and {"2d", "aos"} & set(metrics):
+            from ..labels import label_detections
+
+            y_2d = np.asarray(label_detections(detections, self.ground_truth, metric="2d"))
+            if len(np.unique(y_2d)) == 2:
+                oof_2d = np.zeros(len(y))
+                for k, (tr, te) in enumerate(self._folds(X, y_2d, groups)):
+                    model = self._fit_one(X[tr], y_2d[tr], sw[tr], weighted, groups[tr],
+                                          seed + 101 + k)  # fmt: skip
+                    oof_2d[te] = self._proba_one(model, X[te])
+        best = None
+        for a in WEIGHTS_2D if oof_2d is not None else (0.0,):
+            p = oof if a == 0 else mix_2d(oof, oof_2d, a)
+            self.class_thresholds_, self.threshold_ = {}, float(self.threshold)
+            self._set_thresholds(p, y, classes)
+            race = race_blends(
                 detections,
-                oof,
-                accepted,
+                p,
+                p >= self.row_thresholds(classes),
                 self.ground_truth,
                 rejected=self.rejected,
                 metric=self.metric,
+                metrics=metrics,
                 random_state=seed,
             )
-            fallback = self._fallback_gamma()
-            self.fusion_b_ = {
-                "": fallback / (1 + fallback),  # classes KITTI does not evaluate
-                **choose_blends(self.fusion_race_),
-            }
+            choice = race_choice(race, self.metric)
+            value = float(choice["value"].sum())
+            if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
+                # the thresholds each class raced with: the LiDAR ranking may set them to 0
+                raced = race.assign(
+                    weight_2d=a,
+                    threshold=class_values(self.class_thresholds_, race["class"], self.threshold_),
+                )
+                best = (value, a, p, raced, choice, self.class_thresholds_, self.threshold_)
+        _, a, self.oof_proba_, self.fusion_race_, choice, thresholds, self.threshold_ = best
+        self.weight_2d_ = float(a)
+        self.class_thresholds_ = dict(thresholds)
+        fallback = self._fallback_gamma()
+        self.fusion_b_ = {"": fallback / (1 + fallback)}  # classes KITTI does not evaluate
+        for cls, b in zip(choice["class"], choice["b"]):
+            if np.isnan(b):  # no candidate gains without harm: the LiDAR ranking, untouched
+                self.fusion_b_[cls], self.class_thresholds_[cls] = 0.0, 0.0
+            else:
+                self.fusion_b_[cls] = float(b)
+        self._set_model_2d(
+            self._fit_one(X, y_2d, sw, weighted, groups, seed + 100) if a > 0 else None
+        )
 
     def _fallback_gamma(self) -> float:
         """The exponent of today's safe ``score * p**gamma`` (without ground truth)."""

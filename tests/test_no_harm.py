@@ -1,0 +1,151 @@
+"""The final score's race guarding every metric ``evaluate`` prints (``metrics``), the image
+model it may weigh in, and both through model files, the frame path and ``fit --metrics``."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import tampered_model_file
+from valid_sklearn import FrameVerifier, label_detections, rescore_detections
+from valid_sklearn.cli import main
+from valid_sklearn.fusion import race_choice
+from valid_sklearn.persistence import SavedModel
+from valid_sklearn.pipeline import make_valid_pipeline
+from valid_sklearn.verifiers import HGBVerifier, mix_2d
+
+D = ("easy", "moderate", "hard")
+
+
+def _race(gains: dict) -> pd.DataFrame:
+    """A race table: ``gains[(b, metric)]`` = the gains at Easy / Moderate / Hard."""
+    rows = [
+        {"class": "Car", "b": b, "metric": m, "difficulty": d, "gain": g, "gain_se": 0.0}
+        for (b, m), per in gains.items()
+        for d, g in zip(D, per)
+    ]
+    return pd.DataFrame(rows)
+
+
+def test_a_candidate_that_lowers_any_guarded_metric_is_not_admitted():
+    race = _race(
+        {
+            (0.5, "3d"): [0.2, 1.0, 0.8],
+            (0.5, "2d"): [0.0, 0.3, 0.2],
+            (1.0, "3d"): [0.4, 1.6, 1.2],
+            (1.0, "2d"): [-0.5, 0.6, 0.5],  # p alone: best in 3D, a 2D Easy loss
+        }
+    )
+    guarded = race_choice(race).set_index("class")
+    assert guarded.loc["Car", "b"] == 0.5 and guarded.loc["Car", "value"] == pytest.approx(2 / 3)
+    assert race_choice(race[race["metric"] == "3d"]).loc[0, "b"] == 1.0  # 3D alone
+    assert race_choice(race, objective="2d").loc[0, "b"] == 0.5
+    # every candidate lowers 2D: the LiDAR ranking (NaN), nothing demoted
+    harm = race.assign(gain=np.where(race["metric"] == "2d", -0.4, race["gain"]))
+    assert np.isnan(race_choice(harm).loc[0, "b"])
+    with pytest.raises(ValueError, match="objective 'bev' was not raced"):
+        race_choice(race, objective="bev")
+
+
+@pytest.fixture(scope="module")
+def ted(kitti_val):
+    """TED-S with Frustum-PointNets on 900 val frames, the default race (every metric)."""
+    frames = sorted(kitti_val.frames)[::4][:900]
+    det = kitti_val.lidar["ted_s"]
+    det = det[det["frame"].isin(frames)].reset_index(drop=True)
+    y = label_detections(det, kitti_val.ground_truth)
+    pipe = make_valid_pipeline(
+        {"fpointnet": kitti_val.cameras["fpointnet"]},
+        kitti_val.image_sizes,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=30,
+        random_state=1,
+    )
+    return det, y, pipe.fit(det, y)
+
+
+def test_the_image_model_is_trained_on_the_2d_label_and_weighed_as_raced(kitti_val, ted):
+    det, y, pipe = ted
+    v = pipe.named_steps["verifier"]
+    race = v.fusion_race_
+    assert set(race["metric"]) == {"2d", "bev", "3d", "aos"}
+    assert v.weight_2d_ in (0.0, 0.5) and (v.model_2d_ is None) == (v.weight_2d_ == 0)
+    assert v.weight_2d_ == 0.5  # TED-S + Frustum-PointNets: the race weighs it in
+    X = pipe.named_steps["features"].transform(det)
+    p_3d = v.model_.predict_proba(X)[:, 1]
+    p_2d = v.model_2d_.predict_proba(X)[:, 1]
+    np.testing.assert_array_equal(pipe.predict_proba(det)[:, 1], mix_2d(p_3d, p_2d, 0.5))
+    # the image model learned the 2D label, which differs from the 3D one
+    y_2d = label_detections(det, kitti_val.ground_truth, metric="2d")
+    assert (y_2d != y).sum() > 100
+    assert np.corrcoef(p_2d, y_2d)[0, 1] > np.corrcoef(p_2d, y)[0, 1]
+    # 3D alone: no image model, a race of one metric
+    three = make_valid_pipeline(
+        {"fpointnet": kitti_val.cameras["fpointnet"]},
+        kitti_val.image_sizes,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=30,
+        random_state=1,
+        metrics=("3d",),
+    ).fit(det, y)
+    v3 = three.named_steps["verifier"]
+    assert v3.weight_2d_ == 0.0 and v3.model_2d_ is None
+    assert set(v3.fusion_race_["metric"]) == {"3d"}
+    np.testing.assert_array_equal(three.predict_proba(det)[:, 1], v3.model_.predict_proba(
+        three.named_steps["features"].transform(det))[:, 1])  # fmt: skip
+
+
+def test_the_image_model_round_trips_through_files_and_frames(kitti_val, ted, tmp_path):
+    det, y, pipe = ted
+    path = tmp_path / "m.skops"
+    SavedModel.from_pipeline(pipe).save(path)
+    loaded = SavedModel.load(path)
+    v = loaded.verifier
+    assert v.weight_2d_ == 0.5 and tuple(v.metrics) == ("2d", "bev", "3d", "aos")
+    want = rescore_detections(pipe, det)
+    cameras = {"fpointnet": kitti_val.cameras["fpointnet"]}
+    got = loaded.rescore(det, cameras, kitti_val.image_sizes)
+    pd.testing.assert_frame_equal(got, want)
+    # one frame at a time: the same bits
+    frame = det["frame"].iloc[0]
+    cam = cameras["fpointnet"]
+    one = FrameVerifier.load(path, image_sizes=kitti_val.image_sizes).verify(
+        det[det["frame"] == frame], {"fpointnet": cam[cam["frame"] == frame]}
+    )
+    np.testing.assert_array_equal(
+        one["score"].to_numpy(), want.loc[want["frame"] == frame, "score"].to_numpy()
+    )
+
+    # a weight without its image model is refused by field
+    def drop_image(payload):
+        payload.pop("model_2d")
+
+    bad = tampered_model_file(tmp_path, SavedModel.from_pipeline(pipe), drop_image)
+    with pytest.raises(ValueError, match="field 'model_2d': missing"):
+        SavedModel.load(bad)
+
+
+def test_metrics_are_checked(kitti_val, ted):
+    det, y, _ = ted
+    v = HGBVerifier(max_iter=5, metrics=("3D",), ground_truth=kitti_val.ground_truth)
+    pipe = make_valid_pipeline({}, kitti_val.image_sizes, verifier=v)
+    with pytest.raises(ValueError, match=r"'metrics' parameter of HGBVerifier .* got \('3D',\)"):
+        pipe.fit(det, y)
+
+
+def test_fit_metrics_on_the_command_line(tmp_path, capsys, shared, val_frames):
+    kitti = shared / "kitti"
+    frames = tmp_path / "part.txt"
+    frames.write_text("\n".join(val_frames[:300]))
+    common = [
+        "--lidar", str(kitti / "lidar" / "pointgnn_val.tar.gz"),
+        "--camera", f"rgb={kitti / 'camera' / 'fpointnet_rgb_val.txt.gz'}",
+        "--frames", str(frames), "--gt", str(kitti / "label_2.tar.gz"),
+    ]  # fmt: skip
+    model = tmp_path / "m.skops"
+    assert main(["fit", *common, "--model", str(model), "--metrics", "3d", "bev"]) == 0
+    v = SavedModel.load(model).verifier
+    assert tuple(v.metrics) == ("3d", "bev") and v.weight_2d_ == 0 and v.model_2d_ is None
+    capsys.readouterr()
+    assert main(["fit", *common, "--model", str(model), "--overwrite", "--blend", "0.5",
+                 "--metrics", "3d"]) == 2  # fmt: skip
+    assert "--metrics guards the race" in capsys.readouterr().err
