@@ -49,6 +49,8 @@ VARIANTS = {
     "3d+bev": {"metrics": ("3d", "bev")},
     "all, no image model": {"metrics": ALL, "image_model": False},
     "all": {"metrics": ALL},
+    "all, a in 0 / 0.5 / 1": {"metrics": ALL, "weights_2d": (0.0, 0.5, 1.0)},
+    "all, tolerance 0": {"metrics": ALL, "tolerance": 0.0},
 }
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
 
@@ -58,8 +60,14 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     train, test = halves(known_frames(det), kind, seed)
     on_train = det["frame"].isin(train).to_numpy()
     y = label_detections(det, gt)
+    from valid_sklearn.fusion import RACE_TOLERANCE
+    from valid_sklearn.verifiers import _operating_point
+
     params = dict(VARIANTS[variant])
     image_model = params.pop("image_model", True)
+    # the race's constants, as this variant sets them (workers run several variants)
+    _operating_point.WEIGHTS_2D = params.pop("weights_2d", (0.0, 0.5))
+    _operating_point.RACE_TOLERANCE = params.pop("tolerance", RACE_TOLERANCE)
     pipe = make_valid_pipeline(
         {c: data.cameras[c] for c in SETTINGS[setting]},
         data.image_sizes,
@@ -175,6 +183,9 @@ def main() -> None:
         wall = time.perf_counter() - t
         rows = pd.concat(parts, ignore_index=True)
         OUT.mkdir(exist_ok=True)
+        if args.variants != list(VARIANTS) and (OUT / "no_harm.csv").exists():
+            kept = pd.read_csv(OUT / "no_harm.csv")  # the other variants' rows stay
+            rows = pd.concat([kept[~kept["variant"].isin(args.variants)], rows])
         rows.to_csv(OUT / "no_harm.csv", index=False)
         head = f"machine: {machine()}\n{len(jobs)} fits in {wall:.0f} s ({args.n_jobs} jobs)\n"
     else:

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 
 #: The data flow, bottom up: a module imports only from its floor or the ones below.
 FLOORS = [
-    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_pairs",
+    ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_zip", "_pairs",
                      "_threads", "tables", "image_sizes", "geometry"]),
     ("files", ["io", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",
@@ -24,7 +24,8 @@ FLOORS = [
     ("verifiers and peers", ["verifiers", "peers"]),
     ("pipeline and rescoring", ["pipeline", "_prepared", "rescoring"]),
     ("scorer", ["metrics._scorer", "metrics"]),
-    ("models, scale, reports", ["persistence", "training", "scale", "report"]),
+    ("models, scale, reports", ["label_free", "persistence", "training", "pretrained", "scale",
+                                "report"]),
     ("the deployed end", ["frame_columns", "frame_verifier"]),
     ("experiment", ["experiment"]),
     ("command line", ["cli", "__main__"]),

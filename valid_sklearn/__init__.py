@@ -4,7 +4,8 @@ The data flow, one room each: files (:mod:`valid_sklearn.io`) -> box tables
 (:mod:`valid_sklearn.tables`) -> features (:class:`FeatureBuilder`) -> verifiers
 (:mod:`valid_sklearn.verifiers`: :class:`HGBVerifier`, the paper's :class:`VaLIDVerifier`)
 -> final scores (:mod:`valid_sklearn.fusion`) -> rescored detections
-(:func:`rescore_detections`; one frame at a time at sensor rate, :class:`FrameVerifier`)
+(:func:`rescore_detections`; one frame at a time at sensor rate, :class:`FrameVerifier`;
+on a detector without labels, :func:`load_pretrained`)
 -> evaluation (:mod:`valid_sklearn.metrics`) -> reports, plots,
 the experiment and the ``valid-sklearn`` command line. :class:`PairFusion`
 (:mod:`valid_sklearn.peers`) is the CLOCs-style peer judged in the same harness.
@@ -27,6 +28,7 @@ __all__ = [
     "__version__",
     "kitti_evaluate",
     "label_detections",
+    "load_pretrained",
     "make_valid_pipeline",
     "rescore_detections",
 ]
@@ -42,6 +44,7 @@ __getattr__, __dir__ = lazy_exports(
         "VaLIDVerifier": ".verifiers",
         "kitti_evaluate": ".metrics",
         "label_detections": ".labels",
+        "load_pretrained": ".pretrained",
         "make_valid_pipeline": ".pipeline",
         "rescore_detections": ".rescoring",
     },

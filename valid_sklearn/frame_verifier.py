@@ -157,6 +157,13 @@ class FrameVerifier:
         """A FrameVerifier of a loaded :class:`~valid_sklearn.persistence.SavedModel`."""
         from .tables import empty_table
 
+        if model.features.get("scores") == "quantile":
+            raise ValueError(
+                "a label-free model (pretrained) ranks a detector's scores within its outputs "
+                "over many frames, not one frame's; expected a model trained on the "
+                "detector's own labels ('valid-sklearn fit'), or SavedModel.rescore on a "
+                "result set"
+            )
         no_boxes = empty_table()
         cameras = {name: no_boxes for name in model.camera_names}
         sizes = image_sizes

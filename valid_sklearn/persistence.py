@@ -18,6 +18,7 @@ import pandas as pd
 
 from . import __version__
 from ._atomic import atomic_file
+from ._zip import check_inflation, reproducible
 from .pipeline import VaLIDPipeline, make_valid_pipeline
 from .rescoring import rescore_detections
 from .tables import ValidSklearnWarning
@@ -31,12 +32,6 @@ _READABLE_VERSIONS = (3, 4)
 #: The one type outside plain data a model file may hold: the tree ensemble's trees (arrays
 #: of nodes, rebuilt by skops without running code from the file).
 _TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",)
-#: A model file's members may unpack to at most this many times the file's size (plus
-#: this floor): a damaged or crafted file must not inflate in memory.
-_MAX_INFLATION, _INFLATION_FLOOR = 16, 1 << 24
-#: No array of a VaLID model comes near this (the trees of 1,000 iterations with 255 leaves
-#: hold about 30 MB of nodes): a larger one is refused from its header, before it is read.
-_MAX_ARRAY_BYTES = 1 << 28
 #: Libraries whose versions are recorded and compared on load.
 _CHECKED = ("valid_sklearn", "scikit-learn", "torch", "skorch")
 
@@ -188,7 +183,12 @@ class SavedModel:
         return pipe
 
     def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=None) -> pd.DataFrame:
-        """:func:`~valid_sklearn.rescore_detections` with this model."""
+        """:func:`~valid_sklearn.rescore_detections` with this model (a label-free model's
+        by :func:`~valid_sklearn.label_free.rescore_label_free`)."""
+        if self.features.get("scores") == "quantile":
+            from .label_free import rescore_label_free
+
+            return rescore_label_free(self, lidar, cameras, image_sizes, drop_rejected)
         return rescore_detections(
             self.pipeline(lidar, cameras, image_sizes), lidar, drop_rejected=drop_rejected
         )
@@ -212,7 +212,7 @@ class SavedModel:
         """Write the model (skops format, plain data only), atomically."""
         from skops.io import dumps
 
-        data = dumps(self._payload())
+        data = reproducible(dumps(self._payload()))
         with atomic_file(path, "wb") as f:
             f.write(data)
 
@@ -237,7 +237,7 @@ class SavedModel:
                 raise ValueError(
                     f"{path}: empty file; expected a model written by 'valid-sklearn fit'"
                 )
-            _check_inflation(path)  # from the declared sizes, before a byte is read whole
+            check_inflation(path)  # from the declared sizes, before a byte is read whole
             data = path.read_bytes()
             untrusted = [t for t in get_untrusted_types(data=data) if t not in _TRUSTED_TYPES]
             if untrusted:
@@ -333,6 +333,11 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
             raise ValueError(f"{path}: field '{name}': expected a list of strings")
     if not isinstance(payload.get("features"), dict):
         raise ValueError(f"{path}: field 'features': expected a dict of feature settings")
+    scores = payload["features"].get("scores", "own")
+    if scores not in ("own", "quantile"):
+        raise ValueError(
+            f"{path}: field 'features.scores': got {scores!r}; expected 'own' or 'quantile'"
+        )
 
 
 def _check_class_lists(path: Path, payload: dict) -> None:
@@ -362,58 +367,4 @@ def _check_class_lists(path: Path, payload: dict) -> None:
         raise ValueError(
             f"{path}: field 'feature_names': one-hot columns for {one_hot}, but "
             f"'features.classes' is {classes}; expected the same classes in the same order"
-        )
-
-
-def _check_inflation(path: Path) -> None:
-    """Refuse, from the zip's directory and the numpy headers alone, a zip whose members
-    declare more bytes than a model of its size can hold, a numpy member whose header
-    declares a larger array than the member holds (numpy allocates the declared array before
-    it reads a byte of it), and an array larger than any VaLID model holds."""
-    import zipfile
-
-    size = path.stat().st_size
-    try:
-        with zipfile.ZipFile(path) as archive:
-            members = archive.infolist()
-            declared = sum(i.file_size for i in members)
-            limit = _MAX_INFLATION * size + _INFLATION_FLOOR
-            if declared > limit:
-                raise ValueError(
-                    f"{path}: its members unpack to {declared} bytes, more than {limit} for a "
-                    f"file of {size} bytes; expected a model written by 'valid-sklearn fit'"
-                )
-            for info in members:
-                if info.filename.endswith(".npy"):
-                    _check_npy_header(path, archive, info)
-    except (zipfile.BadZipFile, OSError):
-        return  # not a zip: skops says so in its own words
-
-
-def _check_npy_header(path: Path, archive, info) -> None:
-    import numpy as np
-    from numpy.lib import format as npy
-
-    try:
-        with archive.open(info) as f:  # the header only: a few hundred bytes
-            version = npy.read_magic(f)
-            read = npy.read_array_header_1_0 if version == (1, 0) else npy.read_array_header_2_0
-            shape, _, dtype = read(f, max_header_size=10_000)
-    except Exception as exc:  # a header numpy cannot read: skops says so later in its words
-        raise ValueError(
-            f"{path}: member {info.filename!r} is not a numpy array ({exc}); expected a model "
-            "written by 'valid-sklearn fit'"
-        ) from exc
-    size = int(np.prod(shape, dtype=object)) * (8 if dtype.hasobject else dtype.itemsize)
-    if size > _MAX_ARRAY_BYTES:
-        raise ValueError(
-            f"{path}: member {info.filename!r} declares an array of {size} bytes (shape "
-            f"{tuple(shape)}), more than the {_MAX_ARRAY_BYTES} any VaLID model holds; "
-            "expected a model written by 'valid-sklearn fit'"
-        )
-    if size > info.file_size:
-        raise ValueError(
-            f"{path}: member {info.filename!r} declares an array of {size} bytes (shape "
-            f"{tuple(shape)}) in {info.file_size}; expected a model written by "
-            "'valid-sklearn fit'"
         )

@@ -32,7 +32,19 @@ def run(args) -> None:
     out = Path(args.out)
     check_out(out, input_paths(args))
     frames = read_frame_list(args.frames) if args.frames else None
-    model = SavedModel.load(args.model)
+    if args.model.startswith("pretrained:"):
+        from ..pretrained import PRETRAINED, load_pretrained
+
+        name = args.model.removeprefix("pretrained:")
+        if name not in PRETRAINED:
+            raise Fail(f"--model {args.model}: unknown; expected one of "
+                       f"{', '.join('pretrained:' + n for n in PRETRAINED)}")  # fmt: skip
+        model = load_pretrained(name)
+        if args.scheduler:
+            raise Fail("--model pretrained: ranks the scores of the whole result set, in one "
+                       "process; leave out --scheduler")  # fmt: skip
+    else:
+        model = SavedModel.load(args.model)
     lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
@@ -97,7 +109,15 @@ def add_parser(sub, common) -> None:
             "--camera rgb=rgb_detection_val.txt --image-sizes image_sizes.txt --out ted_s/data",
         ),
     )
-    p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
+    from ..pretrained import PRETRAINED
+
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model file from 'valid-sklearn fit', or pretrained:kitti, the verifier shipped "
+        "for a detector without labels (one --camera of any name; scores ranked within the "
+        f"result files given): trained on {PRETRAINED['kitti'][1]}",
+    )
     add_detection_options(p)
     p.add_argument(
         "--image-sizes",

@@ -305,7 +305,7 @@ def run_demo(
 
     matplotlib.use("Agg")
     from .._atomic import atomic_folder, check_folder_target
-    from ..report import readable, strata_table
+    from ..report import metric_gains, readable, strata_table
 
     plan = FULL if full else QUICK
     seeds = tuple(plan["seeds"] if seeds is None else seeds)
@@ -343,6 +343,11 @@ def run_demo(
     own = methods.index.get_level_values("method") == LIDAR_ONLY
     methods.loc[own, gains] = np.nan  # LiDAR only against itself: nothing to show
     print(_text(readable(methods)), "\n")
+    every = metric_gains(exp.rows, main, LIDAR_ONLY)
+    every = every.rename(index=lambda s: s.removeprefix(f"{DEFAULT} "), level=2)
+    _say("Every metric evaluate prints: VaLID's AP R40 gain over LiDAR only, and the worst of "
+         "the row's difficulties on any split")  # fmt: skip
+    print(_text(every.map("{:+.2f}".format)), "\n")
     finals = _final_scores(exp.rows)
     if len(finals):
         print("VaLID's final score per class, as each fit chose it (b of score**(1-b) * p**b):")
@@ -413,6 +418,7 @@ def run_demo(
         _long_summary(summary).to_csv(tmp / "summary.csv", index=False)
         readable(table1).reset_index().to_csv(tmp / "table1.csv", index=False)
         readable(methods).reset_index().to_csv(tmp / "methods.csv", index=False)
+        every.reset_index().to_csv(tmp / "metric_gains.csv", index=False)
         if len(finals):
             finals.reset_index().to_csv(tmp / "final_scores.csv", index=False)
         if ted is not None:

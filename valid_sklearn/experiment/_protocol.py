@@ -210,7 +210,7 @@ class _Split:
                 gt,
                 frames=self.test_frames,
                 classes=self.classes,
-                metrics=["3d", "2d"],
+                metrics=["3d", "2d", "bev", "aos"],
                 progress=False,
             )
             accepted = self.accepted[name]
@@ -242,9 +242,10 @@ class _Split:
                     "final_b": self.final_b.get(name, {}).get(cls, np.nan),
                 }
                 mine = res[res["class"] == cls]
-                ev2d = mine[mine["metric"] == "2d"].set_index("difficulty")
-                for d in DIFFICULTIES:
-                    row[f"ap2d_{d}"] = float(ev2d.loc[d, "ap_r40"]) if d in ev2d.index else 0.0
+                for m in ("2d", "bev", "aos"):  # every metric evaluate prints
+                    other = mine[mine["metric"] == m].set_index("difficulty")["ap_r40"]
+                    for d in DIFFICULTIES:
+                        row[f"ap{m}_{d}"] = float(other.get(d, 0.0))
                 ev = mine[mine["metric"] == "3d"].set_index("difficulty")
                 for d in ev.index:
                     curves.append(

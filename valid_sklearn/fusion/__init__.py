@@ -12,6 +12,7 @@ from ._race import (
     choose_blends,
     race_blends,
     race_choice,
+    race_choice_across,
 )
 from ._rules import (
     FUSIONS,
@@ -40,5 +41,6 @@ __all__ = [
     "label_ap",
     "race_blends",
     "race_choice",
+    "race_choice_across",
     "row_gammas",
 ]

@@ -15,6 +15,7 @@ __all__ = [
     "choose_blends",
     "race_blends",
     "race_choice",
+    "race_choice_across",
 ]
 
 #: The blend exponents ``b`` of ``score**(1 - b) * p**b`` that :func:`race_blends` tries:
@@ -128,7 +129,7 @@ RACE_TOLERANCE = 0.1
 
 def race_choice(
     race,
-    objective: str | None = None,
+    objective=None,
     sigmas: float = RACE_SIGMAS,
     tolerance: float = RACE_TOLERANCE,
 ):
@@ -139,18 +140,20 @@ def race_choice(
     standard errors (``gain - sigmas * gain_se``, a lower bound: a rule whose gain is noise
     ranks below a steadier one). A candidate is admitted when no metric's and difficulty's
     bound is below ``-tolerance``; its value is its mean bound over the difficulties of
-    ``objective`` (default: ``'3d'`` where raced, else the race's first metric). The
-    admitted candidate of the best value wins, ties going to the smaller ``b`` (the ranking
-    closer to the LiDAR detector's); when none has a positive value, the LiDAR ranking
-    (value 0) stands.
+    ``objective`` (default: ``'3d'`` where raced, else the race's first metric; a list of
+    metrics: the mean of theirs that the class was raced on). The admitted candidate of the
+    best value wins, ties going to the smaller ``b`` (the ranking closer to the LiDAR
+    detector's); when none has a positive value, the LiDAR ranking (value 0) stands.
     """
     import pandas as pd
 
     if "metric" not in race:  # a race of one metric
         race = race.assign(metric=objective or "3d")
     metrics = list(dict.fromkeys(race["metric"]))
-    objective = objective or ("3d" if "3d" in metrics else metrics[0])
-    if objective not in metrics:
+    if objective is None:
+        objective = "3d" if "3d" in metrics else metrics[0]
+    objectives = [objective] if isinstance(objective, str) else list(objective)
+    if not set(objectives) & set(metrics):
         raise ValueError(f"objective {objective!r} was not raced; the race has {metrics}")
     bound = race.assign(bound=race["gain"] - sigmas * race["gain_se"])
     rows = []
@@ -159,7 +162,8 @@ def race_choice(
             index="b", columns=["metric", "difficulty"], values="bound"
         ).sort_index()
         ok = table.notna().all(axis=1) & (table.min(axis=1) >= -tolerance)
-        value = table[objective].mean(axis=1)[ok]
+        own = [m for m in objectives if m in table.columns.get_level_values(0)]
+        value = pd.concat([table[m].mean(axis=1) for m in own], axis=1).mean(axis=1)[ok]
         best = int(np.argmax(value.to_numpy())) if len(value) else -1
         if best < 0 or value.iloc[best] <= 0:
             rows.append({"class": str(cls), "b": np.nan, "value": 0.0})
@@ -167,6 +171,35 @@ def race_choice(
             rows.append({"class": str(cls), "b": float(value.index[best]),
                          "value": float(value.iloc[best])})  # fmt: skip
     return pd.DataFrame(rows, columns=["class", "b", "value"])
+
+
+def race_choice_across(races, objective: str = "3d", metrics=None, **params):
+    """:func:`race_choice` over the races of several detectors at once: a candidate must
+    harm no metric of ``metrics`` (default: every one raced) on any detector, and its value
+    is its mean over the detectors that have the class.
+
+    The rule a verifier meant for detectors it has never seen chooses by: ``races`` are
+    those of each training detector held out in turn (``{name: race}``).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.fusion import race_choice_across
+    >>> def race(gains):  # Car, b = 0.5 and 1, one difficulty
+    ...     return pd.DataFrame({"class": "Car", "b": [0.5, 1.0], "metric": "3d",
+    ...                          "difficulty": "moderate", "gain": gains, "gain_se": 0.0})
+    >>> # p alone (b = 1) gains most on one detector and harms the other
+    >>> race_choice_across({"a": race([0.4, 2.0]), "b": race([0.6, -0.5])}).to_dict("records")
+    [{'class': 'Car', 'b': 0.5, 'value': 0.5}]
+    """
+    import pandas as pd
+
+    tagged = []
+    for name, race in races.items():
+        own = race if metrics is None else race[race["metric"].isin(list(metrics))]
+        tagged.append(own.assign(metric=own["metric"] + "@" + str(name)))
+    pooled = pd.concat(tagged, ignore_index=True)
+    return race_choice(pooled, [f"{objective}@{name}" for name in races], **params)
 
 
 def choose_blends(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -11,6 +11,7 @@ __all__ = [
     "ap_table",
     "confidence_bands",
     "difficulty_counts",
+    "metric_gains",
     "readable",
     "strata_table",
     "tp_fp_counts",
@@ -363,3 +364,48 @@ def strata_table(
     if by == "occlusion":  # KITTI's occlusion levels, named
         table = table.rename(index=OCCLUSION_LEVELS, level="stratum")
     return table
+
+
+#: the metrics of :func:`metric_gains`, as ``evaluate`` prints them
+_METRIC_NAMES = {"2d": "2D", "bev": "BEV", "3d": "3D", "aos": "AOS"}
+
+
+def metric_gains(rows: pd.DataFrame, settings: Sequence[str], baseline: str) -> pd.DataFrame:
+    """The AP R40 gain of ``settings`` over ``baseline`` on every metric ``evaluate`` prints.
+
+    Parameters
+    ----------
+    rows : DataFrame
+        :func:`~valid_sklearn.experiment.run_experiment` rows (``ap3d_*``, ``ap2d_*``,
+        ``apbev_*``, ``apaos_*`` per lidar, seed, setting and class).
+    settings : sequence of str
+    baseline : str
+        The setting the gains are over (LiDAR only).
+
+    Returns
+    -------
+    gains : DataFrame
+        Index (lidar, class, setting, metric), rows grouped by (lidar, class); columns
+        ``easy``, ``moderate``, ``hard`` (means over the seeds) and ``worst``, the lowest
+        gain of the row's difficulties on any seed.
+    """
+    keys = ["lidar", "seed", "class"]
+    cols = [f"ap{m}_{d}" for m in _METRIC_NAMES for d in _DIFFICULTIES if f"ap{m}_{d}" in rows]
+    base = rows[rows["setting"] == baseline].set_index(keys)[cols]
+    own = rows[rows["setting"].isin(list(settings))].set_index(keys)
+    gain = own[cols].sub(base.reindex(own.index)).assign(setting=own["setting"]).reset_index()
+    long = gain.melt(["lidar", "class", "setting", "seed"], cols, "column", "gain")
+    long["metric"] = long["column"].str[2:].str.split("_").str[0].map(_METRIC_NAMES)
+    long["difficulty"] = long["column"].str.split("_").str[1]
+    index = ["lidar", "class", "setting", "metric"]
+    table = long.pivot_table(index=index, columns="difficulty", values="gain", sort=False)
+    worst = long.groupby(index, sort=False)["gain"].min()
+    table = table[list(_DIFFICULTIES)].assign(worst=worst)
+    order = {
+        k: i
+        for i, k in enumerate(
+            dict.fromkeys(zip(own.index.get_level_values(0), own.index.get_level_values(2)))
+        )
+    }
+    rank = [order[(a, b)] for a, b, *_ in table.index]  # fmt: skip
+    return table.iloc[np.argsort(rank, kind="stable")]

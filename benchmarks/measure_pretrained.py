@@ -1,0 +1,143 @@
+"""A verifier for a LiDAR detector it has never seen, without its labels: leave one LiDAR
+out, against the same pair trained on its own labels.
+
+    python benchmarks/measure_pretrained.py [--n-jobs 2]
+    python benchmarks/measure_pretrained.py --summarise
+
+For every shipped LiDAR (the target) and every split: :func:`fit_label_free` on the other
+two LiDARs x both cameras, on the training half; applied label-free (``SavedModel.rescore``:
+scores ranked within the target's test-half outputs) to the target with each camera on the
+test half. Beside it, the default pipeline trained on the target's own training-half labels
+with the same camera, and the shipped ``pretrained:kitti`` (trained on all three, half A)
+on half B. Gains are AP R40 over the LiDAR scores, every metric and difficulty, by the
+package's evaluator. Splits: the shipped halves (A trains, B tests) and halves drawn by
+``split_frames`` (seeds 1, 2). Rows go to ``results/pretrained.csv``, the summary to
+``results/pretrained.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+from pathlib import Path
+
+import pandas as pd
+from _common import machine
+from joblib import Parallel, delayed
+
+from valid_sklearn import load_pretrained
+from valid_sklearn.datasets import load_kitti_val
+from valid_sklearn.experiment import LIDARS, split_frames
+from valid_sklearn.io import read_frame_list
+from valid_sklearn.labels import label_detections
+from valid_sklearn.metrics import kitti_evaluate
+from valid_sklearn.pipeline import make_valid_pipeline
+from valid_sklearn.pretrained import fit_label_free
+from valid_sklearn.rescoring import rescore_detections
+from valid_sklearn.tables import ValidSklearnWarning, known_frames
+
+OUT = Path(__file__).resolve().parent / "results"
+SPLITS = Path(__file__).resolve().parents[2] / "shared" / "kitti" / "splits"
+CAMERAS = {"fpointnet": "Frustum-PointNets", "yolo": "YOLO (saw val)"}
+KEYS = ["class", "metric", "difficulty"]
+
+
+def halves(data, split: str):
+    if split == "half A / B":
+        return read_frame_list(SPLITS / "val_half_a.txt"), read_frame_list(
+            SPLITS / "val_half_b.txt"
+        )
+    return split_frames(sorted(data.frames), int(split.split()[-1]))
+
+
+def _gains(data, rescored, lidar, frames) -> pd.DataFrame:
+    gt = data.ground_truth
+    base = kitti_evaluate(lidar, gt, frames=frames).set_index(KEYS)["ap_r40"]
+    ours = kitti_evaluate(rescored, gt, frames=frames).set_index(KEYS)["ap_r40"]
+    return (ours - base).rename("gain").reset_index()
+
+
+def _one(data, target: str, split: str) -> pd.DataFrame:
+    warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
+    train, test = halves(data, split)
+    others = {k: t for k, t in data.lidar.items() if k != target}
+    start = time.process_time()
+    model = fit_label_free(others, data.cameras, data.ground_truth, data.image_sizes, train)
+    fit_s = time.process_time() - start
+    det = data.lidar[target]
+    on_test = det["frame"].astype(str).isin(test).to_numpy()
+    rows = []
+    for cam, label in CAMERAS.items():
+        per_camera = []
+        cam_test = data.cameras[cam][data.cameras[cam]["frame"].astype(str).isin(test)]
+        unseen = model.rescore(det[on_test], {"any name": cam_test}, data.image_sizes)
+        per_camera.append(
+            _gains(data, unseen, det[on_test], test).assign(kind="unseen, no labels")
+        )
+        own = make_valid_pipeline({cam: data.cameras[cam]}, data.image_sizes,
+                                  ground_truth=data.ground_truth, random_state=0)  # fmt: skip
+        on_train = det["frame"].astype(str).isin(train).to_numpy()
+        y = label_detections(det[on_train], data.ground_truth)
+        own.fit(det[on_train], y)
+        mine = rescore_detections(own, det[on_test])
+        per_camera.append(_gains(data, mine, det[on_test], test).assign(kind="own labels"))
+        if split == "half A / B":
+            shipped = load_pretrained("kitti").rescore(det[on_test], {cam: cam_test},
+                                                       data.image_sizes)  # fmt: skip
+            per_camera.append(
+                _gains(data, shipped, det[on_test], test).assign(kind="pretrained:kitti")
+            )
+        rows += [r.assign(camera=label) for r in per_camera]
+    return pd.concat(rows, ignore_index=True).assign(
+        lidar=LIDARS[target], split=split, fit_s=fit_s, chosen=model.fusion
+    )
+
+
+def summary(rows: pd.DataFrame) -> str:
+    """Per target LiDAR and camera: mean 3D gain E/M/H per kind, and the Moderate ratio."""
+    three = rows[rows["metric"] == "3d"]
+    index, d = ["lidar", "class", "camera", "kind"], ["easy", "moderate", "hard"]
+    t = three.pivot_table(index=index, columns="difficulty", values="gain")[d]
+    worst = three.pivot_table(index=index, columns="difficulty", values="gain", aggfunc="min")[d]
+    t = t.join(worst.add_suffix(" worst"))
+    unseen = t.xs("unseen, no labels", level="kind")["moderate"]
+    own = t.xs("own labels", level="kind")["moderate"]
+    ratio = (unseen / own).rename("unseen / own (Moderate)")
+    other = rows[rows["metric"] != "3d"].pivot_table(
+        index=["lidar", "class", "camera", "kind"], columns=["metric", "difficulty"], values="gain"
+    )
+    return "\n".join([
+        "3D AP R40 gain over the LiDAR scores (mean over splits; worst split):",
+        t.round(2).to_string(), "", ratio.round(2).to_string(), "",
+        "2D / BEV / AOS (mean over splits):", other.round(2).to_string(),
+    ])  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--n-jobs", type=int, default=2)
+    parser.add_argument("--splits", nargs="+", default=["half A / B", "seed 1", "seed 2"])
+    parser.add_argument("--summarise", action="store_true")
+    args = parser.parse_args()
+    pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
+    head = ""
+    if args.summarise:
+        rows = pd.read_csv(OUT / "pretrained.csv")
+    else:
+        data = load_kitti_val()
+        assert known_frames(data.ground_truth)  # the embedded copy, all val frames
+        jobs = [(t, s) for s in args.splits for t in LIDARS]
+        start = time.perf_counter()
+        parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs)
+        rows = pd.concat(parts, ignore_index=True)
+        rows.to_csv(OUT / "pretrained.csv", index=False)
+        head = (f"machine: {machine()}\n{len(jobs)} leave-one-out fits in "
+                f"{time.perf_counter() - start:.0f} s ({args.n_jobs} jobs)\n")  # fmt: skip
+    text = head + summary(rows)
+    (OUT / "pretrained.txt").write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,171 @@
+"""Detector-agnostic inputs without labels: every detector's scores as their quantile within
+its own outputs, and the pooled table of several detector pairs that a shipped verifier
+learns from.
+
+A detector's scores mean nothing to another detector's verifier (Point-GNN's run to 200,
+PointRCNN's are logits squashed to [0, 1], TED-S's are calibrated); their order within the
+detector's own outputs does. :func:`score_quantiles` maps each score to the share of the
+detector's boxes of its class that score lower (ties counted half), computed from the
+unlabeled outputs alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["FRAME_OFFSET", "pool_pairs", "rescore_label_free", "score_quantiles", "with_quantiles"]
+
+#: Frame ids of the ``k``-th pooled pair are shifted by ``k * FRAME_OFFSET``: KITTI's
+#: frames stay below it, so every pair's frames stay apart and six digits long.
+FRAME_OFFSET = 10_000
+
+
+def score_quantiles(table: pd.DataFrame) -> np.ndarray:
+    """The mid-rank quantile of every row's ``score`` among the rows of its class.
+
+    ``(n_below + n_equal / 2) / n`` of the rows of the same ``type``: in (0, 1), ties
+    equal, the order within a class kept (KITTI AP, evaluated per class, is unchanged).
+    Only ``type`` and ``score`` are read: no label column.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.label_free import score_quantiles
+    >>> t = pd.DataFrame({"type": ["Car", "Car", "Car", "Car", "Cyclist"],
+    ...                   "score": [0.9, 120.0, 0.9, 0.1, 0.3]})
+    >>> score_quantiles(t).tolist()
+    [0.5, 0.875, 0.5, 0.125, 0.5]
+    """
+    score = table["score"].to_numpy(dtype=np.float64)
+    names, row = np.unique(table["type"].astype(str).to_numpy(), return_inverse=True)
+    out = np.empty(len(score))
+    for k in range(len(names)):  # a handful of classes
+        own = np.flatnonzero(row == k)
+        s = np.sort(score[own])
+        below = np.searchsorted(s, score[own], "left")
+        upto = np.searchsorted(s, score[own], "right")
+        out[own] = (below + upto) / (2.0 * len(s))
+    return out
+
+
+def with_quantiles(table: pd.DataFrame) -> pd.DataFrame:
+    """``table`` with its scores replaced by :func:`score_quantiles`."""
+    return table.assign(score=score_quantiles(table)) if len(table) else table
+
+
+def _shifted(table: pd.DataFrame, k: int) -> pd.DataFrame:
+    frame = table["frame"].astype(str).astype(np.int64) + k * FRAME_OFFSET
+    return table.assign(frame=frame.map("{:06d}".format))
+
+
+def pool_pairs(
+    lidars: Mapping[str, pd.DataFrame],
+    cameras: Mapping[str, pd.DataFrame],
+    ground_truth: pd.DataFrame,
+    image_sizes: pd.DataFrame,
+    frames: Sequence[str],
+    camera: str = "camera",
+) -> dict:
+    """Every (LiDAR, camera) pair on ``frames`` as one table, scores as quantiles.
+
+    The ``k``-th pair's frames are renamed ``frame + k * FRAME_OFFSET`` (its ground truth
+    and image sizes with them), so that pairs never share a frame; every camera is named
+    ``camera``. Quantiles are computed within each detector's own outputs on ``frames``.
+
+    Returns
+    -------
+    pooled : dict
+        ``lidar``, ``cameras`` (``{camera: table}``), ``ground_truth``, ``image_sizes``
+        and ``detector`` (the LiDAR name of every row of ``lidar``).
+    """
+    if (len(lidars) * len(cameras) + 1) * FRAME_OFFSET >= 1_000_000:
+        raise ValueError(f"pool_pairs: at most {1_000_000 // FRAME_OFFSET - 1} pairs")
+    keep = pd.Index([str(f) for f in frames])
+
+    def on(table):
+        return table[table["frame"].astype(str).isin(keep)].reset_index(drop=True)
+
+    parts: dict[str, list] = {"lidar": [], "camera": [], "gt": [], "sizes": [], "who": []}
+    gt, sizes = on(ground_truth), on(image_sizes)
+    lidar_q = {name: with_quantiles(on(t)) for name, t in lidars.items()}
+    camera_q = {name: with_quantiles(on(t)) for name, t in cameras.items()}
+    k = 0
+    for name, det in lidar_q.items():
+        for cam in camera_q.values():
+            k += 1
+            parts["lidar"].append(_shifted(det, k))
+            parts["camera"].append(_shifted(cam, k))
+            parts["gt"].append(_shifted(gt, k))
+            parts["sizes"].append(_shifted(sizes, k))
+            parts["who"].append(np.full(len(det), name, dtype=object))
+    return {
+        "lidar": pd.concat(parts["lidar"], ignore_index=True),
+        "cameras": {camera: pd.concat(parts["camera"], ignore_index=True)},
+        "ground_truth": pd.concat(parts["gt"], ignore_index=True),
+        "image_sizes": pd.concat(parts["sizes"], ignore_index=True),
+        "detector": np.concatenate(parts["who"]),
+    }
+
+
+def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=None):
+    """Rescore ``lidar`` with a label-free model: scores ranked within the tables given.
+
+    The LiDAR scores become their quantiles within ``lidar`` (per class), the camera's
+    within its table, and the one camera of any name takes the model's camera's place;
+    the final score is the model's rule on the quantile score (the same order within a
+    class), ``score_lidar`` keeps the detector's own. Boxes of a class the model does not
+    know pass through unchanged (``p_valid`` NaN, accepted), with a
+    :class:`~valid_sklearn.tables.ValidSklearnWarning`.
+
+    Returns
+    -------
+    rescored : DataFrame
+        As :func:`~valid_sklearn.rescore_detections`, every input row in its place.
+    """
+    import warnings
+
+    from .rescoring import rescore_detections
+    from .tables import ValidSklearnWarning, validate_table
+
+    names = list(model.camera_names)
+    if len(cameras) != len(names):
+        raise ValueError(
+            f"the label-free model takes {len(names)} camera(s) of any name; got "
+            f"{len(cameras)} ({', '.join(map(str, cameras)) or 'none'})"
+        )
+    lidar = validate_table(lidar, require_score=True, name="lidar")
+    known = lidar["type"].astype(str).isin(model.features["classes"]).to_numpy()
+    if not known.all():
+        other = sorted(set(lidar.loc[~known, "type"].astype(str)))
+        warnings.warn(
+            f"{int((~known).sum())} boxes of {', '.join(other)} pass through unchanged: the "
+            f"model knows {', '.join(model.features['classes'])}",
+            ValidSklearnWarning,
+            stacklevel=3,
+        )
+    mine = lidar[known]
+    ranked = {n: with_quantiles(validate_table(t, require_score=True, name=f"camera {c!r}"))
+              for n, (c, t) in zip(names, cameras.items())}  # fmt: skip
+    pipe = model.pipeline(mine, ranked, image_sizes)
+    out = rescore_detections(pipe, with_quantiles(mine), drop_rejected=False)
+    out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
+    rest = lidar[~known].assign(
+        score_lidar=lambda t: t["score"].astype(np.float64),
+        p_valid=np.nan,
+        accepted=True,
+        camera="none",
+        camera_iou=0.0,
+        camera_score=0.0,
+    )
+    if "distance" in out and {"x", "z"} <= set(rest.columns):
+        rest["distance"] = np.hypot(rest["x"].to_numpy(float), rest["z"].to_numpy(float))
+    both = out
+    if len(rest):  # back in the input's order (its index may repeat)
+        order = np.argsort(np.r_[np.flatnonzero(known), np.flatnonzero(~known)], kind="stable")
+        both = pd.concat([out, rest.reindex(columns=out.columns)]).iloc[order]
+    if drop_rejected is None:
+        drop_rejected = getattr(model.verifier, "rejected", "drop") == "drop"
+    return both[both["accepted"].to_numpy()] if drop_rejected else both

@@ -1,0 +1,167 @@
+"""A verifier that ships trained: VaLID on a LiDAR detector and a camera it has never seen,
+with no labels of theirs.
+
+:func:`fit_label_free` trains it on several (LiDAR, camera) pairs at once
+(:func:`~valid_sklearn.label_free.pool_pairs`: scores as quantiles within each detector's
+outputs, every camera under one name), with its out-of-fold predictions made leaving one
+LiDAR detector out at a time, and chooses the final score of every class by the races of
+those held-out detectors (:func:`~valid_sklearn.fusion.race_choice_across`): a rule must
+help a detector it was not trained on and harm none. :func:`load_pretrained` loads the
+model shipped in the package (``scripts/build_pretrained.py`` rebuilds it bit for bit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from importlib import resources
+
+import numpy as np
+import pandas as pd
+
+from ._defaults import DEFAULT_MAX_TP_LOSS
+
+__all__ = ["PRETRAINED", "UNSEEN_METRICS", "fit_label_free", "load_pretrained"]
+
+#: name -> (file in valid_sklearn/datasets/data, what it was trained on)
+PRETRAINED = {
+    "kitti": (
+        "pretrained_kitti.skops",
+        "KITTI val half A only (the 1884 frames of val_half_a.txt; half B never seen): "
+        "Point-GNN (Car), PointRCNN (Car, Pedestrian, Cyclist) and TED-S (Car), each with "
+        "the Frustum-PointNets 2D detector and a KITTI-trained YOLO as its one camera",
+    )
+}
+
+#: The metrics the held-out detectors' races may not lower: 3D AP, the objective. Guarding
+#: 2D and AOS too left PointRCNN's Car, held out, without any gain (benchmarks/README.md).
+UNSEEN_METRICS = ("3d",)
+
+
+def fit_label_free(
+    lidars: Mapping[str, pd.DataFrame],
+    cameras: Mapping[str, pd.DataFrame],
+    ground_truth: pd.DataFrame,
+    image_sizes: pd.DataFrame,
+    frames: Sequence[str],
+    *,
+    metrics: Sequence[str] = UNSEEN_METRICS,
+    random_state: int = 0,
+    **verifier_params,
+):
+    """Train a label-free verifier on every (LiDAR, camera) pair of ``lidars`` x ``cameras``.
+
+    Parameters
+    ----------
+    lidars : dict of str to DataFrame
+        Two or more LiDAR detectors' box tables (their labels are used here, at training
+        time only).
+    cameras : dict of str to DataFrame
+        Camera tables; each is paired with every LiDAR detector, under the one name
+        ``'camera'``.
+    ground_truth, image_sizes : DataFrame
+        KITTI labels and image sizes of ``frames``.
+    frames : sequence of str
+        The training frames.
+    metrics : sequence of str, default=UNSEEN_METRICS
+        What the held-out detectors' races may not lower.
+    random_state : int, default=0
+    **verifier_params
+        :class:`~valid_sklearn.HGBVerifier` parameters.
+
+    Returns
+    -------
+    model : SavedModel
+        With ``features['scores'] == 'quantile'``: :meth:`SavedModel.rescore
+        <valid_sklearn.persistence.SavedModel.rescore>` ranks the scores of the tables it
+        is given before verifying them.
+    """
+    from .features import FeatureBuilder
+    from .fusion import race_blends, race_choice_across
+    from .label_free import pool_pairs
+    from .labels import label_detections
+    from .persistence import SavedModel
+    from .pipeline import VaLIDPipeline
+    from .verifiers import HGBVerifier
+
+    if len(lidars) < 2:
+        raise ValueError(
+            f"fit_label_free: got {len(lidars)} LiDAR detector(s); expected two or more, "
+            "each held out in turn to choose the final score"
+        )
+    pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames)
+    det, gt = pooled["lidar"], pooled["ground_truth"]
+    names = list(lidars)
+    detector = pd.Categorical(pooled["detector"], categories=names).codes
+    y = label_detections(det, gt)
+    features = FeatureBuilder(pooled["cameras"], pooled["image_sizes"], lidar_3d=True).fit(det)
+    X = features.transform(det)
+    classes = det["type"].astype(str).to_numpy()
+    # one fold per detector (GroupKFold over as many groups): each predicted by the others
+    params = {"max_tp_loss": DEFAULT_MAX_TP_LOSS, **verifier_params}
+    verifier = HGBVerifier(cv=len(names), b=0.5, random_state=random_state, **params)
+    verifier.fit(X, y, groups=detector, classes=classes)
+    accepted = verifier.oof_proba_ >= verifier.row_thresholds(classes)
+    races = {}
+    for k, name in enumerate(names):
+        own = detector == k
+        races[name] = race_blends(
+            det[own], verifier.oof_proba_[own], accepted[own], gt, metrics=metrics,
+            random_state=random_state,
+        )  # fmt: skip
+    choice = race_choice_across(races, metrics=metrics)
+    fallback = verifier._fallback_gamma()
+    verifier.fusion_b_ = {"": fallback / (1 + fallback)}
+    for cls, b in zip(choice["class"], choice["b"]):
+        if np.isnan(b):  # no rule helped a held-out detector without harm: LiDAR ranking
+            verifier.fusion_b_[cls], verifier.class_thresholds_[cls] = 0.0, 0.0
+        else:
+            verifier.fusion_b_[cls] = float(b)
+    verifier.set_params(b="auto", metrics=tuple(metrics))  # chosen, as the file says
+    verifier.fusion_race_ = pd.concat(
+        [r.assign(detector=n) for n, r in races.items()], ignore_index=True
+    )
+    pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
+    model = SavedModel.from_pipeline(pipe)
+    model.features["scores"] = "quantile"
+    return model
+
+
+def load_pretrained(name: str = "kitti"):
+    """The verifier shipped with the package, ready for a new detector without labels.
+
+    ``'kitti'`` was trained on KITTI val half A only (the 1884 frames of
+    ``val_half_a.txt``; the 1885 of half B it has never seen): Point-GNN (Car), PointRCNN
+    (Car, Pedestrian, Cyclist) and TED-S (Car), each paired with the Frustum-PointNets 2D
+    detector and with a KITTI-trained YOLO as its one camera. It reads scores as their
+    quantile within the outputs it is given (so give it a whole result set, not one
+    frame), takes one camera of any name, and passes boxes of other classes through
+    unchanged (with a warning).
+
+    Parameters
+    ----------
+    name : {'kitti'}, default='kitti'
+
+    Returns
+    -------
+    model : SavedModel
+
+    Examples
+    --------
+    >>> from valid_sklearn import load_pretrained
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> data = load_kitti_val()
+    >>> model = load_pretrained("kitti")
+    >>> model.features["scores"], sorted(model.features["classes"])
+    ('quantile', ['Car', 'Cyclist', 'Pedestrian'])
+    >>> out = model.rescore(data.lidar["pointgnn"], {"rgb": data.cameras["fpointnet"]},
+    ...                     data.image_sizes)
+    >>> len(out) == len(data.lidar["pointgnn"]), bool((out["score_lidar"] > 1).any())
+    (True, True)
+    """
+    from .persistence import SavedModel
+
+    if name not in PRETRAINED:
+        raise ValueError(f"no pretrained model {name!r}; expected one of {sorted(PRETRAINED)}")
+    path = resources.files("valid_sklearn.datasets") / "data" / PRETRAINED[name][0]
+    with resources.as_file(path) as file:
+        return SavedModel.load(file)
