@@ -7,14 +7,17 @@ class, difficulty and metric, over frame splits drawn two ways.
 
 One default pipeline (with the training half's ground truth) per (LiDAR, camera setting,
 split, variant); the test half is rescored by ``rescore_detections`` and scored by the
-package's evaluator (AP R40, every metric and difficulty) against the LiDAR scores. Variants:
+package's evaluator (AP R40, every metric and difficulty) against the LiDAR scores.
+Variants (the race's admission in brackets where it is not the default's: a candidate's
+gain less ``sigmas`` standard errors must reach ``-tolerance`` at every guarded metric and
+difficulty):
 
-* ``3d`` -- ``metrics=('3d',)``: round 4's race (3D AP alone);
+* ``3d`` -- ``metrics=('3d',)``: 3D AP alone (round 4's race, with 1 sigma and 0.1);
 * ``3d+bev`` -- ``metrics=('3d', 'bev')``;
 * ``all, no image model`` -- the default metrics, the tree verifier without its image model
   (``p`` is the 3D model's alone);
-* ``all`` -- the default: every metric guarded, the image model weighed in where the race
-  finds it pays.
+* ``all`` -- every metric guarded, the image model weighed in where the race finds it pays
+  (``a in 0 / 0.5 / 1``: ``p_2d`` alone tried too); ``all (default)``: 2 sigmas, tolerance 0.
 
 Splits: halves drawn by numpy's ``default_rng`` (the experiment's ``split_frames``; seeds
 0-3) and by Python's ``random.Random`` (seeds 1-3), as ``measure_final_score.py``. Rows go
@@ -45,13 +48,18 @@ from valid_sklearn.tables import known_frames
 OUT = Path(__file__).resolve().parent / "results"
 ALL = ("2d", "bev", "3d", "aos")
 VARIANTS = {
+    "3d (round 4: 1 sigma, tolerance 0.1)": {"metrics": ("3d",), "sigmas": 1.0, "tolerance": 0.1},
+    "3d+bev (1 sigma, tolerance 0.1)": {"metrics": ("3d", "bev"), "sigmas": 1.0, "tolerance": 0.1},
+    "all, no image model (1 sigma, tolerance 0.1)": {
+        "metrics": ALL, "image_model": False, "sigmas": 1.0, "tolerance": 0.1},
+    "all (1 sigma, tolerance 0.1)": {"metrics": ALL, "sigmas": 1.0, "tolerance": 0.1},
+    "all, a in 0 / 0.5 / 1 (1 sigma, tolerance 0.1)": {
+        "metrics": ALL, "weights_2d": (0.0, 0.5, 1.0), "sigmas": 1.0, "tolerance": 0.1},
+    "all (1 sigma, tolerance 0)": {"metrics": ALL, "sigmas": 1.0, "tolerance": 0.0},
     "3d": {"metrics": ("3d",)},
-    "3d+bev": {"metrics": ("3d", "bev")},
     "all, no image model": {"metrics": ALL, "image_model": False},
-    "all": {"metrics": ALL},
-    "all, a in 0 / 0.5 / 1": {"metrics": ALL, "weights_2d": (0.0, 0.5, 1.0)},
-    "all, tolerance 0": {"metrics": ALL, "tolerance": 0.0},
-}
+    "all (default)": {"metrics": ALL},
+}  # fmt: skip
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
 
 
@@ -60,7 +68,7 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     train, test = halves(known_frames(det), kind, seed)
     on_train = det["frame"].isin(train).to_numpy()
     y = label_detections(det, gt)
-    from valid_sklearn.fusion import RACE_TOLERANCE
+    from valid_sklearn.fusion import RACE_SIGMAS, RACE_TOLERANCE
     from valid_sklearn.verifiers import _operating_point
 
     params = dict(VARIANTS[variant])
@@ -68,6 +76,7 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     # the race's constants, as this variant sets them (workers run several variants)
     _operating_point.WEIGHTS_2D = params.pop("weights_2d", (0.0, 0.5))
     _operating_point.RACE_TOLERANCE = params.pop("tolerance", RACE_TOLERANCE)
+    _operating_point.RACE_SIGMAS = params.pop("sigmas", RACE_SIGMAS)
     pipe = make_valid_pipeline(
         {c: data.cameras[c] for c in SETTINGS[setting]},
         data.image_sizes,

@@ -139,6 +139,8 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
                 "0.02",
                 "--rejected",
                 "drop",
+                "--fusion",  # a fixed rule: the race may leave a class untouched
+                "product",
             ]
         )
         == 0

@@ -149,3 +149,31 @@ def test_fit_metrics_on_the_command_line(tmp_path, capsys, shared, val_frames):
     assert main(["fit", *common, "--model", str(model), "--overwrite", "--blend", "0.5",
                  "--metrics", "3d"]) == 2  # fmt: skip
     assert "--metrics guards the race" in capsys.readouterr().err
+
+
+def test_a_class_nothing_helps_keeps_the_lidar_ranking_untouched(kitti_val):
+    """Point-GNN with Frustum-PointNets on 300 frames, the MLP rejecting 2% of the real
+    boxes and dropping them: every candidate lowers a guarded metric for Car, so nothing of
+    Car is dropped and its ranking is the LiDAR's."""
+    frames = sorted(kitti_val.frames)[:300]
+    det = kitti_val.lidar["pointgnn"]
+    det = det[det["frame"].isin(frames)].reset_index(drop=True)
+    pipe = make_valid_pipeline(
+        {"rgb": kitti_val.cameras["fpointnet"]},
+        kitti_val.image_sizes,
+        verifier="mlp",
+        ground_truth=kitti_val.ground_truth,
+        max_epochs=20,
+        max_tp_loss=0.02,
+        rejected="drop",
+        random_state=0,
+    ).fit(det, label_detections(det, kitti_val.ground_truth))
+    v = pipe.named_steps["verifier"]
+    choice = race_choice(v.fusion_race_).set_index("class")["b"]
+    assert np.isnan(choice["Car"])  # what the race found on these frames
+    assert v.fusion_b_["Car"] == 0.0 and v.class_thresholds_["Car"] == 0.0
+    raced = v.fusion_race_.groupby("class")["threshold"].first()
+    assert raced["Car"] > 0  # it raced with a real threshold
+    out = rescore_detections(pipe, det)
+    assert out["accepted"].all()
+    np.testing.assert_array_equal(out["score"].to_numpy(), det["score"].to_numpy())

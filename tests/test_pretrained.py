@@ -15,7 +15,12 @@ from valid_sklearn.cli import main
 from valid_sklearn.fusion import race_choice_across
 from valid_sklearn.io import read_frame_list, read_kitti_detections
 from valid_sklearn.label_free import score_quantiles, with_quantiles
-from valid_sklearn.pretrained import PRETRAINED, fit_label_free
+from valid_sklearn.pretrained import (
+    PRETRAINED,
+    UNSEEN_SIGMAS,
+    UNSEEN_TOLERANCE,
+    fit_label_free,
+)
 from valid_sklearn.tables import ValidSklearnWarning
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,7 +116,8 @@ def test_the_final_score_is_chosen_on_held_out_detectors(kitti_val):
     race = v.fusion_race_
     assert set(race["detector"]) == {"pointgnn", "ted_s"}
     races = {n: r.drop(columns="detector") for n, r in race.groupby("detector")}
-    choice = race_choice_across(races).set_index("class")["b"]
+    choice = race_choice_across(races, sigmas=UNSEEN_SIGMAS, tolerance=UNSEEN_TOLERANCE)
+    choice = choice.set_index("class")["b"]
     assert v.fusion_b_["Car"] == (0.0 if np.isnan(choice["Car"]) else choice["Car"])
     assert model.features["scores"] == "quantile" and model.camera_names == ["camera"]
     with pytest.raises(ValueError, match="expected two or more"):

@@ -130,7 +130,7 @@ def test_a_tree_splitting_one_past_the_last_feature_is_refused(tmp_path, kitti_v
                     np.save(buffer, nodes)
                     data, tampered = buffer.getvalue(), tampered + 1
             target.writestr(name, data)
-    assert tampered == 5  # every tree
+    assert tampered == 5 * (1 + (model.verifier.model_2d_ is not None))  # every tree
     (tmp_path / "bad.skops").write_bytes(out.getvalue())
     with pytest.raises(ValueError, match=rf"nodes: expected split features in \[0, {n}\)"):
         SavedModel.load(tmp_path / "bad.skops")

@@ -91,10 +91,11 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         product, 1 by ``p`` alone. ``'auto'`` chooses it per class when ``fit`` is given
         the detection table (``detections``) and this estimator its ``ground_truth``: the
         out-of-fold probabilities rescore the training frames with every ``b`` of
-        :data:`~valid_sklearn.fusion.BLEND_GRID`, KITTI AP (``metric``) scores each against
-        those frames' own labels, and :func:`~valid_sklearn.fusion.choose_blends` takes
-        the best mean gain over Easy / Moderate / Hard, discounted by its bootstrap
-        standard error, among the candidates that lower no difficulty. Without ground
+        :data:`~valid_sklearn.fusion.BLEND_GRID`, KITTI AP (``metric`` and ``metrics``)
+        scores each against those frames' own labels, and
+        :func:`~valid_sklearn.fusion.race_choice` takes the best mean ``metric`` gain over
+        Easy / Moderate / Hard, discounted by its bootstrap standard errors, among the
+        candidates that lower no guarded metric and difficulty. Without ground
         truth the final score is ``score * p**gamma`` (with a
         :class:`~valid_sklearn.tables.ValidSklearnWarning` when a pipeline fits it).
     ground_truth : DataFrame or None, default=None
@@ -104,9 +105,10 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
     metric : {'3d', 'bev', '2d', 'aos'}, default='3d'
         The KITTI AP that chooses ``b`` (AP R40): the race's objective.
     metrics : tuple of str or None, default=('2d', 'bev', '3d', 'aos')
-        The KITTI APs no candidate may lower (at any difficulty, by more than
-        :data:`~valid_sklearn.fusion.RACE_TOLERANCE` after its standard error): every
-        metric ``evaluate`` prints. Where every candidate lowers one of them for a class,
+        The KITTI APs no candidate may lower at any difficulty (its gain less
+        :data:`~valid_sklearn.fusion.RACE_SIGMAS` standard errors not below
+        ``-``:data:`~valid_sklearn.fusion.RACE_TOLERANCE`): every metric ``evaluate``
+        prints. Where every candidate lowers one of them for a class,
         that class keeps the LiDAR ranking and nothing of it is demoted. ``None`` or
         ``('3d',)``: ``metric`` alone, as before 0.5.
     rejected : {'demote', 'drop', 'keep'}, default='demote'

@@ -21,6 +21,7 @@ from sklearn.utils.validation import _check_sample_weight, check_is_fitted, vali
 
 from ..fusion import (
     FUSIONS,
+    RACE_SIGMAS,
     RACE_TOLERANCE,
     REJECTED,
     choose_gamma,
@@ -42,10 +43,6 @@ RACE_METRICS = ("3d", "bev", "2d", "aos")
 WEIGHTS_2D = (0.0, 0.5)
 
 __all__ = ["OperatingPointMixin", "class_tp_loss_thresholds", "mix_2d", "tp_loss_threshold"]
-
-
-def _weights_2d() -> tuple[float, ...]:
-    return WEIGHTS_2D  # read at fit time: the benchmarks try others
 
 
 def mix_2d(p: np.ndarray, p_2d: np.ndarray, a: float) -> np.ndarray:
@@ -290,7 +287,7 @@ class OperatingPointMixin(VerifierFiles):
                                           seed + 101 + k)  # fmt: skip
                     oof_2d[te] = self._proba_one(model, X[te])
         best = None
-        for a in _weights_2d() if oof_2d is not None else (0.0,):
+        for a in WEIGHTS_2D if oof_2d is not None else (0.0,):
             p = oof if a == 0 else mix_2d(oof, oof_2d, a)
             self.class_thresholds_, self.threshold_ = {}, float(self.threshold)
             self._set_thresholds(p, y, classes)
@@ -304,7 +301,7 @@ class OperatingPointMixin(VerifierFiles):
                 metrics=metrics,
                 random_state=seed,
             )
-            choice = race_choice(race, self.metric, tolerance=RACE_TOLERANCE)
+            choice = race_choice(race, self.metric, RACE_SIGMAS, RACE_TOLERANCE)
             value = float(choice["value"].sum())
             if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
                 # the thresholds each class raced with: the LiDAR ranking may set them to 0
