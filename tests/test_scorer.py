@@ -69,7 +69,7 @@ def test_grid_search_and_cross_validate_with_group_folds(kitti_val):
         max_epochs=8,
         batch_size=64,
         max_tp_loss=None,
-        ground_truth=gt,  # each fold's fit races on its own frames' labels only
+        b=0.5,  # a fixed final score: what the networks learned shows in it
         random_state=0,
     )
     scoring = {"ap3d": KittiAPScorer(gt), "ap2d": KittiAPScorer(gt, metric="2d")}

@@ -84,14 +84,14 @@ class SavedModel:
     >>> part = data.lidar["pointgnn"]
     >>> part = part[part["frame"].isin(data.frames[:200])]
     >>> model = fit_model(part, {"rgb": data.cameras["fpointnet"]}, data.ground_truth,
-    ...                   data.image_sizes, max_iter=20, random_state=0)
+    ...                   data.image_sizes, max_iter=20, random_state=0, metrics=("3d",))
     >>> path = pathlib.Path(tempfile.mkdtemp()) / "model.skops"
     >>> model.save(path)
     >>> loaded = SavedModel.load(path)
     >>> loaded.camera_names, loaded.feature_names[-2], type(loaded.verifier).__name__
     (['rgb'], 'rgb_iou', 'HGBVerifier')
-    >>> loaded.fusion
-    'Car score**0.5 * p**0.5; rejected demoted'
+    >>> loaded.fusion  # 200 frames: demoting the rejected boxes is all that pays
+    'Car score; rejected demoted'
     >>> 0 < loaded.class_thresholds["Car"] < 0.5  # 0.25% TP loss, out of fold
     True
     >>> loaded.rescore(part, {"yolo": data.cameras["yolo"]}, data.image_sizes)

@@ -94,14 +94,16 @@ def race_blends(
     # the LiDAR ranking keeps every box; a dropping rule is scored on the boxes it keeps
     results = evaluate(detections, [score]) + evaluate(detections[kept], blends)
     draws = np.random.default_rng(random_state).poisson(1.0, (n_resamples, len(frames)))
-    (base, base_counts), rows = results[0], []
+    (base, base_counts), rows, base_draws = results[0], [], {}
     for b, (table, counts) in zip(grid, results[1:]):
         base_ap = base.set_index(["class", "metric", "difficulty"])["ap_r40"]
         own_ap = table.set_index(["class", "metric", "difficulty"])["ap_r40"]
         for key, c in counts.items():
             cls, m, difficulty = key
             lidar_ap, ap = float(base_ap.loc[key]), float(own_ap.loc[key])
-            spread = resampled_ap(c, draws) - resampled_ap(base_counts[key], draws)
+            if key not in base_draws:  # the LiDAR ranking's, once for every candidate
+                base_draws[key] = resampled_ap(base_counts[key], draws)
+            spread = resampled_ap(c, draws) - base_draws[key]
             rows.append(
                 {
                     "class": cls,
