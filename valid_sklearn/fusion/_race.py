@@ -46,6 +46,11 @@ def race_blends(
 
     Parameters
     ----------
+    detections : DataFrame
+    p, accepted : ndarray of shape (n,) or (k, n)
+        The verifier's probabilities and verdicts of every row; ``k`` variants of them are
+        raced in one evaluation (their box pairs formed once).
+    ground_truth : DataFrame
     metric : {'3d', 'bev', '2d', 'aos'}, default='3d'
         The KITTI metric scored (the objective of :func:`choose_blends`).
     metrics : iterable of str, default=None
@@ -55,7 +60,7 @@ def race_blends(
     -------
     race : DataFrame
         One row per (class, b, metric, difficulty): ``ap`` (AP R40), ``lidar_ap``, ``gain``
-        and ``gain_se``.
+        and ``gain_se``; with ``k`` variants, a ``variant`` column (0 to ``k - 1``) first.
     """
     import pandas as pd
 
@@ -65,11 +70,13 @@ def race_blends(
 
     p = np.asarray(p, dtype=np.float64)
     accepted = np.asarray(accepted, dtype=bool)
+    many = p.ndim == 2  # several variants of p, raced in one evaluation
+    p, accepted = np.atleast_2d(p), np.atleast_2d(accepted)
     for name, values in (("p", p), ("accepted", accepted)):
-        if values.shape != (len(detections),):
+        if values.shape[-1] != len(detections) or values.shape != p.shape:
             raise ValueError(
-                f"race_blends: '{name}' has {values.shape[0] if values.ndim else 0} values for "
-                f"the {len(detections)} rows of 'detections'; expected one per row"
+                f"race_blends: '{name}' has {values.shape[-1] if values.size else 0} values "
+                f"for the {len(detections)} rows of 'detections'; expected one per row"
             )
     # six-digit frame ids, as the detections have them: '1' is refused by name, not missed
     ground_truth = validate_table(ground_truth, name="ground_truth")
@@ -83,20 +90,32 @@ def race_blends(
             "frame the final score is chosen on"
         )
     metrics = [metric] if metrics is None else list(dict.fromkeys([metric, *metrics]))
-    kept = accepted if rejected == "drop" else np.ones(len(score), dtype=bool)
-    blends = [fuse_scores(score, p, accepted, "blend", rejected=rejected, b=b)[kept] for b in grid]
 
     def evaluate(table, scorings):
         return _evaluate(
             table, ground_truth, frames, None, metrics, False, 500_000, scorings, by_frame=True
         )
 
+    def blends(k, kept):
+        return [fuse_scores(score, p[k], accepted[k], "blend", rejected=rejected, b=b)[kept]
+                for b in grid]  # fmt: skip
+
     # the LiDAR ranking keeps every box; a dropping rule is scored on the boxes it keeps
-    results = evaluate(detections, [score]) + evaluate(detections[kept], blends)
+    if rejected == "drop":
+        ((base, base_counts),) = evaluate(detections, [score])
+        results = [r for k in range(len(p)) for r in evaluate(detections[accepted[k]],
+                                                              blends(k, accepted[k]))]  # fmt: skip
+    else:  # the same boxes for the LiDAR ranking and every variant: pairs formed once
+        every = np.ones(len(score), dtype=bool)
+        results = evaluate(
+            detections, [score, *(s for k in range(len(p)) for s in blends(k, every))]
+        )
+        (base, base_counts), results = results[0], results[1:]
     draws = np.random.default_rng(random_state).poisson(1.0, (n_resamples, len(frames)))
-    (base, base_counts), rows, base_draws = results[0], [], {}
-    for b, (table, counts) in zip(grid, results[1:]):
-        base_ap = base.set_index(["class", "metric", "difficulty"])["ap_r40"]
+    base_ap = base.set_index(["class", "metric", "difficulty"])["ap_r40"]
+    rows, base_draws = [], {}
+    for i, (table, counts) in enumerate(results):
+        k, b = divmod(i, len(grid))
         own_ap = table.set_index(["class", "metric", "difficulty"])["ap_r40"]
         for key, c in counts.items():
             cls, m, difficulty = key
@@ -106,8 +125,9 @@ def race_blends(
             spread = resampled_ap(c, draws) - base_draws[key]
             rows.append(
                 {
+                    "variant": k,
                     "class": cls,
-                    "b": float(b),
+                    "b": float(grid[b]),
                     "metric": m,
                     "difficulty": difficulty,
                     "ap": ap,
@@ -116,10 +136,9 @@ def race_blends(
                     "gain_se": float(spread.std(ddof=1)) if n_resamples > 1 else 0.0,
                 }
             )
-    return pd.DataFrame(
-        rows,
-        columns=["class", "b", "metric", "difficulty", "ap", "lidar_ap", "gain", "gain_se"],
-    )
+    columns = ["class", "b", "metric", "difficulty", "ap", "lidar_ap", "gain", "gain_se"]
+    race = pd.DataFrame(rows, columns=["variant", *columns])
+    return race if many else race[columns]
 
 
 #: :func:`race_choice` discounts every gain by this many of its standard errors ...

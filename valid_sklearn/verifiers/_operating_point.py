@@ -286,30 +286,35 @@ class OperatingPointMixin(VerifierFiles):
                     model = self._fit_one(X[tr], y_2d[tr], sw[tr], weighted, groups[tr],
                                           seed + 101 + k)  # fmt: skip
                     oof_2d[te] = self._proba_one(model, X[te])
-        best = None
-        for a in WEIGHTS_2D if oof_2d is not None else (0.0,):
+        weights = WEIGHTS_2D if oof_2d is not None else (0.0,)
+        candidates = []  # per weight: p, its thresholds and verdicts
+        for a in weights:
             p = oof if a == 0 else mix_2d(oof, oof_2d, a)
             self.class_thresholds_, self.threshold_ = {}, float(self.threshold)
             self._set_thresholds(p, y, classes)
-            race = race_blends(
-                detections,
-                p,
-                p >= self.row_thresholds(classes),
-                self.ground_truth,
-                rejected=self.rejected,
-                metric=self.metric,
-                metrics=metrics,
-                random_state=seed,
-            )
+            candidates.append((p, dict(self.class_thresholds_), self.threshold_,
+                               p >= self.row_thresholds(classes)))  # fmt: skip
+        races = race_blends(
+            detections,
+            np.stack([c[0] for c in candidates]),
+            np.stack([c[3] for c in candidates]),
+            self.ground_truth,
+            rejected=self.rejected,
+            metric=self.metric,
+            metrics=metrics,
+            random_state=seed,
+        )
+        best = None
+        for k, (a, (p, thresholds, overall, _)) in enumerate(zip(weights, candidates)):
+            race = races[races["variant"] == k].drop(columns="variant").reset_index(drop=True)
             choice = race_choice(race, self.metric, RACE_SIGMAS, RACE_TOLERANCE)
             value = float(choice["value"].sum())
             if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
                 # the thresholds each class raced with: the LiDAR ranking may set them to 0
                 raced = race.assign(
-                    weight_2d=a,
-                    threshold=class_values(self.class_thresholds_, race["class"], self.threshold_),
+                    weight_2d=a, threshold=class_values(thresholds, race["class"], overall)
                 )
-                best = (value, a, p, raced, choice, self.class_thresholds_, self.threshold_)
+                best = (value, a, p, raced, choice, thresholds, overall)
         _, a, self.oof_proba_, self.fusion_race_, choice, thresholds, self.threshold_ = best
         self.weight_2d_ = float(a)
         self.class_thresholds_ = dict(thresholds)
