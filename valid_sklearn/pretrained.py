@@ -43,8 +43,8 @@ PRETRAINED = {
 #: 2D and AOS too left PointRCNN's Car, held out, without any gain (benchmarks/README.md).
 UNSEEN_METRICS = ("3d",)
 #: Their admission: a gain less one standard error not below -0.1 (round 4's). The stricter
-#: default of a pair's own race (two errors, 0) halved PointRCNN's Car gain held out
-#: (Moderate +0.45 against +0.96), whose own race has no half B to guard.
+#: default of a pair's own race (two errors, 0) halved the gain of PointRCNN's Car held out
+#: (3D Moderate +0.45 against +0.96, the three splits of benchmarks/measure_pretrained.py).
 UNSEEN_SIGMAS, UNSEEN_TOLERANCE = 1.0, 0.1
 
 
