@@ -121,6 +121,7 @@ class VerifierFiles:
             ):
                 raise ValueError(f"{at} 'feature_names_in_': expected {n} feature names (str)")
             self.feature_names_in_ = np.asarray(names_in, dtype=object)
+        self.weight_2d_ = 0.0  # no image model, unless the verifier's own parts hold one
         self._restore(f, arrays, where, n)
         return self
 
