@@ -241,8 +241,9 @@ def add_parser(sub, common) -> None:
         "--fusion",
         choices=["blend", "product", "power", "lidar"],
         default=None,
-        help="final score: blend = score**(1-b) * p**b with b chosen per class by 3D AP of "
-        "the --gt frames held out in turn, lowering none of --metrics (the default), "
+        help="final score: blend = score**(1-b) * p**b with b chosen per class by KITTI AP "
+        "of the --gt frames held out in turn, best in 3D and lowering none of --metrics (the "
+        "default), "
         "product = score * p (the paper), power = score * p**gamma, lidar = the LiDAR score",
     )
     p.add_argument(
