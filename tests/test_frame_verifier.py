@@ -19,6 +19,7 @@ from valid_sklearn.peers import PairFusion
 from valid_sklearn.pipeline import VaLIDPipeline
 from valid_sklearn.tables import KittiFormatError
 from valid_sklearn.training import fit_model
+from valid_sklearn.verifiers import _operating_point
 from valid_sklearn.verifiers._trees import FlatTrees
 
 CAMERA_COLUMNS = ("type", "x1", "y1", "x2", "y2", "score")
@@ -46,14 +47,18 @@ def fitted(kind: str, data, lidar: pd.DataFrame):
     if kind == "pair_fusion":
         return PairFusion(dict(cameras), max_epochs=2, random_state=0).fit(train, y)
     params = {"max_epochs": 3} if kind == "mlp" else {"max_iter": 20}
-    return make_valid_pipeline(
+    pipe = make_valid_pipeline(
         cameras,
         data.image_sizes,
         verifier="mlp" if kind == "mlp" else "hgb",
         ground_truth=data.ground_truth,
         random_state=0,
         **params,
-    ).fit(train, y)
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        if kind == "hgb" and cameras:  # the image model in every p: both models walked
+            mp.setattr(_operating_point, "WEIGHTS_2D", (0.5,))
+        return pipe.fit(train, y)
 
 
 @pytest.mark.parametrize("kind", ["hgb", "mlp", "pair_fusion", "no_camera"])

@@ -151,6 +151,7 @@ def test_grid_search_on_a_cluster_matches_one_process(client, kitti_val):
         kitti_val.image_sizes,
         max_iter=15,
         ground_truth=gt,
+        metrics=("3d",),  # the race on 3D alone: the search, not the guard, is tested here
         random_state=0,
     )
     grid = {"verifier__learning_rate": [0.05, 0.3], "features__iou_threshold": [0.5, 0.7]}
