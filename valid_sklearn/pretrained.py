@@ -15,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from importlib import resources
 
-import numpy as np
 import pandas as pd
 
 from ._defaults import DEFAULT_MAX_TP_LOSS
@@ -122,13 +121,7 @@ def fit_label_free(
     choice = race_choice_across(
         races, metrics=metrics, sigmas=UNSEEN_SIGMAS, tolerance=UNSEEN_TOLERANCE
     )
-    fallback = verifier._fallback_gamma()
-    verifier.fusion_b_ = {"": fallback / (1 + fallback)}
-    for cls, b in zip(choice["class"], choice["b"]):
-        if np.isnan(b):  # no rule helped a held-out detector without harm: LiDAR ranking
-            verifier.fusion_b_[cls], verifier.class_thresholds_[cls] = 0.0, 0.0
-        else:
-            verifier.fusion_b_[cls] = float(b)
+    verifier._set_blends(choice)  # a class no rule helped without harm: the LiDAR ranking
     verifier.set_params(b="auto", metrics=tuple(metrics))  # chosen, as the file says
     verifier.fusion_race_ = pd.concat(
         [r.assign(detector=n) for n, r in races.items()], ignore_index=True

@@ -318,16 +318,21 @@ class OperatingPointMixin(VerifierFiles):
         _, a, self.oof_proba_, self.fusion_race_, choice, thresholds, self.threshold_ = best
         self.weight_2d_ = float(a)
         self.class_thresholds_ = dict(thresholds)
-        fallback = self._fallback_gamma()
-        self.fusion_b_ = {"": fallback / (1 + fallback)}  # classes KITTI does not evaluate
-        for cls, b in zip(choice["class"], choice["b"]):
-            if np.isnan(b):  # no candidate gains without harm: the LiDAR ranking, untouched
-                self.fusion_b_[cls], self.class_thresholds_[cls] = 0.0, 0.0
-            else:
-                self.fusion_b_[cls] = float(b)
+        self._set_blends(choice)
         self._set_model_2d(
             self._fit_one(X, y_2d, sw, weighted, groups, seed + 100) if a > 0 else None
         )
+
+    def _set_blends(self, choice) -> None:
+        """``fusion_b_`` from a :func:`~valid_sklearn.fusion.race_choice`; a class where no
+        candidate gains without harm keeps the LiDAR ranking, nothing of it rejected."""
+        fallback = self._fallback_gamma()
+        self.fusion_b_ = {"": fallback / (1 + fallback)}  # classes KITTI does not evaluate
+        for cls, b in zip(choice["class"], choice["b"]):
+            if np.isnan(b):
+                self.fusion_b_[cls], self.class_thresholds_[cls] = 0.0, 0.0
+            else:
+                self.fusion_b_[cls] = float(b)
 
     def _fallback_gamma(self) -> float:
         """The exponent of today's safe ``score * p**gamma`` (without ground truth)."""
