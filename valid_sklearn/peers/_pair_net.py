@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from skorch import NeuralNet
 
-from ..verifiers._nn import StopOnInterrupt, block_forward, relu_stack
+from ..verifiers._nn import StopOnInterrupt, exact_forward, plain_layers, relu_stack
 
 _DTYPE = torch.float32
 _PREDICT_BATCH = 65536
@@ -26,9 +26,9 @@ class _PairModule(torch.nn.Module):
 
     def predict_logits(self, pairs: np.ndarray, owner: np.ndarray, n_boxes: int) -> np.ndarray:
         """The pooled logit of every box, each pair's logit independent of the others in
-        the call (:func:`~valid_sklearn.verifiers._nn.block_forward`)."""
-        logit = block_forward(self.layers, torch.as_tensor(pairs, dtype=_DTYPE)).squeeze(-1)
-        return _pool(logit, torch.as_tensor(owner), n_boxes).double().numpy()
+        the call and of the processor (:func:`~valid_sklearn.verifiers._nn.exact_forward`)."""
+        logit = exact_forward(plain_layers(self.layers), np.asarray(pairs, dtype=np.float32))
+        return _pool(torch.as_tensor(logit), torch.as_tensor(owner), n_boxes).double().numpy()
 
 
 def _pool(logit: torch.Tensor, owner: torch.Tensor, n_boxes: int) -> torch.Tensor:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+from scipy.special import expit
 from sklearn.model_selection import GroupShuffleSplit
 from skorch.dataset import Dataset
 from skorch.helper import predefined_split
@@ -17,7 +18,9 @@ from ._nn import (
     _EpochBar,
     _Net,
     block_forward,
+    exact_forward,
     frame_early_stopping,
+    plain_layers,
 )
 from ._tabular import TabularMLP
 
@@ -114,12 +117,18 @@ class MLPTraining:
 
     def _proba(self, net: _Net, X: np.ndarray) -> np.ndarray:
         # a few hundred thousand rows at a time: the scaled copy of millions never exists
-        # at once; block_forward makes every row's p independent of its neighbours
+        # at once. The paper's MLP runs in numpy in a fixed order of summation (every row's
+        # p the same on any processor, alone or in a batch); the tabular options' modules
+        # through torch in blocks of one shape (the same on one processor).
+        layers = plain_layers(net.module_)
         step = 1024 * PREDICT_BLOCK
-        parts = [
-            block_forward(net.module_, self._scaled(X[i : i + step]), torch.sigmoid).numpy()
-            for i in range(0, len(X), step)
-        ]
+        parts = []
+        for i in range(0, len(X), step):
+            Xs = self._scaled(X[i : i + step])
+            if layers is not None:
+                parts.append(expit(exact_forward(layers, Xs.numpy())))
+            else:
+                parts.append(block_forward(net.module_, Xs, torch.sigmoid).numpy())
         return np.concatenate(parts).astype(np.float64) if parts else np.zeros(0)
 
     _proba_one = _proba

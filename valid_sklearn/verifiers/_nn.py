@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import numpy as np
 import torch
 from skorch import NeuralNet, NeuralNetBinaryClassifier
 from skorch.callbacks import Callback, EarlyStopping
@@ -17,6 +18,7 @@ __all__ = [
     "MLP",
     "StopOnInterrupt",
     "block_forward",
+    "exact_forward",
     "frame_early_stopping",
     "relu_stack",
     "torch_threads",
@@ -188,6 +190,64 @@ def block_forward(module: torch.nn.Module, X: torch.Tensor, then=None) -> torch.
         if then is not None:
             out = [then(block) for block in out]
         return torch.cat(out)[:n]
+
+
+#: Rows multiplied at once by :func:`exact_forward`: its terms take rows x inputs x outputs
+#: values, a few tens of megabytes a block for the widest layer here.
+_EXACT_BLOCK = 2048
+
+
+def plain_layers(module: torch.nn.Module) -> list[tuple[np.ndarray, np.ndarray]] | None:
+    """The ``(weight.T, bias)`` of every linear layer of a Linear/ReLU stack (``relu_stack``
+    or the paper's :class:`MLP`), as numpy arrays; ``None`` for any other module."""
+    layers = module.layers if type(module) is MLP else module
+    if not isinstance(layers, torch.nn.Sequential):
+        return None
+    if not all(isinstance(m, (torch.nn.Linear, torch.nn.ReLU)) for m in layers):
+        return None
+    kinds = [isinstance(m, torch.nn.Linear) for m in layers]
+    if kinds != [i % 2 == 0 for i in range(len(layers))] or not kinds[-1]:
+        return None  # Linear, ReLU, Linear, ..., Linear
+    return [
+        (np.ascontiguousarray(m.weight.detach().numpy().T), m.bias.detach().numpy())
+        for m in layers
+        if isinstance(m, torch.nn.Linear)
+    ]
+
+
+def exact_forward(layers: list[tuple[np.ndarray, np.ndarray]], X: np.ndarray) -> np.ndarray:
+    """The logit of every row of ``X`` through :func:`plain_layers`, the same bits on every
+    processor and whatever else is predicted with the row.
+
+    A BLAS kernel's order of summation depends on the processor (its vector width, its
+    blocking, its threads) and on the matrix's shape. Here every unit's value is its inputs'
+    products (one rounding each) summed in the order of the inputs (``np.add.accumulate``,
+    one rounding per step), then its bias: IEEE arithmetic with nothing left to the kernel.
+
+    Examples
+    --------
+    >>> import numpy as np, torch
+    >>> from valid_sklearn.verifiers._nn import exact_forward, plain_layers, relu_stack
+    >>> net = relu_stack(3, (8,)).double()
+    >>> X = np.random.default_rng(0).normal(size=(1000, 3))
+    >>> layers = plain_layers(net)
+    >>> bool((exact_forward(layers, X)[17:22] == exact_forward(layers, X[17:22])).all())
+    True
+    >>> want = net(torch.as_tensor(X)).detach().numpy()[:, 0]
+    >>> bool(np.allclose(exact_forward(layers, X), want, rtol=0, atol=1e-12))
+    True
+    """
+    X = np.asarray(X, dtype=layers[0][0].dtype)
+    parts = []
+    for s in range(0, len(X), _EXACT_BLOCK):
+        h = X[s : s + _EXACT_BLOCK]
+        for i, (weight_t, bias) in enumerate(layers):
+            terms = h[:, :, None] * weight_t  # (rows, inputs, outputs)
+            h = np.add.accumulate(terms, axis=1)[:, -1] + bias
+            if i < len(layers) - 1:
+                h = np.maximum(h, 0)
+        parts.append(h[:, 0])
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=X.dtype)
 
 
 @contextmanager
