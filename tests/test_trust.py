@@ -141,19 +141,33 @@ def test_verify_killed_midway_leaves_nothing_or_everything(tmp_path, model):
         str(out),
         "--overwrite",
     ]
-    outcomes = []
-    for delay in (0.5, 2.0, 3.0, 4.0, None):
+
+    def killed_while_writing() -> int:
+        """SIGKILL once the temporary folder beside the target holds files: the kill lands
+        during the write, never before it starts. The files it had written then."""
         proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        if delay is None:
-            assert proc.wait(timeout=300) == 0
-        else:
-            time.sleep(delay)
-            proc.send_signal(signal.SIGKILL)
+        try:
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline and proc.poll() is None:
+                tmp = [p for p in tmp_path.glob(".verified.*.tmp") if p.is_dir()]
+                written = len(list(tmp[0].iterdir())) if tmp else 0
+                if written >= 10:
+                    proc.send_signal(signal.SIGKILL)
+                    break
+                time.sleep(0.002)
+        finally:
+            proc.kill()
             proc.wait()
-        n = len(list(out.iterdir())) if out.exists() else 0
-        outcomes.append(n)
-        assert n in (0, 3769)  # complete or absent, never a part
-    assert outcomes[-1] == 3769
+        assert proc.returncode == -signal.SIGKILL, "the write finished before the kill"
+        return written
+
+    assert killed_while_writing() >= 10
+    assert not out.exists()  # nothing at the target, not a part
+    assert subprocess.run(cmd, capture_output=True).returncode == 0  # the kill's leftover stays
+    assert len(list(out.iterdir())) == 3769
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert killed_while_writing() >= 10  # over a complete earlier result: it stays whole
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert len(read_kitti_detections(out)["frame"].cat.categories) == 3769
 
 
