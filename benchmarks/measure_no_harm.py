@@ -17,7 +17,11 @@ difficulty):
 * ``all, no image model`` -- the default metrics, the tree verifier without its image model
   (``p`` is the 3D model's alone);
 * ``all`` -- every metric guarded, the image model weighed in where the race finds it pays
-  (``a in 0 / 0.5 / 1``: ``p_2d`` alone tried too); ``all (default)``: 2 sigmas, tolerance 0.
+  (``a in 0 / 0.5 / 1``: ``p_2d`` alone tried too); ``all (0.5.0: strict)``: 2 sigmas,
+  tolerance 0;
+* ``all, harm (default)`` -- every metric guarded by ``admission='harm'`` (a loss over
+  ``max(0.1, a tenth of the 3D gain)``, or one the frames show beyond that tenth, refuses);
+  ``3d, harm`` the same admission on 3D alone.
 
 Splits: halves drawn by numpy's ``default_rng`` (the experiment's ``split_frames``; seeds
 0-3) and by Python's ``random.Random`` (seeds 1-3), as ``measure_final_score.py``. Rows go
@@ -56,9 +60,11 @@ VARIANTS = {
     "all, a in 0 / 0.5 / 1 (1 sigma, tolerance 0.1)": {
         "metrics": ALL, "weights_2d": (0.0, 0.5, 1.0), "sigmas": 1.0, "tolerance": 0.1},
     "all (1 sigma, tolerance 0)": {"metrics": ALL, "sigmas": 1.0, "tolerance": 0.0},
-    "3d": {"metrics": ("3d",)},
-    "all, no image model": {"metrics": ALL, "image_model": False},
-    "all (default)": {"metrics": ALL},
+    "3d": {"metrics": ("3d",), "admission": "strict"},
+    "all, no image model": {"metrics": ALL, "image_model": False, "admission": "strict"},
+    "all (0.5.0: strict)": {"metrics": ALL, "admission": "strict"},
+    "3d, harm": {"metrics": ("3d",)},
+    "all, harm (default)": {"metrics": ALL},
 }  # fmt: skip
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
 
@@ -72,6 +78,8 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     from valid_sklearn.verifiers import _operating_point
 
     params = dict(VARIANTS[variant])
+    if "tolerance" in params:  # the tolerance is the strict admission's
+        params.setdefault("admission", "strict")
     image_model = params.pop("image_model", True)
     # the race's constants, as this variant sets them (workers run several variants)
     _operating_point.WEIGHTS_2D = params.pop("weights_2d", (0.0, 0.5))

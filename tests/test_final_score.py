@@ -214,10 +214,22 @@ def test_choose_blends_discounts_noise_and_keeps_the_lidar_ranking_when_all_harm
 
     calm = [[0.0] * 3, [0.5, 1.0, 1.0], [0.4, 2.0, 2.0]]
     assert choose_blends(race(calm, [[0.0] * 3, [0.1] * 3, [0.1] * 3])) == {"Car": 1.0}
-    # p alone gains most, but with a noisy Easy gain its lower bound is a loss
-    assert choose_blends(race(calm, [[0.0] * 3, [0.1] * 3, [0.6, 0.1, 0.1]])) == {"Car": 0.5}
+    # p alone gains most, with a noisy Easy gain: no loss there, so the harm admission takes
+    # it; the strict one (0.5.0) refuses it for want of a proof that Easy gains
+    noisy = race(calm, [[0.0] * 3, [0.1] * 3, [0.6, 0.1, 0.1]])
+    assert choose_blends(noisy) == {"Car": 1.0}
+    assert choose_blends(noisy, admission="strict") == {"Car": 0.5}
     harm = [[-0.5, 0.0, 0.0], [-0.5, 1.0, 1.0], [-1.0, 2.0, 2.0]]
     assert choose_blends(race(harm, [[0.0] * 3] * 3)) == {"Car": 0.0}
+    # a small loss the frames show (its upper bound below a tenth of the gain) refuses ...
+    shown = [[0.0] * 3, [-0.08, 0.5, 1.0], [0.0] * 3]
+    assert choose_blends(race(shown, [[0.0] * 3, [0.01, 0.1, 0.1], [0.0] * 3])) == {"Car": 0.0}
+    # ... and the same loss within its noise does not; nor does one a large gain dwarfs
+    noise = [[0.0] * 3, [0.05, 0.1, 0.1], [0.0] * 3]
+    assert choose_blends(race(shown, noise)) == {"Car": 0.5}
+    trade = [[0.0] * 3, [-0.4, 8.0, 9.0], [0.0] * 3]
+    assert choose_blends(race(trade, [[0.0] * 3, [0.05, 0.5, 0.5], [0.0] * 3])) == {"Car": 0.5}
+    assert choose_blends(race(trade, [[0.0] * 3] * 3), admission="strict") == {"Car": 0.0}
     tie = [[0.0] * 3, [1.0] * 3, [1.0] * 3]
     assert choose_blends(race(tie, [[0.0] * 3] * 3)) == {"Car": 0.5}  # the smaller b
 

@@ -40,6 +40,10 @@ DEFAULT_REJECTED = "demote"
 #: trains the tree verifier an image model too (is the box right in the image?), whose
 #: probability the race may weigh in (``benchmarks/measure_final_score.py``).
 DEFAULT_METRICS = ("2d", "bev", "3d", "aos")
+#: How the race weighs a guarded metric's loss against the objective's gain
+#: (:func:`~valid_sklearn.fusion.race_choice`): ``'harm'`` refuses a loss that matters next
+#: to the 3D gain; ``'strict'`` (0.5.0) refuses a rule unless every metric's gain is shown.
+DEFAULT_ADMISSION = "harm"
 #: The LiDAR-side features of FeatureBuilder (range, 3D size, yaw, crowding) are on in the
 #: pipeline: with the final score chosen by KITTI AP they lifted every shared pair's mean
 #: Moderate gain (+0.54 on average over 15 pairs x 7 splits) and lowered no pair's mean by

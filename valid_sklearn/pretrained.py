@@ -119,7 +119,11 @@ def fit_label_free(
             random_state=random_state,
         )  # fmt: skip
     choice = race_choice_across(
-        races, metrics=metrics, sigmas=UNSEEN_SIGMAS, tolerance=UNSEEN_TOLERANCE
+        races,
+        metrics=metrics,
+        sigmas=UNSEEN_SIGMAS,
+        tolerance=UNSEEN_TOLERANCE,
+        admission="strict",
     )
     verifier._set_blends(choice)  # a class no rule helped without harm: the LiDAR ranking
     verifier.set_params(b="auto", metrics=tuple(metrics))  # chosen, as the file says

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from .._defaults import DEFAULT_MAX_TP_LOSS, DEFAULT_METRICS, PAPER_RECIPE
+from ..fusion import ADMISSIONS
 from ._inputs import (
     Fail,
     check_camera_classes,
@@ -59,6 +60,7 @@ def run(args) -> None:
             "--gamma": args.gamma is not None,
             "--rejected": args.rejected is not None,
             "--metrics": args.metrics is not None,
+            "--admission": args.admission is not None,
             "--lidar-3d": args.lidar_3d is not None,
             "--iou-threshold": args.iou_threshold != 0.5,
         }
@@ -118,6 +120,10 @@ def run(args) -> None:
         if params.get("fusion", "blend") != "blend" or "b" in params:
             raise Fail("--metrics guards the race of --fusion blend; a fixed rule is not raced")
         params["metrics"] = tuple(dict.fromkeys(args.metrics))
+    if args.admission is not None:
+        if params.get("fusion", "blend") != "blend" or "b" in params:
+            raise Fail("--admission judges the race of --fusion blend; a fixed rule is not raced")
+        params["admission"] = args.admission
     model = fit_model(
         lidar,
         cameras,
@@ -252,9 +258,17 @@ def add_parser(sub, common) -> None:
         choices=list(DEFAULT_METRICS),  # every KITTI metric
         default=None,
         metavar="METRIC",
-        help="the KITTI APs the final score's race may not lower at any difficulty, 3D AP "
+        help="the KITTI APs the final score's race may not harm at any difficulty, 3D AP "
         f"being its objective (default: {' '.join(DEFAULT_METRICS)}, every metric evaluate "
         "prints; 3d alone gains most in 3D, and costs 2D and AOS AP at Easy)",
+    )
+    p.add_argument(
+        "--admission",
+        choices=list(ADMISSIONS),
+        default=None,
+        help="what harms a guarded metric: harm (the default) = a loss over 0.1 AP or over "
+        "a tenth of the rule's 3D gain, or one the frames show beyond that tenth; strict "
+        "(0.5.0) = any metric and difficulty whose gain less two standard errors is below 0",
     )
     p.add_argument(
         "--blend",

@@ -6,7 +6,10 @@ out-of-fold frames. Free of torch and scikit-learn.
 """
 
 from ._race import (
+    ADMISSIONS,
     BLEND_GRID,
+    HARM_FLOOR,
+    HARM_SHARE,
     RACE_SIGMAS,
     RACE_TOLERANCE,
     choose_blends,
@@ -30,6 +33,9 @@ __all__ = [
     "BLEND_GRID",
     "FUSIONS",
     "GAMMA_GRID",
+    "ADMISSIONS",
+    "HARM_FLOOR",
+    "HARM_SHARE",
     "RACE_SIGMAS",
     "RACE_TOLERANCE",
     "REJECTED",

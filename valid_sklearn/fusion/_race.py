@@ -9,7 +9,10 @@ import numpy as np
 from ._rules import fuse_scores
 
 __all__ = [
+    "ADMISSIONS",
     "BLEND_GRID",
+    "HARM_FLOOR",
+    "HARM_SHARE",
     "RACE_SIGMAS",
     "RACE_TOLERANCE",
     "choose_blends",
@@ -141,13 +144,28 @@ def race_blends(
     return race if many else race[columns]
 
 
-#: :func:`race_choice` discounts every gain by this many of its standard errors ...
+#: :func:`race_choice` discounts every gain by this many of its standard errors: the
+#: objective's value is a lower bound, and a guarded loss is "shown" when even its upper
+#: bound is a loss.
 RACE_SIGMAS = 2.0
-#: ... and admits a candidate only when no guarded metric's and difficulty's discounted gain
-#: is below minus this (AP points). With one error and 0.1 (round 4) 2D and AOS Easy still
-#: fell on the test frames where the training frames' race had admitted a rule; two errors
-#: and 0 kept every pair's mean (benchmarks/measure_no_harm.py).
+#: ``admission='strict'`` (0.5.0): a candidate is admitted only when no guarded metric's
+#: and difficulty's discounted gain is below minus this (AP points).
 RACE_TOLERANCE = 0.0
+#: ``admission='harm'``: a guarded loss matters when it is larger than this (AP points) ...
+HARM_FLOOR = 0.1
+#: ... or than this share of the candidate's gain on the objective, whichever is larger;
+#: a loss beyond the share alone is refused where the data show it (its upper bound).
+HARM_SHARE = 0.1
+#: How :func:`race_choice` admits a candidate: ``'harm'`` refuses the losses that matter
+#: next to the objective's gain, ``'strict'`` requires every cell's gain to be shown.
+ADMISSIONS = ("harm", "strict")
+
+
+def _objective_gain(table, own, column: str):
+    """The mean over difficulties, and over the metrics ``own``, of ``column`` per row."""
+    import pandas as pd
+
+    return pd.concat([table[column][m].mean(axis=1) for m in own], axis=1).mean(axis=1)
 
 
 def race_choice(
@@ -155,21 +173,49 @@ def race_choice(
     objective=None,
     sigmas: float = RACE_SIGMAS,
     tolerance: float = RACE_TOLERANCE,
+    admission: str = "harm",
 ):
     """The candidate per class that :func:`race_blends` found best without harm, with its
     value: one row per class, ``b`` (NaN: the LiDAR ranking, nothing demoted) and ``value``.
 
-    Every candidate's gain at each metric and difficulty is discounted by ``sigmas``
-    standard errors (``gain - sigmas * gain_se``, a lower bound: a rule whose gain is noise
-    ranks below a steadier one). A candidate is admitted when no metric's and difficulty's
-    bound is below ``-tolerance``; its value is its mean bound over the difficulties of
-    ``objective`` (default: ``'3d'`` where raced, else the race's first metric; a list of
-    metrics: the mean of theirs that the class was raced on). The admitted candidate of the
-    best value wins, ties going to the smaller ``b`` (the ranking closer to the LiDAR
-    detector's); when none has a positive value, the LiDAR ranking (value 0) stands.
+    A candidate's value is its gain on ``objective`` less ``sigmas`` standard errors (a
+    lower bound: a rule whose gain is noise ranks below a steadier one), its mean over the
+    difficulties (default objective: ``'3d'`` where raced, else the race's first metric; a
+    list of metrics: the mean of theirs that the class was raced on). The admitted
+    candidate of the best value wins, ties going to the smaller ``b`` (the ranking closer
+    to the LiDAR detector's); when none has a positive value, the LiDAR ranking (value 0)
+    stands. Which candidates are admitted, every metric and difficulty of the race being
+    guarded (the objective's too):
+
+    * ``admission='harm'`` (default) -- a non-inferiority margin that grows with the gain:
+      with ``G`` the candidate's mean gain on the objective, a cell refuses it when its
+      gain is below ``-max(HARM_FLOOR, HARM_SHARE * G)`` (a loss that matters, as
+      estimated), or when its gain plus ``sigmas`` standard errors is below
+      ``-HARM_SHARE * G`` (a loss the frames show, however small, unless the objective's
+      gain dwarfs it). A cell where the camera cannot move AP (its gain 0 give or take
+      noise) no longer refuses a rule for want of a proof that it gains.
+    * ``admission='strict'`` -- every cell's gain less ``sigmas`` standard errors must
+      reach ``-tolerance``: each metric's gain shown (0.5.0's rule).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.fusion import race_choice
+    >>> race = pd.DataFrame({  # b = 1: 3D +8.5, 2D -0.52 (se 0.06), as a frustum LiDAR
+    ...     "class": "Car", "b": [0.5, 0.5, 1.0, 1.0], "metric": ["3d", "2d"] * 2,
+    ...     "difficulty": "moderate", "gain": [1.0, -0.01, 8.5, -0.52],
+    ...     "gain_se": [0.3, 0.05, 0.9, 0.06]})
+    >>> race_choice(race).to_dict("records")  # 2D -0.52 next to 3D +8.5: the trade is taken
+    [{'class': 'Car', 'b': 1.0, 'value': 6.7}]
+    >>> race_choice(race, admission="strict").to_dict("records")  # no 2D gain shown
+    [{'class': 'Car', 'b': nan, 'value': 0.0}]
     """
     import pandas as pd
 
+    if admission not in ADMISSIONS:
+        raise ValueError(f"admission: got {admission!r}; expected one of {list(ADMISSIONS)}")
+    if len(race) == 0:  # no class raced: nothing to choose
+        return pd.DataFrame({"class": [], "b": [], "value": []}).astype({"class": object})
     if "metric" not in race:  # a race of one metric
         race = race.assign(metric=objective or "3d")
     metrics = list(dict.fromkeys(race["metric"]))
@@ -178,15 +224,27 @@ def race_choice(
     objectives = [objective] if isinstance(objective, str) else list(objective)
     if not set(objectives) & set(metrics):
         raise ValueError(f"objective {objective!r} was not raced; the race has {metrics}")
-    bound = race.assign(bound=race["gain"] - sigmas * race["gain_se"])
+    cells = race.assign(bound=race["gain"] - sigmas * race["gain_se"],
+                        upper=race["gain"] + sigmas * race["gain_se"])  # fmt: skip
     rows = []
-    for cls, block in bound.groupby("class", sort=True):
+    for cls, block in cells.groupby("class", sort=True):
         table = block.pivot_table(
-            index="b", columns=["metric", "difficulty"], values="bound"
+            index="b", columns=["metric", "difficulty"], values=["gain", "bound", "upper"]
         ).sort_index()
-        ok = table.notna().all(axis=1) & (table.min(axis=1) >= -tolerance)
-        own = [m for m in objectives if m in table.columns.get_level_values(0)]
-        value = pd.concat([table[m].mean(axis=1) for m in own], axis=1).mean(axis=1)[ok]
+        raced = table["gain"].notna().all(axis=1)
+        own = [m for m in objectives if m in table["gain"].columns.get_level_values(0)]
+        value = _objective_gain(table, own, "bound")
+        if admission == "strict":
+            ok = raced & (table["bound"].min(axis=1) >= -tolerance)
+        else:
+            share = HARM_SHARE * _objective_gain(table, own, "gain").clip(lower=0)
+            margin = np.maximum(HARM_FLOOR, share)
+            ok = (
+                raced
+                & table["gain"].ge(-margin, axis=0).all(axis=1)
+                & table["upper"].ge(-share, axis=0).all(axis=1)
+            )
+        value = value[ok]
         best = int(np.argmax(value.to_numpy())) if len(value) else -1
         if best < 0 or value.iloc[best] <= 0:
             rows.append({"class": str(cls), "b": np.nan, "value": 0.0})
@@ -226,7 +284,10 @@ def race_choice_across(races, objective: str = "3d", metrics=None, **params):
 
 
 def choose_blends(
-    race, sigmas: float = RACE_SIGMAS, tolerance: float = RACE_TOLERANCE
+    race,
+    sigmas: float = RACE_SIGMAS,
+    tolerance: float = RACE_TOLERANCE,
+    admission: str = "harm",
 ) -> dict[str, float]:
     """The blend per class that :func:`race_blends` found best without harm
     (:func:`race_choice`; ``b = 0``, the LiDAR ranking, where no candidate gains).
@@ -242,5 +303,5 @@ def choose_blends(
     >>> choose_blends(race)  # b = 1 gains most, but its Easy gain may well be a loss
     {'Car': 0.5}
     """
-    choice = race_choice(race, sigmas=sigmas, tolerance=tolerance)
+    choice = race_choice(race, sigmas=sigmas, tolerance=tolerance, admission=admission)
     return {c: 0.0 if np.isnan(b) else b for c, b in zip(choice["class"], choice["b"])}

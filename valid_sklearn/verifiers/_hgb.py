@@ -12,6 +12,7 @@ from sklearn.ensemble import HistGradientBoostingClassifier
 
 from .. import _schema
 from .._defaults import (
+    DEFAULT_ADMISSION,
     DEFAULT_B,
     DEFAULT_FUSION,
     DEFAULT_GAMMA,
@@ -55,7 +56,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     l2_regularization : float, default=0.0
     pos_weight : float, default=10.0
         Weight of real boxes relative to false ones (the paper's 1:10).
-    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric, metrics
+    threshold, max_tp_loss, cv, fusion, b, rejected, ground_truth, metric, metrics, admission
         As :class:`~valid_sklearn.VaLIDVerifier`'s. Where ``metrics`` holds ``'2d'`` or
         ``'aos'``, the race also trains an image model on the 2D label (the box's 2D IoU
         with a ground-truth box of its class >= 0.7 for Car, 0.5 otherwise) and tries
@@ -139,6 +140,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         ground_truth=None,
         metric="3d",
         metrics=DEFAULT_METRICS,
+        admission=DEFAULT_ADMISSION,
         random_state=None,
         n_threads=1,
     ):
@@ -158,6 +160,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.ground_truth = ground_truth
         self.metric = metric
         self.metrics = metrics
+        self.admission = admission
         self.random_state = random_state
         self.n_threads = n_threads
 

@@ -9,6 +9,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
 from sklearn.utils._param_validation import StrOptions
 
 from .._defaults import (
+    DEFAULT_ADMISSION,
     DEFAULT_B,
     DEFAULT_FUSION,
     DEFAULT_GAMMA,
@@ -105,12 +106,17 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
     metric : {'3d', 'bev', '2d', 'aos'}, default='3d'
         The KITTI AP that chooses ``b`` (AP R40): the race's objective.
     metrics : tuple of str or None, default=('2d', 'bev', '3d', 'aos')
-        The KITTI APs no candidate may lower at any difficulty (its gain less
-        :data:`~valid_sklearn.fusion.RACE_SIGMAS` standard errors not below
-        ``-``:data:`~valid_sklearn.fusion.RACE_TOLERANCE`): every metric ``evaluate``
-        prints. Where every candidate lowers one of them for a class,
+        The KITTI APs a candidate may not harm at any difficulty (``admission``): every
+        metric ``evaluate`` prints. Where every candidate harms one of them for a class,
         that class keeps the LiDAR ranking and nothing of it is demoted. ``None`` or
         ``('3d',)``: ``metric`` alone, as before 0.5.
+    admission : {'harm', 'strict'}, default='harm'
+        What counts as harm (:func:`~valid_sklearn.fusion.race_choice`): ``'harm'``, a
+        loss larger than :data:`~valid_sklearn.fusion.HARM_FLOOR` points or than
+        :data:`~valid_sklearn.fusion.HARM_SHARE` of the candidate's gain on ``metric``,
+        or one the frames show beyond that share; ``'strict'`` (0.5.0), any cell whose
+        gain less :data:`~valid_sklearn.fusion.RACE_SIGMAS` standard errors is below
+        ``-``:data:`~valid_sklearn.fusion.RACE_TOLERANCE`.
     rejected : {'demote', 'drop', 'keep'}, default='demote'
         Rejected boxes are kept below every accepted box (their true positives still count
         at the recall tail), dropped (the paper), or kept with their fused score.
@@ -257,6 +263,7 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         ground_truth=None,
         metric="3d",
         metrics=DEFAULT_METRICS,
+        admission=DEFAULT_ADMISSION,
         quantiles=None,
         standardize=True,
         embedding=None,
@@ -284,6 +291,7 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         self.ground_truth = ground_truth
         self.metric = metric
         self.metrics = metrics
+        self.admission = admission
         self.quantiles = quantiles
         self.standardize = standardize
         self.embedding = embedding

@@ -20,6 +20,7 @@ from sklearn.utils.multiclass import check_classification_targets, type_of_targe
 from sklearn.utils.validation import _check_sample_weight, check_is_fitted, validate_data
 
 from ..fusion import (
+    ADMISSIONS,
     FUSIONS,
     RACE_SIGMAS,
     RACE_TOLERANCE,
@@ -123,6 +124,7 @@ class OperatingPointMixin(VerifierFiles):
         "ground_truth": [pd.DataFrame, None],
         "metric": [StrOptions(set(RACE_METRICS))],
         "metrics": [tuple, list, None],
+        "admission": [StrOptions(set(ADMISSIONS))],
     }
 
     #: whether the verifier trains an image model (``model_2d_``) when 2D AP is guarded
@@ -307,7 +309,9 @@ class OperatingPointMixin(VerifierFiles):
         best = None
         for k, (a, (p, thresholds, overall, _)) in enumerate(zip(weights, candidates)):
             race = races[races["variant"] == k].drop(columns="variant").reset_index(drop=True)
-            choice = race_choice(race, self.metric, RACE_SIGMAS, RACE_TOLERANCE)
+            choice = race_choice(
+                race, self.metric, RACE_SIGMAS, RACE_TOLERANCE, admission=self.admission
+            )
             value = float(choice["value"].sum())
             if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
                 # the thresholds each class raced with: the LiDAR ranking may set them to 0
