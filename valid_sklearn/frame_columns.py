@@ -183,8 +183,9 @@ def attach_columns(lidar, out: dict, drop: bool):
         data = {c: lidar[c].array for c in lidar.columns if c not in out}  # dtypes kept
         table = pd.DataFrame({**data, **out}, index=lidar.index)
         return table[keep] if drop else table
-    table = {k: np.asarray(v) for k, v in lidar.items() if k not in out}
-    table.update(out)
+    # copies: a caller that refills its input buffers for the next frame keeps this answer
+    table = {k: np.array(v) for k, v in lidar.items() if k not in out}
+    table.update({k: np.array(v) for k, v in out.items()})
     if drop:
         table = {
             k: (v[keep] if np.ndim(v) == 1 and len(v) == len(keep) else v)

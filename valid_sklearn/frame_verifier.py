@@ -16,11 +16,22 @@ import pandas as pd
 
 from ._prepared import PreparedModel
 from .frame_columns import attach_columns, box_arrays, frame_columns, frame_id
-from .image_sizes import image_size_table
+from .image_sizes import bad_sides, image_size_table, side_rule
 from .rescoring import check_threshold, evidence_columns, rejected_rule, rescored_columns
 from .tables import KittiFormatError
 
 __all__ = ["FrameVerifier"]
+
+
+#: The most LiDAR boxes one frame may hold here: the crowding feature compares every box with
+#: every other of its frame, a cost that grows with the square (4096 boxes: about 2 s).
+MAX_FRAME_BOXES = 4096
+
+_LABEL_FREE = (
+    "a label-free model (pretrained) ranks a detector's scores within its outputs over many "
+    "frames, not one frame's; expected a model trained on the detector's own labels "
+    "('valid-sklearn fit'), or SavedModel.rescore on a result set"
+)
 
 
 class FrameVerifier:
@@ -104,6 +115,13 @@ class FrameVerifier:
     """
 
     def __init__(self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None):
+        if getattr(estimator, "_label_free", False):
+            raise ValueError(_LABEL_FREE)
+        if drop_rejected is not None and not isinstance(drop_rejected, bool | np.bool_):
+            raise TypeError(
+                f"FrameVerifier: drop_rejected={drop_rejected!r}; expected True, False or None "
+                "(the model's own rule)"
+            )
         self.estimator = estimator
         self._model = PreparedModel(estimator)
         self.threshold = None if threshold is None else check_threshold(threshold)
@@ -158,12 +176,7 @@ class FrameVerifier:
         from .tables import empty_table
 
         if model.features.get("scores") == "quantile":
-            raise ValueError(
-                "a label-free model (pretrained) ranks a detector's scores within its outputs "
-                "over many frames, not one frame's; expected a model trained on the "
-                "detector's own labels ('valid-sklearn fit'), or SavedModel.rescore on a "
-                "result set"
-            )
+            raise ValueError(_LABEL_FREE)
         no_boxes = empty_table()
         cameras = {name: no_boxes for name in model.camera_names}
         sizes = image_sizes
@@ -208,8 +221,14 @@ class FrameVerifier:
         """
         frame = self._frame(lidar, frame)
         columns, types = frame_columns(lidar, frame, "lidar")
-        cams = self._camera_columns(cameras, frame)
         n = len(types)
+        if n > MAX_FRAME_BOXES:
+            raise KittiFormatError(
+                f"frame {frame}, lidar: {n} boxes; expected at most {MAX_FRAME_BOXES} a frame "
+                "(every box is compared with every other of its frame; rescore_detections "
+                "takes larger tables)"
+            )
+        cams = self._camera_columns(cameras, frame)
         sizes = self._frame_size(frame, image_size, n)
         model = self._model
         p, evidence = model.proba(
@@ -263,11 +282,14 @@ class FrameVerifier:
         if not self._model.normalised:
             return np.ones((n, 2))
         if image_size is not None:
-            size = np.asarray(image_size, dtype=np.float64).reshape(-1)
-            if size.shape != (2,) or not (np.isfinite(size) & (size > 0)).all():
+            try:
+                size = np.asarray(image_size, dtype=np.float64).reshape(-1)
+            except (TypeError, ValueError, OverflowError):
+                size = np.zeros(0)
+            if size.shape != (2,) or bad_sides(size).any():
                 raise KittiFormatError(
                     f"frame {frame}: image_size {image_size!r}; expected (width, height), "
-                    "positive pixels"
+                    f"each side {side_rule()}"
                 )
         else:
             size = self._sizes.get(frame)

@@ -10,7 +10,31 @@ import pandas as pd
 
 from .tables import KittiFormatError
 
-__all__ = ["image_size_table"]
+__all__ = ["MAX_IMAGE_SIDE", "bad_sides", "image_size_table", "side_rule"]
+
+#: The largest image side, in pixels, any source of image sizes may give (a sizes file, a
+#: folder's image headers, ``WIDTHxHEIGHT``, a record's or a call's ``image_size``): a
+#: larger one is no camera's and would normalise every box to nearly 0.
+MAX_IMAGE_SIDE = 1 << 20
+
+
+def bad_sides(values) -> np.ndarray:
+    """Where ``values`` are not a whole number of pixels in ``[1, MAX_IMAGE_SIDE]``.
+
+    Examples
+    --------
+    >>> from valid_sklearn.image_sizes import bad_sides
+    >>> bad_sides([1242, 0, 1e9, 375.5, float("nan")]).tolist()
+    [False, True, True, True, True]
+    """
+    v = np.asarray(values, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return ~(np.isfinite(v) & (v >= 1) & (v <= MAX_IMAGE_SIDE) & (v == np.round(v)))
+
+
+def side_rule() -> str:
+    """What :func:`bad_sides` expects, in the words of every refusal."""
+    return f"a whole number of pixels in [1, {MAX_IMAGE_SIDE}]"
 
 
 def image_size_table(image_sizes) -> pd.DataFrame:
@@ -30,8 +54,8 @@ def image_size_table(image_sizes) -> pd.DataFrame:
     Raises
     ------
     KittiFormatError
-        A missing column, a frame given twice, or a size that is not a finite positive
-        number of pixels, naming the row and field.
+        A missing column, a frame given twice, or a side that is not a whole number of
+        pixels in ``[1, MAX_IMAGE_SIDE]``, naming the row and field.
 
     Examples
     --------
@@ -77,11 +101,11 @@ def image_size_table(image_sizes) -> pd.DataFrame:
     out = image_sizes.set_index(frames.rename("frame"))[["width", "height"]]
     for col in ("width", "height"):
         values = pd.to_numeric(out[col], errors="coerce").to_numpy(dtype=float)
-        bad = ~(np.isfinite(values) & (values > 0))
+        bad = bad_sides(values)
         if bad.any():
             pos = int(np.flatnonzero(bad)[0])
             raise KittiFormatError(
                 f"image_sizes row {pos} (frame {out.index[pos]!r}), field '{col}': got "
-                f"{values[pos]:g}; expected a finite, positive number of pixels"
+                f"{values[pos]:g}; expected {side_rule()}"
             )
     return out.astype(float)

@@ -180,6 +180,8 @@ class SavedModel:
             lidar_3d=f["lidar_3d"],
         )
         pipe.named_steps["features"].set_params(classes=list(f["classes"])).fit(lidar)
+        # its verifier reads score quantiles within a result set: FrameVerifier refuses it
+        pipe._label_free = f.get("scores") == "quantile"
         return pipe
 
     def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=None) -> pd.DataFrame:

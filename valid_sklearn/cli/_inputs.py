@@ -92,8 +92,15 @@ def one_size(spec: str | None) -> tuple[int, int] | None:
     """``'1242x375'`` -> ``(1242, 375)``: one image size for every frame; else ``None``."""
     import re
 
+    from ..image_sizes import bad_sides, side_rule
+
     one = re.fullmatch(r"(\d+)x(\d+)", (spec or "").strip())
-    return None if one is None else (int(one.group(1)), int(one.group(2)))
+    if one is None:
+        return None
+    size = (int(one.group(1)), int(one.group(2)))
+    if bad_sides(size).any():
+        raise Fail(f"--image-sizes {spec}: expected WIDTHxHEIGHT, each side {side_rule()}")
+    return size
 
 
 def read_sizes(spec: str | None, frames=None):
@@ -108,14 +115,19 @@ def read_sizes(spec: str | None, frames=None):
     one = one_size(spec)
     if one:
         width, height = one
-        if not width or not height or frames is None:
+        if frames is None:
             raise Fail(
-                f"--image-sizes {spec}: expected WIDTHxHEIGHT in positive pixels"
-                + ("" if frames is not None else " and the frames it applies to (--frames)")
+                f"--image-sizes {spec}: expected WIDTHxHEIGHT and the frames it applies to "
+                "(--frames)"
             )
         return pd.DataFrame({"frame": list(frames), "width": width, "height": height})
     if Path(spec).is_dir():
         return read_image_folder_sizes(spec)
+    if not Path(spec).exists():
+        raise Fail(
+            f"--image-sizes {spec}: no such file or folder; expected a 'frame width height' "
+            "file, a folder of the frames' images, or one WIDTHxHEIGHT such as 1242x375"
+        )
     return read_image_sizes(spec)
 
 

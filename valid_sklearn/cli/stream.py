@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..frame_columns import REQUIRED
 from ._parser import sub_parser
 
 __all__ = ["add_parser", "frame_record", "run"]
@@ -83,6 +84,8 @@ def _box_columns(boxes, name: str) -> dict:
     """Column form as it is; a list of box objects turned into columns."""
     if isinstance(boxes, dict):
         return {k: np.asarray(v, dtype=object if k == "type" else None) for k, v in boxes.items()}
+    if isinstance(boxes, list) and not boxes:  # no box: the empty columns of the column form
+        return {c: np.zeros(0, dtype=object if c == "type" else None) for c in REQUIRED}
     if isinstance(boxes, list) and all(isinstance(b, dict) for b in boxes):
         keys = list(dict.fromkeys(k for b in boxes for k in b))
         return {k: np.asarray([b.get(k) for b in boxes]) for k in keys}
@@ -93,49 +96,100 @@ def _output(frame: str, rescored: dict) -> str:
     return json.dumps({"frame": frame, "lidar": _columns(rescored)}, allow_nan=False)
 
 
+#: The longest record a line may hold (bytes): 100,000 boxes in column form fit in a tenth of
+#: it; a longer line is refused by number, without being read whole into memory.
+MAX_LINE_BYTES = 64 << 20
+#: What one bad record may raise: it is refused by line and frame, and the stream goes on.
+_RECORD_ERRORS = (ValueError, TypeError, KeyError, OverflowError, RecursionError, OSError)
+
+
+def _lines(stdin):
+    """``(raw, too_long)`` per line; a line over :data:`MAX_LINE_BYTES` is skipped to its
+    end in pieces and given as ``(b"", True)``."""
+    while True:
+        raw = stdin.readline(MAX_LINE_BYTES + 1)
+        if not raw:
+            return
+        if len(raw) > MAX_LINE_BYTES and not raw.endswith(b"\n"):
+            while raw and not raw.endswith(b"\n"):  # the rest of that line, in pieces
+                raw = stdin.readline(MAX_LINE_BYTES)
+            yield b"", True
+        else:
+            yield raw, False
+
+
+def _streams():
+    """Standard input and output, or a refusal where the shell closed one (``>&-``)."""
+    from ._inputs import Fail
+
+    for name, stream in (("input", sys.stdin), ("output", sys.stdout)):
+        if stream is None or not hasattr(stream, "buffer"):
+            raise Fail(f"standard {name} is closed; expected the records on standard input "
+                       "and somewhere to write the answers on standard output")  # fmt: skip
+    return sys.stdin.buffer, sys.stdout
+
+
 def run(args) -> None:
     from ..frame_columns import frame_id
     from ..frame_verifier import FrameVerifier
     from ..persistence import SavedModel
     from ._inputs import Fail, one_size, read_sizes
 
+    stdin, stdout = _streams()
     every = one_size(args.image_sizes)  # one size for every frame
     sizes = read_sizes(None if every else args.image_sizes)
+    if args.model.startswith("pretrained:"):
+        raise Fail(
+            f"--model {args.model}: the label-free model ranks a detector's scores within a "
+            "whole result set, not one frame's; expected a model file from 'valid-sklearn "
+            "fit' (or 'valid-sklearn verify --model pretrained:kitti' on a result set)"
+        )
     model = SavedModel.load(args.model)
     drop = False if args.keep_rejected else None  # None: the model's own rule
     verifier = FrameVerifier.from_saved(model, image_sizes=sizes, drop_rejected=drop)
     out_dir = _out_folder(args) if args.out else None
+    written: dict[str, int] = {}  # frame -> the line that wrote it under --out
     import signal
 
     # Ctrl-C ends the stream even where the shell started it with SIGINT ignored (a
     # background job): Python keeps an ignored signal ignored
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    stdin, stdout = sys.stdin.buffer, sys.stdout
     done = failed = 0
     line = 0
     try:
-        while True:
-            raw = stdin.readline()  # one line at a time: a frame is answered as it comes
-            if not raw:
-                break
+        for raw, too_long in _lines(stdin):  # one line at a time: a frame as it comes
             line += 1
-            if not raw.strip():
+            if not too_long and not raw.strip():
                 continue
             frame = "?"
             try:
-                record = json.loads(raw)
+                if too_long:
+                    raise ValueError(
+                        f"the record is longer than {MAX_LINE_BYTES} bytes; expected one "
+                        "frame's boxes a line"
+                    )
+                try:
+                    record = json.loads(raw)
+                except RecursionError:
+                    raise ValueError("the record nests too deeply; expected one JSON object "
+                                     "of columns or boxes") from None  # fmt: skip
                 if isinstance(record, dict) and record.get("frame") is not None:
                     frame = frame_id(record["frame"])  # named in any error that follows
                 _, lidar, cameras, size = _frame_input(record)
+                if out_dir is not None:
+                    _check_target(frame, written, args.overwrite)
                 size = every if size is None else size
                 rescored = verifier.verify(lidar, cameras, frame=frame, image_size=size)
                 if out_dir is not None:
                     _write_kitti(out_dir, frame, rescored)
+                    written[frame] = line
                 done += 1  # before its answer goes out: an interrupt after it counts it
-            except (ValueError, TypeError, KeyError) as exc:  # this frame only
+            except _RECORD_ERRORS as exc:  # this frame only
                 failed += 1
                 text = " ".join(str(exc).split()) or type(exc).__name__
-                message = f"line {line} (frame {frame}): {text}"
+                if isinstance(exc, OverflowError):
+                    text = f"a number too large for a float ({text})"
+                message = f"line {line} (frame {_short(frame)}): {text}"
                 if args.stop_on_error:
                     raise Fail(message) from exc
                 print(f"valid-sklearn stream: error: {message}", file=sys.stderr, flush=True)
@@ -157,9 +211,30 @@ def run(args) -> None:
         )
 
 
+def _short(frame: str) -> str:
+    """A frame id as an error names it: a 300-digit one cut, not printed whole."""
+    return frame if len(frame) <= 40 else f"{frame[:20]}... ({len(frame)} characters)"
+
+
+def _check_target(frame: str, written: dict, overwrite: bool) -> None:
+    """A frame's file under ``--out`` is ``NNNNNN.txt``, as ``verify`` writes it: any other
+    id could name a path outside the folder (``../x``, ``/abs``); a frame written already
+    is replaced only with ``--overwrite``."""
+    from ..io._text import _check_frame_ids
+
+    _check_frame_ids([frame], "field 'frame'")
+    if frame in written and not overwrite:
+        raise ValueError(
+            f"frame {frame} was written on line {written[frame]} already; expected each "
+            "frame once (--overwrite replaces it)"
+        )
+
+
 def _out_folder(args) -> Path:
     from .._atomic import check_folder_target
+    from ._inputs import check_out, input_paths
 
+    check_out(Path(args.out), [p for p in input_paths(args) if p.exists()])
     folder = check_folder_target(Path(args.out), overwrite=args.overwrite)
     folder.mkdir(parents=True, exist_ok=True)
     return folder
@@ -180,8 +255,12 @@ def _write_kitti(folder: Path, frame: str, rescored: dict) -> None:
             f"lidar row {int(np.argmax(spaced))}, field 'type': a class name with white "
             "space; expected one without (KITTI files are space-separated)"
         )
-    # the rows passed the frame checks: the columns only need the table's order
-    table = pd.DataFrame({c: rescored[c] for c in COLUMNS[1:]})
+    # the rows passed the frame checks: the columns only need the table's order (a
+    # column the record did not give is unknown, as in a detection table)
+    n = len(types)
+    table = pd.DataFrame({c: rescored[c] if c in rescored else np.full(n, np.nan)
+                          for c in COLUMNS[1:]})  # fmt: skip
+    table["type"] = types
     text = "".join(kitti_lines(table)) if len(types) else ""
     with atomic_file(folder / f"{frame}.txt", "w", sync=False) as f:  # complete or absent
         f.write(text)

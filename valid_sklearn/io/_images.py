@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..image_sizes import bad_sides, side_rule
 from ..tables import KittiFormatError
 
 __all__ = ["image_header_size", "read_image_folder_sizes"]
@@ -42,9 +43,15 @@ def image_header_size(path) -> tuple[int, int]:
     >>> image_header_size(f)
     (1242, 375)
     """
+    if not Path(path).is_file():  # a FIFO or a device would block the read, or never end
+        raise KittiFormatError(f"{path}: not a regular file; expected an image file")
     with open(path, "rb") as f:
         head = f.read(24)
         if head[:8] == _PNG and head[12:16] == b"IHDR":
+            if len(head) < 24:
+                raise KittiFormatError(
+                    f"{path}: a PNG cut inside its IHDR header; expected its image size"
+                )
             width, height = struct.unpack(">II", head[16:24])
             return _checked(path, width, height)
         if head[:2] == b"\xff\xd8":
@@ -75,8 +82,10 @@ def _jpeg_size(path, f) -> tuple[int, int]:
 
 
 def _checked(path, width: int, height: int) -> tuple[int, int]:
-    if width <= 0 or height <= 0:
-        raise KittiFormatError(f"{path}: image size {width}x{height}; expected positive pixels")
+    if bad_sides([width, height]).any():
+        raise KittiFormatError(
+            f"{path}: image size {width}x{height}; expected each side {side_rule()}"
+        )
     return int(width), int(height)
 
 

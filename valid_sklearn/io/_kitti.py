@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from ..image_sizes import MAX_IMAGE_SIDE, bad_sides, side_rule
 from ..tables import (
     COLUMNS,
     NUMERIC_COLUMNS,
@@ -50,7 +51,6 @@ __all__ = [
 
 DEFAULT_CLASS_MAP: dict[int, str] = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
 #: No camera image is wider or taller than this (pixels); a larger size is a broken file.
-MAX_IMAGE_SIDE = 1 << 20
 
 
 # --------------------------------------------------------------------------- public readers
@@ -275,17 +275,10 @@ def read_image_sizes(path: PathLike) -> pd.DataFrame:
         )
     for col in names[1:]:
         v = table[col].to_numpy()
-        bad = ~(np.isfinite(v) & (v > 0) & (v <= MAX_IMAGE_SIDE) & (v == np.round(v)))
+        bad = bad_sides(v)
         if bad.any():
             pos = int(np.flatnonzero(bad)[0])
-            raise KittiFormatError(
-                format_problem(
-                    buffer.where(pos),
-                    col,
-                    v[pos],
-                    f"a whole number of pixels in [1, {MAX_IMAGE_SIDE}]",
-                )
-            )
+            raise KittiFormatError(format_problem(buffer.where(pos), col, v[pos], side_rule()))
         table[col] = v.astype(np.int64)
     dup = pd.Series(frame).duplicated().to_numpy()
     if dup.any():
