@@ -60,6 +60,11 @@ class FrameVerifier:
     drop_rejected : bool, default=None
         As :func:`~valid_sklearn.rescore_detections`'s (``None``: the verifier's rule;
         the default pipeline demotes, so every box comes back).
+    calibration : DataFrame, default=None
+        :func:`~valid_sklearn.io.read_kitti_calibration`'s table, for LiDAR boxes without a
+        2D box (``x1 .. y2`` absent or NaN): each call projects the frame's 3D boxes through
+        its ``P2`` (:func:`~valid_sklearn.projection.image_boxes`); given 2D boxes are used
+        as given.
 
     Attributes
     ----------
@@ -114,7 +119,9 @@ class FrameVerifier:
     True
     """
 
-    def __init__(self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None):
+    def __init__(
+        self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None, calibration=None
+    ):
         if getattr(estimator, "_label_free", False):
             raise ValueError(_LABEL_FREE)
         if drop_rejected is not None and not isinstance(drop_rejected, bool | np.bool_):
@@ -129,7 +136,7 @@ class FrameVerifier:
             rejected_rule(estimator) == "drop" if drop_rejected is None else bool(drop_rejected)
         )
         self._sizes = None
-        if self._model.normalised:
+        if self._model.normalised or image_sizes is not None:  # projections clip to them too
             table = (
                 image_size_table(image_sizes)
                 if image_sizes is not None
@@ -137,6 +144,11 @@ class FrameVerifier:
             )
             self._sizes = dict(zip(table.index, table.to_numpy(dtype=np.float64)))
         self._cameras = list(self._model.camera_names)
+        self._calibration = None
+        if calibration is not None:
+            from .io._calib import CalibrationLookup
+
+            self._calibration = CalibrationLookup(calibration)
 
     @property
     def camera_names(self) -> list[str]:
@@ -220,6 +232,8 @@ class FrameVerifier:
             field, and what was expected.
         """
         frame = self._frame(lidar, frame)
+        if self._calibration is not None:
+            lidar = self._placed(lidar, frame, image_size)
         columns, types = frame_columns(lidar, frame, "lidar")
         n = len(types)
         if n > MAX_FRAME_BOXES:
@@ -243,6 +257,39 @@ class FrameVerifier:
         if model.evidence:
             out.update(evidence_columns(self._cameras, evidence, n))
         return attach_columns(lidar, out, self.drop_rejected)
+
+    def _placed(self, lidar, frame: str, image_size):
+        """``lidar`` with the 2D boxes it lacks (columns absent or NaN) projected from its 3D
+        boxes through the frame's ``P2`` (:func:`~valid_sklearn.projection.image_boxes`)."""
+        from .io._calib import calibration_matrices
+        from .projection import image_boxes
+        from .tables import BOX_2D
+
+        get = lidar.__getitem__
+        has = lidar.columns.__contains__ if isinstance(lidar, pd.DataFrame) else lidar.__contains__
+        if (
+            all(has(c) for c in BOX_2D)
+            and np.isfinite(
+                np.asarray([np.asarray(get(c), dtype=np.float64) for c in BOX_2D])
+            ).all()
+        ):
+            return lidar  # given: used as given
+        cols = {}
+        for c in ("h", "w", "l", "x", "y", "z", "ry"):
+            if not has(c):
+                raise KittiFormatError(
+                    f"frame {frame}, lidar: no 2D box and no column {c!r}; expected the 3D "
+                    "box (h, w, l, x, y, z, ry) to project through the calibration"
+                )
+            cols[c] = np.asarray(get(c), dtype=np.float64)
+        width, height = self._image_size(frame, image_size)
+        P2 = calibration_matrices(self._calibration, [frame])["P2"][0]
+        boxes = image_boxes(*cols.values(), P2, width, height,
+                            where=lambda pos: f"frame {frame}, lidar row {pos}")  # fmt: skip
+        placed = {c: boxes[:, i] for i, c in enumerate(BOX_2D)}
+        if isinstance(lidar, pd.DataFrame):
+            return lidar.assign(**placed)
+        return {**lidar, **placed}
 
     def _frame(self, lidar, frame) -> str:
         if frame is not None:
@@ -281,6 +328,10 @@ class FrameVerifier:
     def _frame_size(self, frame: str, image_size, n: int) -> np.ndarray:
         if not self._model.normalised:
             return np.ones((n, 2))
+        return np.broadcast_to(self._image_size(frame, image_size), (n, 2))
+
+    def _image_size(self, frame: str, image_size) -> np.ndarray:
+        """The frame's ``(width, height)``: the call's, else looked up by frame id."""
         if image_size is not None:
             try:
                 size = np.asarray(image_size, dtype=np.float64).reshape(-1)
@@ -291,11 +342,11 @@ class FrameVerifier:
                     f"frame {frame}: image_size {image_size!r}; expected (width, height), "
                     f"each side {side_rule()}"
                 )
-        else:
-            size = self._sizes.get(frame)
-            if size is None:
-                raise KittiFormatError(
-                    f"frame {frame}: no image size known for it; expected image_size=(width, "
-                    "height) or the frame in image_sizes"
-                )
-        return np.broadcast_to(size, (n, 2))
+            return size
+        size = None if self._sizes is None else self._sizes.get(frame)
+        if size is None:
+            raise KittiFormatError(
+                f"frame {frame}: no image size known for it; expected image_size=(width, "
+                "height) or the frame in image_sizes"
+            )
+        return size

@@ -145,11 +145,28 @@ def read_ground_truth(spec: str, frames):
     return read_kitti_labels(path, frames=frames)
 
 
-def _read_result_pickle(path: str, frames):
+def read_lidar(args, frames, spec=None, flag="--lidar", default="auto"):
+    """A LiDAR input (``--lidar`` unless ``spec``), its 3D-only boxes placed in the image
+    through ``--calib``."""
+    spec = args.lidar if spec is None else spec
+    class_map = parse_class_map(args.class_map)
+    calib = getattr(args, "calib", None)
+    fmt, path = split_format(spec)
+    fmt = (detection_format(path) if default == "auto" else default) if fmt == "auto" else fmt
+    if calib is None or fmt != "openpcdet":  # other formats hold their 2D boxes
+        return read_detections(spec, frames, class_map, args.image_sizes, default)
+    from ..io import read_kitti_calibration
+
+    calibration = read_kitti_calibration(calib)  # every frame: the pickle may hold more
+    sizes = read_sizes(args.image_sizes, frames)
+    return _read_result_pickle(path, frames, calibration, sizes, args.lidar_origin)
+
+
+def _read_result_pickle(path: str, frames, calibration=None, sizes=None, origin="centre"):
     """An OpenPCDet / mmdetection3d result pickle, restricted to ``frames``."""
     from ..io import read_openpcdet_results
 
-    table = read_openpcdet_results(path)
+    table = read_openpcdet_results(path, calibration, sizes, lidar_origin=origin)
     if frames is not None:
         known = set(table["frame"].cat.categories)
         missing = sorted(set(frames) - known)
@@ -206,7 +223,7 @@ def print_table(table: pd.DataFrame) -> None:
 
 
 #: Every option that names an input file or folder.
-_INPUT_OPTIONS = ("model", "lidar", "det", "baseline", "gt", "image_sizes", "frames")
+_INPUT_OPTIONS = ("model", "lidar", "det", "baseline", "gt", "image_sizes", "frames", "calib")
 
 
 def input_paths(args, output: str | None = None) -> list[Path]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import textwrap
 
-__all__ = ["add_detection_options", "add_scheduler", "sub_parser"]
+__all__ = ["add_calibration_options", "add_detection_options", "add_scheduler", "sub_parser"]
 
 _PATHS = (
     "Every detection input (--det, --lidar, --camera) reads the same way: PATH is a folder "
@@ -77,11 +77,31 @@ def add_detection_options(p) -> None:
         "needs --class-map and --image-sizes) sets the format (default: a single "
         ".txt/.txt.gz file is a one-list file)" + ". None at all: the no-camera control",
     )
+    add_calibration_options(p)
     p.add_argument(
         "--class-map",
         metavar="ID=NAME,...",
         help="class ids of one-list, COCO or YOLO files (default for one-list files: "
         "Frustum-PointNets', 1=Pedestrian,2=Car,3=Cyclist)",
+    )
+
+
+def add_calibration_options(p) -> None:
+    """--calib and --lidar-origin: LiDAR boxes without 2D boxes, placed in the image."""
+    p.add_argument(
+        "--calib",
+        metavar="PATH",
+        help="KITTI calibration (a folder or archive of calib/NNNNNN.txt, or one file for "
+        "every frame), for LiDAR boxes given in 3D only (OpenPCDet's boxes_lidar): their "
+        "2D boxes are projected through P2, R0_rect and Tr_velo_to_cam; e.g. --lidar "
+        "openpcdet:result.pkl --calib calib.tar.gz",
+    )
+    p.add_argument(
+        "--lidar-origin",
+        choices=["centre", "bottom"],
+        default="centre",
+        help="where boxes_lidar's z is, with --calib: the box centre (OpenPCDet) or its "
+        "bottom (mmdetection3d)",
     )
 
 

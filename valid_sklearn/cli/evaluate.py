@@ -14,11 +14,11 @@ from ._inputs import (
     input_paths,
     parse_class_map,
     print_table,
-    read_detections,
     read_ground_truth,
+    read_lidar,
     split_format,
 )
-from ._parser import add_scheduler, sub_parser
+from ._parser import add_calibration_options, add_scheduler, sub_parser
 
 __all__ = ["add_parser", "run"]
 
@@ -32,7 +32,7 @@ def run(args) -> None:
         check_out(Path(args.output), input_paths(args), "--output")
     frames = read_frame_list(args.frames) if args.frames else None
     class_map = parse_class_map(args.class_map)
-    det = read_detections(args.det, frames, class_map, args.image_sizes, args.det_format)
+    det = read_lidar(args, frames, args.det, "--det", args.det_format)
     if frames is None:
         frames = known_frames(det)
         fmt, path = split_format(args.det)
@@ -108,7 +108,7 @@ def _against_baseline(args, table, det, gt, frames, classes, class_map):
 
     if args.by is not None:
         raise Fail("--baseline compares whole-set AP; drop --by")
-    base = read_detections(args.baseline, frames, class_map, args.image_sizes, args.det_format)
+    base = read_lidar(args, frames, args.baseline, "--baseline", args.det_format)
     keys = [k for k in _KEYS if k in table.columns]
     ours = table.set_index(keys)
     theirs = kitti_evaluate(base, gt, frames=frames, classes=classes, progress=args.progress)
@@ -188,6 +188,7 @@ def add_parser(sub, common) -> None:
         "--class-map", metavar="ID=NAME,...", help="class ids of one-list, COCO or YOLO files"
     )
     p.add_argument("--image-sizes", help="'frame width height' file (for yolo: detections)")
+    add_calibration_options(p)
     p.add_argument(
         "--frames",
         help="split file: the evaluated frames (default: the frames the detections cover)",

@@ -14,8 +14,8 @@ from ._inputs import (
     input_paths,
     parse_cameras,
     parse_class_map,
-    read_detections,
     read_ground_truth,
+    read_lidar,
     read_sizes,
 )
 from ._parser import add_detection_options, sub_parser
@@ -30,7 +30,7 @@ def run(args) -> None:
 
     check_out(Path(args.model), input_paths(args, output="model"), "--model")
     frames = read_frame_list(args.frames) if args.frames else None
-    lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
+    lidar = read_lidar(args, frames)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
     if Path(args.model).exists() and not args.overwrite:

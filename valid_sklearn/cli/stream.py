@@ -146,7 +146,14 @@ def run(args) -> None:
         )
     model = SavedModel.load(args.model)
     drop = False if args.keep_rejected else None  # None: the model's own rule
-    verifier = FrameVerifier.from_saved(model, image_sizes=sizes, drop_rejected=drop)
+    calibration = None
+    if args.calib is not None:
+        from ..io import read_kitti_calibration
+
+        calibration = read_kitti_calibration(args.calib)
+    verifier = FrameVerifier.from_saved(
+        model, image_sizes=sizes, drop_rejected=drop, calibration=calibration
+    )
     out_dir = _out_folder(args) if args.out else None
     written: dict[str, int] = {}  # frame -> the line that wrote it under --out
     import signal
@@ -297,6 +304,13 @@ def add_parser(sub, common) -> None:
         "images (PNG / JPEG headers are read), or one WIDTHxHEIGHT for every frame "
         "(default: KITTI's own sizes, all 7481 frames of its object training set, shipped)"
         ", for records without an image_size",
+    )
+    p.add_argument(
+        "--calib",
+        metavar="PATH",
+        help="KITTI calibration (a folder or archive of calib/NNNNNN.txt, or one file for "
+        "every frame), for records whose LiDAR boxes have no x1 y1 x2 y2: their 2D boxes "
+        "are projected from h w l x y z ry through the frame's P2; e.g. --calib calib.tar.gz",
     )
     p.add_argument(
         "--out",

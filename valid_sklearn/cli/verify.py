@@ -12,7 +12,7 @@ from ._inputs import (
     input_paths,
     parse_cameras,
     parse_class_map,
-    read_detections,
+    read_lidar,
     read_sizes,
 )
 from ._parser import add_detection_options, add_scheduler, sub_parser
@@ -45,7 +45,7 @@ def run(args) -> None:
                        "process; leave out --scheduler")  # fmt: skip
     else:
         model = SavedModel.load(args.model)
-    lidar = read_detections(args.lidar, frames, parse_class_map(args.class_map), args.image_sizes)
+    lidar = read_lidar(args, frames)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
     sizes = read_sizes(args.image_sizes, known_frames(lidar))

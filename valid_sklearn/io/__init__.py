@@ -9,6 +9,8 @@
 * :mod:`valid_sklearn.io._coco`: COCO-style detection results JSON (reader and writer);
 * :mod:`valid_sklearn.io._yolo`: YOLO text results (normalised ``class cx cy w h conf``);
 * :mod:`valid_sklearn.io._images`: image sizes from PNG / JPEG headers;
+* :mod:`valid_sklearn.io._calib`: KITTI calibration files (``P2``, ``R0_rect``,
+  ``Tr_velo_to_cam`` of every frame);
 * :mod:`valid_sklearn.io._openpcdet`: OpenPCDet / mmdetection3d KITTI result pickles,
   read with a restricted unpickler that admits only numpy arrays and plain containers.
 
@@ -17,6 +19,7 @@ record, and field of the first problem in a :class:`~valid_sklearn.tables.KittiF
 """
 
 from ..tables import KittiFormatError
+from ._calib import read_kitti_calibration
 from ._coco import read_coco_detections, write_coco_detections
 from ._images import read_image_folder_sizes
 from ._kitti import (
@@ -41,6 +44,7 @@ __all__ = [
     "read_frame_list_detections",
     "read_image_folder_sizes",
     "read_image_sizes",
+    "read_kitti_calibration",
     "read_kitti_detections",
     "read_kitti_labels",
     "read_openpcdet_results",

@@ -151,6 +151,39 @@ class _ArraysOnly(pickle.Unpickler):
         return super().find_class(module, name)
 
 
+#: What a result for another dataset leaves out, given ``boxes_lidar`` and a calibration.
+_CAMERA_BOX = ("bbox", "dimensions", "location", "rotation_y")
+
+
+def _camera_boxes(boxes_lidar: np.ndarray, frame: str, calibration, sizes, origin) -> dict:
+    """An entry's ``bbox``, ``dimensions`` (l, h, w), ``location`` and ``rotation_y`` from
+    its ``boxes_lidar`` through the frame's calibration."""
+    from ..projection import image_boxes, lidar_to_camera
+    from ._calib import calibration_matrices
+
+    if sizes is None:
+        raise KittiFormatError(
+            f"frame {frame}: boxes_lidar only; expected image sizes with the calibration (the "
+            "2D boxes are clipped to the image)"
+        )
+    n = len(boxes_lidar)
+    m = calibration_matrices(calibration, [frame])
+    cam = lidar_to_camera(boxes_lidar, m["R0_rect"][0], m["Tr_velo_to_cam"][0], origin)
+    if frame not in sizes.index:
+        raise KittiFormatError(f"image_sizes: no size for frame {frame}; expected every frame's")
+    width, height = sizes.loc[frame].to_numpy(dtype=np.float64)
+    box = image_boxes(
+        *(cam[c] for c in ("h", "w", "l", "x", "y", "z", "ry")), m["P2"][0], width, height,
+        where=lambda k: f"frame {frame}, box {k}",
+    )  # fmt: skip
+    return {
+        "bbox": box,
+        "dimensions": np.column_stack([cam["l"], cam["h"], cam["w"]]),
+        "location": np.column_stack([cam["x"], cam["y"], cam["z"]]),
+        "rotation_y": cam["ry"].reshape(n),
+    }
+
+
 def _frame_id(entry: dict, where: str) -> str | None:
     """The entry's six-digit frame id; ``None`` for an mmdetection3d entry without boxes,
     whose ``sample_idx`` is an empty array."""
@@ -182,13 +215,27 @@ def _frame_id(entry: dict, where: str) -> str | None:
     raise KittiFormatError(f"{where}: no 'frame_id' or 'sample_idx'; expected the frame id")
 
 
-def read_openpcdet_results(path) -> pd.DataFrame:
+def read_openpcdet_results(
+    path, calibration=None, image_sizes=None, *, lidar_origin: str = "centre"
+) -> pd.DataFrame:
     """Read an OpenPCDet / mmdetection3d KITTI result pickle as a LiDAR box table.
 
     Parameters
     ----------
     path : str or path-like
         ``result.pkl``: a list of per-frame dicts of numpy arrays (gzip-compressed or not).
+    calibration : DataFrame, default=None
+        :func:`~valid_sklearn.io.read_kitti_calibration`'s table, for entries that hold
+        ``boxes_lidar`` only (no ``bbox``, ``location``, ``dimensions``, as OpenPCDet
+        writes for other datasets): their boxes are placed in the camera frame
+        (:func:`~valid_sklearn.projection.lidar_to_camera`) and their 2D boxes projected
+        (:func:`~valid_sklearn.projection.image_boxes`). Entries with those fields are read
+        as written.
+    image_sizes : DataFrame or mapping, default=None
+        Every frame's image size, with ``calibration`` (the projection's clipping).
+    lidar_origin : {'centre', 'bottom'}, default='centre'
+        Where ``boxes_lidar``'s ``z`` is (:data:`~valid_sklearn.projection.LIDAR_ORIGINS`):
+        OpenPCDet's box centre, or the bottom (mmdetection3d, TED-S's shared result).
 
     Returns
     -------
@@ -258,6 +305,13 @@ def read_openpcdet_results(path) -> pd.DataFrame:
         )
     parts, frames, entry_of_box = [], [], []
     seen: dict[str, int] = {}
+    sizes = None
+    if calibration is not None:
+        from ..image_sizes import image_size_table
+        from ._calib import CalibrationLookup
+
+        calibration = CalibrationLookup(calibration)  # converted once for every frame
+        sizes = None if image_sizes is None else image_size_table(image_sizes)
     anonymous = 0  # mmdetection3d entries without boxes carry no frame id
     for i, entry in enumerate(entries):
         where = f"{path} entry {i}"
@@ -280,10 +334,18 @@ def read_openpcdet_results(path) -> pd.DataFrame:
         seen[frame] = i
         frames.append(frame)
         missing = [k for k in _PER_BOX if k not in entry]
-        if missing:
+        lidar_only = bool(missing) and set(missing) <= set(_CAMERA_BOX) and "boxes_lidar" in entry
+        if lidar_only and calibration is None:
+            raise KittiFormatError(
+                f"{where}: 'boxes_lidar' without '{missing[0]}'; expected the frames' "
+                "calibration (calibration=, --calib) to place the boxes in the image"
+            )
+        if missing and not lidar_only:
             raise KittiFormatError(f"{where}, field '{missing[0]}': missing; expected it present")
+        if lidar_only:
+            entry = {k: v for k, v in entry.items() if k not in _CAMERA_BOX}
         arrays = {}
-        for k in (*_PER_BOX, "alpha"):
+        for k in (*_PER_BOX, "alpha", "boxes_lidar"):
             if k not in entry:
                 continue
             if not isinstance(entry[k], np.ndarray):  # both tools write arrays, never lists
@@ -307,7 +369,7 @@ def read_openpcdet_results(path) -> pd.DataFrame:
                 )
             arrays[k] = entry[k]
         n = len(arrays["name"])
-        shapes = {"bbox": (n, 4), "dimensions": (n, 3), "location": (n, 3)}
+        shapes = {"bbox": (n, 4), "dimensions": (n, 3), "location": (n, 3), "boxes_lidar": (n, 7)}
         for key, array in arrays.items():
             want = shapes.get(key, (n,))
             if array.shape != want and not (n == 0 and array.size == 0):
@@ -316,6 +378,10 @@ def read_openpcdet_results(path) -> pd.DataFrame:
                 )
         if n == 0:
             continue
+        if lidar_only:
+            arrays.update(
+                _camera_boxes(arrays["boxes_lidar"], frame, calibration, sizes, lidar_origin)
+            )
         alpha = arrays["alpha"] if "alpha" in arrays else np.full(n, np.nan)
         parts.append(  # one table at the end: a DataFrame per frame costs 1000s of frames
             (
