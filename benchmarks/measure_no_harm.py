@@ -21,7 +21,8 @@ difficulty):
   tolerance 0;
 * ``all, harm (default)`` -- every metric guarded by ``admission='harm'`` (a loss over
   ``max(0.1, a tenth of the 3D gain)``, or one the frames show beyond that tenth, refuses);
-  ``3d, harm`` the same admission on 3D alone.
+  ``3d, harm`` the same admission on 3D alone; ``all, harm, 1 standard error`` the loss
+  taken as the gain less one standard error (a non-inferiority test).
 
 Splits: halves drawn by numpy's ``default_rng`` (the experiment's ``split_frames``; seeds
 0-3) and by Python's ``random.Random`` (seeds 1-3), as ``measure_final_score.py``. Rows go
@@ -64,6 +65,7 @@ VARIANTS = {
     "all, no image model": {"metrics": ALL, "image_model": False, "admission": "strict"},
     "all (0.5.0: strict)": {"metrics": ALL, "admission": "strict"},
     "3d, harm": {"metrics": ("3d",)},
+    "all, harm, 1 standard error": {"metrics": ALL, "harm_sigmas": 1.0},
     "all, harm (default)": {"metrics": ALL},
 }  # fmt: skip
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
@@ -85,6 +87,9 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     _operating_point.WEIGHTS_2D = params.pop("weights_2d", (0.0, 0.5))
     _operating_point.RACE_TOLERANCE = params.pop("tolerance", RACE_TOLERANCE)
     _operating_point.RACE_SIGMAS = params.pop("sigmas", RACE_SIGMAS)
+    from valid_sklearn.fusion import _race
+
+    _race.HARM_SIGMAS = params.pop("harm_sigmas", 0.0)
     pipe = make_valid_pipeline(
         {c: data.cameras[c] for c in SETTINGS[setting]},
         data.image_sizes,

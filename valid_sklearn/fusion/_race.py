@@ -156,6 +156,10 @@ HARM_FLOOR = 0.1
 #: ... or than this share of the candidate's gain on the objective, whichever is larger;
 #: a loss beyond the share alone is refused where the data show it (its upper bound).
 HARM_SHARE = 0.1
+#: ... the loss being estimated as its gain less this many standard errors: 0, the gain
+#: as measured (1, a non-inferiority test at one standard error, refused more 3D gain and
+#: no more 2D loss: benchmarks/measure_no_harm.py).
+HARM_SIGMAS = 0.0
 #: How :func:`race_choice` admits a candidate: ``'harm'`` refuses the losses that matter
 #: next to the objective's gain, ``'strict'`` requires every cell's gain to be shown.
 ADMISSIONS = ("harm", "strict")
@@ -224,12 +228,12 @@ def race_choice(
     objectives = [objective] if isinstance(objective, str) else list(objective)
     if not set(objectives) & set(metrics):
         raise ValueError(f"objective {objective!r} was not raced; the race has {metrics}")
-    cells = race.assign(bound=race["gain"] - sigmas * race["gain_se"],
+    cells = race.assign(bound=race["gain"] - sigmas * race["gain_se"], se=race["gain_se"],
                         upper=race["gain"] + sigmas * race["gain_se"])  # fmt: skip
     rows = []
     for cls, block in cells.groupby("class", sort=True):
         table = block.pivot_table(
-            index="b", columns=["metric", "difficulty"], values=["gain", "bound", "upper"]
+            index="b", columns=["metric", "difficulty"], values=["gain", "bound", "upper", "se"]
         ).sort_index()
         raced = table["gain"].notna().all(axis=1)
         own = [m for m in objectives if m in table["gain"].columns.get_level_values(0)]
@@ -239,9 +243,10 @@ def race_choice(
         else:
             share = HARM_SHARE * _objective_gain(table, own, "gain").clip(lower=0)
             margin = np.maximum(HARM_FLOOR, share)
+            lower = table["gain"] - HARM_SIGMAS * table["se"]
             ok = (
                 raced
-                & table["gain"].ge(-margin, axis=0).all(axis=1)
+                & lower.ge(-margin, axis=0).all(axis=1)
                 & table["upper"].ge(-share, axis=0).all(axis=1)
             )
         value = value[ok]
