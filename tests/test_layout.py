@@ -16,7 +16,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 FLOORS = [
     ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_zip", "_pairs",
                      "_threads", "tables", "image_sizes", "geometry"]),
-    ("files", ["io", "datasets"]),
+    ("files", ["io", "projection", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",
                          "metrics._matching", "metrics._plan", "metrics._kitti"]),
     ("labels and features", ["labels", "features"]),

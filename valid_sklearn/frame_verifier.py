@@ -101,9 +101,9 @@ class FrameVerifier:
     >>> out = verifier.verify(boxes, {"rgb": cam[cam["frame"] == frame]})
     >>> out[["score_lidar", "p_valid", "accepted"]].round(3).head(3)
            score_lidar  p_valid  accepted
-    12808      101.246    0.989      True
-    12809       59.277    0.968      True
-    12810        2.053    0.715      True
+    12808      101.246    0.992      True
+    12809       59.277    0.981      True
+    12810        2.053    0.601      True
     >>> from valid_sklearn import rescore_detections
     >>> bool((out["score"] == rescore_detections(pipe, boxes)["score"]).all())
     True

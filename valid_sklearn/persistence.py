@@ -90,8 +90,8 @@ class SavedModel:
     >>> loaded = SavedModel.load(path)
     >>> loaded.camera_names, loaded.feature_names[-2], type(loaded.verifier).__name__
     (['rgb'], 'rgb_iou', 'HGBVerifier')
-    >>> loaded.fusion  # 200 frames: demoting the rejected boxes is all that pays
-    'Car score; rejected demoted'
+    >>> loaded.fusion  # the blend the race chose on the 200 frames
+    'Car score**0.5 * p**0.5; rejected demoted'
     >>> 0 < loaded.class_thresholds["Car"] < 0.5  # 0.25% TP loss, out of fold
     True
     >>> loaded.rescore(part, {"yolo": data.cameras["yolo"]}, data.image_sizes)

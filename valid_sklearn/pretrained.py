@@ -126,7 +126,7 @@ def fit_label_free(
         admission="strict",
     )
     verifier._set_blends(choice)  # a class no rule helped without harm: the LiDAR ranking
-    verifier.set_params(b="auto", metrics=tuple(metrics))  # chosen, as the file says
+    verifier.set_params(b="auto", metrics=tuple(metrics), admission="strict")  # as chosen
     verifier.fusion_race_ = pd.concat(
         [r.assign(detector=n) for n, r in races.items()], ignore_index=True
     )

@@ -8,7 +8,6 @@ the file (a function, a class, ``os.system``) is refused by name before it is ca
 
 from __future__ import annotations
 
-import io
 import pickle
 from pathlib import Path
 
@@ -24,164 +23,20 @@ from ..tables import (
     validate_table,
 )
 from ._archive import decompress, read_regular
+from ._calib import CalibrationLookup, camera_boxes_from_lidar
+from ._unpickle import MIN_BOX_BYTES, ArraysOnly
 
 __all__ = ["read_openpcdet_results", "write_openpcdet_results"]
 
-#: The globals a pickle of numpy arrays in lists and dicts needs, and nothing else.
-_ALLOWED = {
-    ("numpy.core.multiarray", "scalar"),
-    ("numpy._core.multiarray", "scalar"),
-    ("collections", "OrderedDict"),
-}
-_RECONSTRUCT = {
-    ("numpy.core.multiarray", "_reconstruct"),
-    ("numpy._core.multiarray", "_reconstruct"),
-}
-#: How protocol 5 (Python 3.8's default for numpy) writes an array: its bytes in the file.
-_FROMBUFFER = {("numpy.core.numeric", "_frombuffer"), ("numpy._core.numeric", "_frombuffer")}
-#: The fewest bytes a box takes in a result pickle that holds its own numbers (13 of them,
-#: float32 at the least): more boxes than this allows are arrays shared through the memo.
-_MIN_BOX_BYTES = 40
-#: ``_codecs.encode`` may produce at most this many times the file's bytes (plus the floor).
-_ENCODE_FACTOR, _ENCODE_FLOOR = 4, 1 << 20
-
-
-def _nbytes(shape, dtype) -> int:
-    shape = (shape,) if isinstance(shape, int) else tuple(shape)
-    if not all(isinstance(n, int) and n >= 0 for n in shape):
-        raise pickle.UnpicklingError(f"refused numpy array of shape {shape!r}")
-    return int(np.prod(shape, dtype=object)) * np.dtype(dtype).itemsize
-
-
-def _ndarray(shape, dtype=float, buffer=None, offset=0, strides=None, order=None):
-    """``numpy.ndarray(...)`` called from the file: a view of bytes the file holds. A shape
-    without data would allocate on the file's word, so it is admitted only when empty."""
-    need = _nbytes(shape, _plain_dtype(dtype))
-    have = 0 if buffer is None else len(memoryview(buffer).cast("B")) - int(offset)
-    if need > max(have, 0):
-        raise pickle.UnpicklingError(
-            f"refused numpy.ndarray of shape {shape!r}: {need} bytes declared, {have} given"
-        )
-    return np.ndarray(shape, dtype, buffer, offset, strides, order)
-
-
-def _empty_array(subtype, shape, dtype):
-    """numpy's ``_reconstruct`` as numpy's own pickles call it: an empty placeholder whose
-    contents come with its state (and are checked against its shape). A shape declared here
-    would be allocated before any data is read, so only ``(0,)`` is admitted."""
-    if subtype not in (np.ndarray, _ndarray) or tuple(shape) != (0,):
-        raise pickle.UnpicklingError(f"refused numpy _reconstruct of shape {shape!r}")
-    return np.ndarray.__new__(np.ndarray, (0,), dtype)
-
-
-def _from_buffer(buffer, dtype, shape, order="C"):
-    """numpy's protocol-5 ``_frombuffer``: the array of bytes in the file (its size is the
-    buffer's; the shape must match it)."""
-    array = np.frombuffer(buffer, dtype=_plain_dtype(dtype))
-    if _nbytes(shape, array.dtype) != array.nbytes:
-        raise pickle.UnpicklingError(f"refused array of shape {shape!r} for {array.nbytes} bytes")
-    return array.reshape(shape, order=order)
-
-
-def _plain_dtype(spec, align=False, copy=False):
-    """``numpy.dtype`` for numbers, strings and objects (an object array's contents are
-    unpickled by the same rules, and only class names may be objects, as strings)."""
-    dt = spec if isinstance(spec, np.dtype) else np.dtype(spec, align, copy)
-    if dt.fields is not None or dt.subdtype is not None:
-        raise pickle.UnpicklingError(f"refused numpy dtype {spec!r} (structured)")
-    return dt
-
-
 _PER_BOX = ("name", "bbox", "dimensions", "location", "rotation_y", "score")
-
-
-def _no_bytes(*args) -> bytes:
-    """Protocol 2 writes an empty ``bytes`` as a call of ``bytes()``; anything else (such
-    as ``bytes(10**10)``, which would allocate 10 GB) is refused."""
-    if args:
-        raise pickle.UnpicklingError("refused global bytes with arguments")
-    return b""
 
 
 def _sized(value) -> bool:
     return isinstance(value, np.ndarray) and value.ndim >= 1
 
 
-class _ArraysOnly(pickle.Unpickler):
-    """The Python docs' "Restricting Globals" pattern, for numpy arrays in containers."""
-
-    def __init__(self, data: bytes):
-        self._file = io.BytesIO(data)
-        super().__init__(self._file)
-        self.encode_budget = _ENCODE_FACTOR * len(data) + _ENCODE_FLOOR
-
-    def rest(self) -> int:
-        """Bytes left after the pickle's STOP."""
-        return len(self._file.getbuffer()) - self._file.tell()
-
-    def latin1_bytes(self, text: str, encoding: str = "latin1") -> bytes:
-        """What protocol-2 pickles (mmcv, mmengine) call ``_codecs.encode`` for: the bytes
-        of a numpy array, written as a latin-1 string. Only that codec is admitted, and
-        only as many bytes as a file of this size can hold (the memo can repeat a call)."""
-        if not isinstance(text, str) or encoding.replace("-", "").lower() != "latin1":
-            raise pickle.UnpicklingError(f"refused _codecs.encode with encoding {encoding!r}")
-        self.encode_budget -= len(text)
-        if self.encode_budget < 0:
-            raise pickle.UnpicklingError(
-                "refused _codecs.encode: more bytes than the file could hold (its memo repeats "
-                "a string)"
-            )
-        return text.encode("latin1")
-
-    def find_class(self, module: str, name: str):
-        if (module, name) == ("_codecs", "encode"):
-            return self.latin1_bytes
-        if (module, name) in (("__builtin__", "bytes"), ("builtins", "bytes")):
-            return _no_bytes
-        if (module, name) in _RECONSTRUCT:
-            return _empty_array
-        if (module, name) in _FROMBUFFER:
-            return _from_buffer
-        if (module, name) == ("numpy", "ndarray"):
-            return _ndarray
-        if (module, name) == ("numpy", "dtype"):
-            return _plain_dtype
-        if (module, name) not in _ALLOWED:
-            raise pickle.UnpicklingError(f"refused global {module}.{name}")
-        return super().find_class(module, name)
-
-
 #: What a result for another dataset leaves out, given ``boxes_lidar`` and a calibration.
 _CAMERA_BOX = ("bbox", "dimensions", "location", "rotation_y")
-
-
-def _camera_boxes(boxes_lidar: np.ndarray, frame: str, calibration, sizes, origin) -> dict:
-    """An entry's ``bbox``, ``dimensions`` (l, h, w), ``location`` and ``rotation_y`` from
-    its ``boxes_lidar`` through the frame's calibration."""
-    from ..projection import image_boxes, lidar_to_camera
-    from ._calib import calibration_matrices
-
-    if sizes is None:
-        raise KittiFormatError(
-            f"frame {frame}: boxes_lidar only; expected image sizes with the calibration (the "
-            "2D boxes are clipped to the image)"
-        )
-    n = len(boxes_lidar)
-    m = calibration_matrices(calibration, [frame])
-    cam = lidar_to_camera(boxes_lidar, m["R0_rect"][0], m["Tr_velo_to_cam"][0], origin)
-    if frame not in sizes.index:
-        raise KittiFormatError(f"image_sizes: no size for frame {frame}; expected every frame's")
-    width, height = sizes.loc[frame].to_numpy(dtype=np.float64)
-    box = image_boxes(
-        *(cam[c] for c in ("h", "w", "l", "x", "y", "z", "ry")), m["P2"][0], width, height,
-        where=lambda k: f"frame {frame}, box {k}",
-    )  # fmt: skip
-    return {
-        "bbox": box,
-        "dimensions": np.column_stack([cam["l"], cam["h"], cam["w"]]),
-        "location": np.column_stack([cam["x"], cam["y"], cam["z"]]),
-        "rotation_y": cam["ry"].reshape(n),
-    }
 
 
 def _frame_id(entry: dict, where: str) -> str | None:
@@ -272,7 +127,7 @@ def read_openpcdet_results(
     data = read_regular(path, "a result pickle")
     if data[:2] == b"\x1f\x8b":
         data = decompress(path, data)
-    unpickler = _ArraysOnly(data)
+    unpickler = ArraysOnly(data)
     try:
         entries = unpickler.load()
     except RecursionError as exc:
@@ -298,9 +153,9 @@ def read_openpcdet_results(
     if not entries:
         raise KittiFormatError(f"{path}: an empty list; expected one entry per frame")
     boxes = sum(len(e["name"]) for e in entries if isinstance(e, dict) and _sized(e.get("name")))
-    if boxes * _MIN_BOX_BYTES > len(data):
+    if boxes * MIN_BOX_BYTES > len(data):
         raise KittiFormatError(
-            f"{path}: {boxes} boxes in {len(data)} bytes, fewer than {_MIN_BOX_BYTES} a box: "
+            f"{path}: {boxes} boxes in {len(data)} bytes, fewer than {MIN_BOX_BYTES} a box: "
             "frames share arrays through the pickle's memo; expected each frame's own boxes"
         )
     parts, frames, entry_of_box = [], [], []
@@ -308,7 +163,6 @@ def read_openpcdet_results(
     sizes = None
     if calibration is not None:
         from ..image_sizes import image_size_table
-        from ._calib import CalibrationLookup
 
         calibration = CalibrationLookup(calibration)  # converted once for every frame
         sizes = None if image_sizes is None else image_size_table(image_sizes)
@@ -380,7 +234,9 @@ def read_openpcdet_results(
             continue
         if lidar_only:
             arrays.update(
-                _camera_boxes(arrays["boxes_lidar"], frame, calibration, sizes, lidar_origin)
+                camera_boxes_from_lidar(
+                    arrays["boxes_lidar"], frame, calibration, sizes, lidar_origin
+                )
             )
         alpha = arrays["alpha"] if "alpha" in arrays else np.full(n, np.nan)
         parts.append(  # one table at the end: a DataFrame per frame costs 1000s of frames

@@ -309,9 +309,7 @@ class OperatingPointMixin(VerifierFiles):
         best = None
         for k, (a, (p, thresholds, overall, _)) in enumerate(zip(weights, candidates)):
             race = races[races["variant"] == k].drop(columns="variant").reset_index(drop=True)
-            choice = race_choice(
-                race, self.metric, RACE_SIGMAS, RACE_TOLERANCE, admission=self.admission
-            )
+            choice = race_choice(race, self.metric, RACE_SIGMAS, RACE_TOLERANCE, self.admission)
             value = float(choice["value"].sum())
             if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
                 # the thresholds each class raced with: the LiDAR ranking may set them to 0
