@@ -249,3 +249,20 @@ def test_an_empty_race_chooses_nothing():
     race = pd.DataFrame(columns=["class", "b", "metric", "difficulty", "gain", "gain_se"])
     assert choose_blends(race) == {}
     assert race_choice(race).empty
+
+
+def test_per_frame_ap_is_an_analysis_not_a_refusal(kitti_val):
+    from valid_sklearn import kitti_evaluate
+
+    lidar, gt = kitti_val.lidar["pointgnn"], kitti_val.ground_truth
+    frames = kitti_val.frames[:300]
+    part = lidar[lidar["frame"].isin(frames)]
+    args = {"classes": ["Car"], "metrics": ["3d"], "frames": frames}
+    per_frame = kitti_evaluate(part, gt, by="frame", **args).set_index(["stratum", "difficulty"])
+    assert len(per_frame) == 3 * len(frames)  # every frame a stratum, boxes or not
+    busy = part["frame"].value_counts().index[:3]
+    for frame in busy:  # a frame's stratum is that frame evaluated alone
+        alone = kitti_evaluate(part[part["frame"] == frame], gt, **{**args, "frames": [frame]})
+        for _, row in alone.iterrows():
+            got = per_frame.loc[(frame, row["difficulty"])]
+            assert (got["ap_r40"], got["tp"], got["fp"]) == (row["ap_r40"], row["tp"], row["fp"])

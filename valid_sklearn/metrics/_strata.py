@@ -156,8 +156,9 @@ def strata(
     return Strata(by, _few(names, by), gt, det)
 
 
-#: More strata than this read as a column of values, not of levels
-MAX_STRATA = 100
+#: More strata than this read as a column of values, not of levels: per-frame AP of KITTI
+#: val (``by='frame'``, 3769 strata) is an analysis; one stratum per score is not.
+MAX_STRATA = 10_000
 
 
 def _few(names: list[str], by) -> list[str]:
