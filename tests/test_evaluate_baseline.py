@@ -74,3 +74,32 @@ def test_verify_writes_a_result_pickle_that_reads_back_equal(tmp_path, shared, v
         assert main([*argv, "--output", str(tmp_path / f"{len(det)}.csv")]) == 0
     one, two = (pd.read_csv(p) for p in sorted(tmp_path.glob("*.csv")))
     pd.testing.assert_frame_equal(one, two)
+
+
+def test_a_class_the_baseline_lacks_has_ap_0_and_raw_negative_scores_are_no_rejections(
+    tmp_path, kitti_val, capsys
+):
+    from valid_sklearn.io import write_kitti_detections
+
+    frames = kitti_val.frames[:200]
+    (tmp_path / "f.txt").write_text("\n".join(frames) + "\n")
+    lidar = kitti_val.lidar["pointrcnn"]
+    lidar = lidar[lidar["frame"].isin(frames)]
+    write_kitti_detections(lidar, tmp_path / "det", frames=frames)
+    write_kitti_detections(lidar[lidar["type"] == "Car"], tmp_path / "cars", frames=frames)
+    base = ["evaluate", "--gt", GT, "--frames", str(tmp_path / "f.txt")]
+    out = tmp_path / "e.csv"
+    argv = [*base, "--det", str(tmp_path / "det"), "--baseline", str(tmp_path / "cars")]
+    assert main([*argv, "--output", str(out)]) == 0
+    assert "no box of Cyclist, Pedestrian in the baseline: its AP 0" in capsys.readouterr().out
+    table = pd.read_csv(out)
+    ped = table[table["class"] == "Pedestrian"]
+    assert (ped["baseline_AP_R40"] == 0).all() and (ped["gain"] == ped["AP_R40"]).all()
+    assert (ped["AP_R40"] > 0).all()
+    # a detector whose own scores go below 0 (logits): a negative score is no rejection
+    shifted = lidar.assign(score=lidar["score"] - 100.0)
+    write_kitti_detections(shifted, tmp_path / "logits", frames=frames)
+    argv = [*base, "--det", str(tmp_path / "logits"), "--baseline", str(tmp_path / "logits")]
+    assert main([*argv, "--output", str(tmp_path / "l.csv")]) == 0
+    assert "demoted boxes cannot be told apart" in capsys.readouterr().out
+    assert "FP_removed_%" not in pd.read_csv(tmp_path / "l.csv").columns

@@ -112,12 +112,18 @@ def _against_baseline(args, table, det, gt, frames, classes, class_map):
     keys = [k for k in _KEYS if k in table.columns]
     ours = table.set_index(keys)
     theirs = kitti_evaluate(base, gt, frames=frames, classes=classes, progress=args.progress)
+    # a class the baseline has no box of: its AP is 0, not unknown
     theirs = theirs.set_index(keys).reindex(ours.index)
+    lacking = theirs["ap_r40"].isna()
+    theirs.loc[lacking, ["ap_r40", "tp", "fp"]] = 0
     out = pd.DataFrame(index=ours.index)
     out["baseline_AP_R40"] = theirs["ap_r40"]
     out["AP_R40"] = ours["ap_r40"]
     out["gain"] = ours["ap_r40"] - theirs["ap_r40"]
     rejected = det["score"].to_numpy() < 0  # VaLID's demoted boxes score in [-1, 0)
+    raw_negative = bool((base["score"].to_numpy() < 0).any())
+    if raw_negative:  # the detector's own scores go below 0: no demotion to tell apart
+        rejected[:] = False
     if rejected.any():
         kept = kitti_evaluate(det[~rejected], gt, frames=frames, classes=classes, progress=False)
         kept = kept.set_index(keys).reindex(ours.index)
@@ -132,8 +138,17 @@ def _against_baseline(args, table, det, gt, frames, classes, class_map):
             f"; {int(rejected.sum())} of {len(det)} boxes rejected by the verifier (demoted "
             "below 0): FP removed and TP lost count them left out"
             if rejected.any()
+            else "; the baseline's own scores go below 0, so demoted boxes cannot be told "
+            "apart: FP removed and TP lost not counted"
+            if raw_negative
             else "; no rejected (demoted) box in the detections"
         )
+        + (
+            f"; no box of {', '.join(sorted({str(k[0]) for k in lacking[lacking].index}))} in "
+            "the baseline: its AP 0"
+            if lacking.any()
+            else ""
+        )  # fmt: skip
     )
     return out.reset_index().round(4)
 
