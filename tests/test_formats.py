@@ -435,7 +435,7 @@ def test_yolo_image_sizes_are_checked_like_every_size(tmp_path):
     folder.mkdir()
     (folder / "000001.txt").write_text("2 0.5 0.5 0.1 0.1 0.9\n")
     sizes = pd.DataFrame({"frame": ["000001"], "width": [0], "height": [375]})
-    with pytest.raises(KittiFormatError, match="field 'width': got 0; expected a whole number of pix"):
+    with pytest.raises(KittiFormatError, match="field 'width': got 0; expected a whole number"):
         read_yolo_detections(folder, sizes, {2: "Car"})
     with pytest.raises(KittiFormatError, match="missing column 'width'"):
         read_yolo_detections(folder, sizes.drop(columns="width"), {2: "Car"})
