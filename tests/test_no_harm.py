@@ -128,6 +128,25 @@ def test_the_image_model_round_trips_through_files_and_frames(kitti_val, ted, tm
     with pytest.raises(ValueError, match="field 'model_2d': missing"):
         SavedModel.load(bad)
 
+    # an image model without its weight would be silently ignored: refused by field
+    def drop_weight(payload):
+        payload["fitted"].pop("weight_2d_")
+
+    bad = tampered_model_file(tmp_path, SavedModel.from_pipeline(pipe), drop_weight)
+    with pytest.raises(ValueError, match="field 'weight_2d_': missing; expected the weight"):
+        SavedModel.load(bad)
+
+    # a damaged tree of the image model is named as that model's, not as the 3D model's
+    def damage_image(payload):
+        nodes = payload["model_2d"]._predictors[0][0].nodes
+        nodes["feature_idx"][np.flatnonzero(nodes["is_leaf"] == 0)[-1]] = 10**6
+
+    bad = tampered_model_file(tmp_path, SavedModel.from_pipeline(pipe), damage_image)
+    with pytest.raises(
+        ValueError, match=r"field 'model_2d'\._predictors\[0\]\[0\]\.nodes: expected split"
+    ):
+        SavedModel.load(bad)
+
 
 def test_metrics_are_checked(kitti_val, ted):
     det, y, _ = ted

@@ -239,9 +239,15 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
                     f"{where}, field '{part}': expected a fitted "
                     f"HistGradientBoostingClassifier on {n_features} features"
                 )
-            check_tree_model(model, n_features, int(self.max_iter), where)  # before predicting
+            # before predicting; a damaged part is named by its own field
+            check_tree_model(model, n_features, int(self.max_iter), where, part)
         self.model_, self.model_2d_ = arrays["model"], arrays.get("model_2d")
         self.n_iter_ = int(self.model_.n_iter_)
+        if self.model_2d_ is not None and "weight_2d_" not in fitted:
+            raise ValueError(  # the image model would be silently ignored
+                f"{where} fitted, field 'weight_2d_': missing; expected the weight of the image "
+                "model the file holds (model_2d)"
+            )
         self.weight_2d_ = _schema.number(
             fitted.get("weight_2d_", 0.0), f"{where} fitted, field 'weight_2d_'", 0.0, 1.0
         )

@@ -21,7 +21,9 @@ import numpy as np
 __all__ = ["FlatTrees", "check_tree_model"]
 
 
-def check_tree_model(model, n_features: int, n_trees: int, where: str) -> None:
+def check_tree_model(
+    model, n_features: int, n_trees: int, where: str, part: str = "model"
+) -> None:
     """Refuse, naming the field, a fitted ensemble VaLID could not have written."""
     from sklearn._loss.loss import HalfBinomialLoss
     from sklearn.ensemble import HistGradientBoostingClassifier
@@ -29,7 +31,7 @@ def check_tree_model(model, n_features: int, n_trees: int, where: str) -> None:
     from sklearn.ensemble._hist_gradient_boosting.common import PREDICTOR_RECORD_DTYPE
     from sklearn.ensemble._hist_gradient_boosting.predictor import TreePredictor
 
-    at = f"{where}, field 'model'"
+    at = f"{where}, field '{part}'"
 
     def fail(field: str, expected: str):
         raise ValueError(f"{at}.{field}: {expected}")
