@@ -6,6 +6,7 @@ import tarfile
 import zipfile
 
 import numpy as np
+import pandas as pd
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -125,7 +126,10 @@ def test_label_files_in_archives(tmp_path, data):
         tf.addfile(info, io.BytesIO(data))
     raw = tgz.read_bytes()
     tgz.write_bytes(raw[: len(raw) - (len(raw) % 7)])  # often a truncated archive
-    _outcome(read_kitti_labels, tgz)
+    cut = _outcome(read_kitti_labels, tgz)
+    if cut is not None:  # read in full or refused: never a part of the file
+        assert out is not None
+        pd.testing.assert_frame_equal(cut, out)
 
 
 @settings_
@@ -154,5 +158,6 @@ def test_split_files(tmp_path, data):
     path = tmp_path / "val.txt"
     path.write_bytes(data)
     out = _outcome(read_frame_list, path)
-    if out is not None:
+    if out is not None:  # every token of the file, each a frame id; an empty file refused
+        assert out and out == data.decode().split()
         assert all(len(f) == 6 and f.isdigit() for f in out)

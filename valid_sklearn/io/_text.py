@@ -265,6 +265,8 @@ def read_frame_list(path: PathLike) -> list[str]:
     """
     buffer = _Buffer([_open_text(path)], [str(path)])  # text only, errors name the line
     frames = buffer.data.decode().split()
+    if not frames:  # a run on no frame would report nothing, not fail
+        raise KittiFormatError(f"{path}: no frame id; expected one six-digit frame id a line")
     for i, f in enumerate(frames):
         if not (len(f) == 6 and f.isdigit()):
             raise KittiFormatError(
