@@ -266,3 +266,28 @@ def test_per_frame_ap_is_an_analysis_not_a_refusal(kitti_val):
         for _, row in alone.iterrows():
             got = per_frame.loc[(frame, row["difficulty"])]
             assert (got["ap_r40"], got["tp"], got["fp"]) == (row["ap_r40"], row["tp"], row["fp"])
+
+
+def test_a_commands_warning_is_its_own_line_not_pythons(kitti_val, tmp_path, capsys):
+    from conftest import KITTI
+
+    from valid_sklearn.io import write_kitti_detections
+
+    frames = kitti_val.frames[:20]
+    lidar = kitti_val.lidar["pointgnn"]
+    lidar = lidar[lidar["frame"].isin(frames)].copy()
+    lidar["type"] = lidar["type"].astype(str)
+    lidar.iloc[0, lidar.columns.get_loc("type")] = "Tram"
+    write_kitti_detections(lidar, tmp_path / "lidar", frames=frames)
+    (tmp_path / "f.txt").write_text("\n".join(frames) + "\n")
+    argv = ["verify", "--model", "pretrained:kitti", "--lidar", str(tmp_path / "lidar"),
+            "--camera", f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}",
+            "--frames", str(tmp_path / "f.txt"), "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(argv) == 0
+    err = capsys.readouterr().err.splitlines()
+    warned = [line for line in err if "pass through unchanged" in line]
+    assert warned == [
+        "valid-sklearn verify: warning: 1 boxes of Tram pass through unchanged: the model "
+        "knows Car, Cyclist, Pedestrian"
+    ]
+    assert not any(".py:" in line for line in err)  # no Python path, no source line

@@ -64,6 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("default")
+            warnings.showwarning = _warning_printer(args.command)
             args.func(args)
     except (Fail, ValueError, OSError, KeyError) as exc:
         if args.debug:
@@ -78,9 +79,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MemoryError:
         if args.debug:
             raise
+        hint = " (try fewer frames with --frames)" if hasattr(args, "frames") else ""
         print(
-            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit "
-            "(try fewer frames with --frames)",
+            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit"
+            + hint,
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
@@ -94,6 +96,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return EXIT_BAD_INPUT
     return 0
+
+
+def _warning_printer(command: str):
+    """Warnings as the command's own one-line messages, not Python's ``path:line:`` form
+    with a source line a user did not write."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        from ..tables import ValidSklearnWarning
+
+        kind = "" if issubclass(category, ValidSklearnWarning) else f" ({category.__name__})"
+        text = " ".join(str(message).split())
+        print(f"valid-sklearn {command}: warning{kind}: {text}", file=file or sys.stderr)
+
+    return show
 
 
 def _one_line(exc: BaseException) -> str:
