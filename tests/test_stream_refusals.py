@@ -270,7 +270,6 @@ def test_per_frame_ap_is_an_analysis_not_a_refusal(kitti_val):
 
 def test_a_commands_warning_is_its_own_line_not_pythons(kitti_val, tmp_path, capsys):
     from conftest import KITTI
-
     from valid_sklearn.io import write_kitti_detections
 
     frames = kitti_val.frames[:20]

@@ -81,8 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         hint = " (try fewer frames with --frames)" if hasattr(args, "frames") else ""
         print(
-            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit"
-            + hint,
+            f"valid-sklearn {args.command}: error: out of memory; expected inputs that fit" + hint,
             file=sys.stderr,
         )
         return EXIT_BAD_INPUT
