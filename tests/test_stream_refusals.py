@@ -290,3 +290,14 @@ def test_a_commands_warning_is_its_own_line_not_pythons(kitti_val, tmp_path, cap
         "knows Car, Cyclist, Pedestrian"
     ]
     assert not any(".py:" in line for line in err)  # no Python path, no source line
+
+
+def test_a_type_column_of_the_wrong_shape_is_named_as_type(kitti_val, verifier):
+    frame, boxes, cams = next(
+        iter_frames(kitti_val.lidar["pointgnn"], {"rgb": kitti_val.cameras["fpointnet"]})
+    )
+    with pytest.raises(KittiFormatError, match=r"field 'type': got 'Car'; expected a list"):
+        verifier.verify({**boxes, "type": "Car"}, cams, frame=frame)
+    short = {**boxes, "type": boxes["type"][:-1]}
+    with pytest.raises(KittiFormatError, match=rf"field 'type': got {len(boxes['x1']) - 1} "):
+        verifier.verify(short, cams, frame=frame)

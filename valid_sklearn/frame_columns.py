@@ -125,7 +125,18 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
             f"expected the box-table columns {', '.join(REQUIRED)}"
         )
     types = np.asarray(get("type"))
-    n = len(types) if types.ndim == 1 else -1
+    if types.ndim != 1:  # named before the numbers it would be measured against
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {_short_repr(get('type'))}; expected "
+            "a list of class names, one per box"
+        )
+    n = len(types)
+    boxes = {len(v) for v in (np.asarray(get(c)) for c in REQUIRED[1:]) if v.ndim == 1}
+    if len(boxes) == 1 and n not in boxes:  # the box columns agree, the names do not
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {n} class names; expected "
+            f"{boxes.pop()}, one per box of the other columns"
+        )
     columns = {}
     unknown = np.full(max(n, 0), np.nan)  # one array for every column not given (read only)
     for col in NUMERIC_COLUMNS:
@@ -143,13 +154,18 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
         if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bc":
             raise KittiFormatError(_column_problem(frame, name, col, raw, n))
         columns[col] = values
-    if n < 0 or (types.dtype.kind not in "UO" and n):
+    if types.dtype.kind not in "UO" and n:
         raise KittiFormatError(
             f"frame {frame}, {name}, field 'type': got {types!r}; expected one class name per box"
         )
     types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
     check_numbers(columns, lambda pos: f"frame {frame}, {name} row {pos}", require_score=True)
     return columns, types
+
+
+def _short_repr(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
 
 
 def _column_problem(frame: str, name: str, col: str, raw, n: int) -> str:
