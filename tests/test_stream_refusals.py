@@ -301,3 +301,19 @@ def test_a_type_column_of_the_wrong_shape_is_named_as_type(kitti_val, verifier):
     short = {**boxes, "type": boxes["type"][:-1]}
     with pytest.raises(KittiFormatError, match=rf"field 'type': got {len(boxes['x1']) - 1} "):
         verifier.verify(short, cams, frame=frame)
+
+
+def test_a_result_pickle_onto_a_folder_is_refused_before_the_work(tmp_path, capsys):
+    from conftest import KITTI
+
+    (tmp_path / "out").mkdir()
+    lidar = str(KITTI / "lidar" / "pointgnn_val.tar.gz")
+    camera = f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}"
+    out = str(tmp_path / "out")
+    argv = ["verify", "--model", "pretrained:kitti", "--lidar", lidar, "--camera", camera,
+            "--out", out, "--out-format", "openpcdet", "--overwrite"]  # fmt: skip
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.endswith(f"--out {tmp_path / 'out'}: is a folder; expected the path of one "
+                        "result pickle with --out-format openpcdet (e.g. result.pkl)")  # fmt: skip
+    assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary file left

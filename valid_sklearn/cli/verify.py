@@ -31,6 +31,9 @@ def run(args) -> None:
 
     out = Path(args.out)
     check_out(out, input_paths(args))
+    if args.out_format == "openpcdet" and out.is_dir():  # refused before the work
+        raise Fail(f"--out {out}: is a folder; expected the path of one result pickle with "
+                   "--out-format openpcdet (e.g. result.pkl)")  # fmt: skip
     frames = read_frame_list(args.frames) if args.frames else None
     if args.model.startswith("pretrained:"):
         from ..pretrained import PRETRAINED, load_pretrained
