@@ -103,3 +103,23 @@ def test_a_class_the_baseline_lacks_has_ap_0_and_raw_negative_scores_are_no_reje
     assert main([*argv, "--output", str(tmp_path / "l.csv")]) == 0
     assert "demoted boxes cannot be told apart" in capsys.readouterr().out
     assert "FP_removed_%" not in pd.read_csv(tmp_path / "l.csv").columns
+
+
+def test_an_empty_result_is_compared_with_the_baseline_not_skipped(tmp_path, kitti_val, capsys):
+    from valid_sklearn.io import write_kitti_detections
+    from valid_sklearn.tables import empty_table
+
+    frames = kitti_val.frames[:100]
+    (tmp_path / "f.txt").write_text("\n".join(frames) + "\n")
+    lidar = kitti_val.lidar["pointgnn"]
+    write_kitti_detections(lidar[lidar["frame"].isin(frames)], tmp_path / "base", frames=frames)
+    write_kitti_detections(empty_table(frames), tmp_path / "none", frames=frames)
+    argv = ["evaluate", "--gt", GT, "--frames", str(tmp_path / "f.txt"), "--det",
+            str(tmp_path / "none"), "--baseline", str(tmp_path / "base"),
+            "--output", str(tmp_path / "e.csv")]  # fmt: skip
+    assert main(argv) == 0
+    assert "against the baseline" in capsys.readouterr().out
+    table = pd.read_csv(tmp_path / "e.csv")
+    assert set(table["class"]) == {"Car"} and len(table) == 4 * 3
+    assert (table["AP_R40"] == 0).all() and (table["gain"] == -table["baseline_AP_R40"]).all()
+    assert (table["baseline_AP_R40"] > 0).all()

@@ -317,3 +317,22 @@ def test_a_result_pickle_onto_a_folder_is_refused_before_the_work(tmp_path, caps
     assert err.endswith(f"--out {tmp_path / 'out'}: is a folder; expected the path of one "
                         "result pickle with --out-format openpcdet (e.g. result.pkl)")  # fmt: skip
     assert [p.name for p in tmp_path.iterdir()] == ["out"]  # no temporary file left
+
+
+def test_the_label_free_models_warnings_name_the_users_camera_and_code(kitti_val):
+    import warnings
+
+    from valid_sklearn.tables import ValidSklearnWarning
+
+    model = load_pretrained()
+    lidar = kitti_val.lidar["pointgnn"]
+    lidar = lidar[lidar["frame"].isin(kitti_val.frames[:100])]
+    cam = kitti_val.cameras["fpointnet"]
+    few = cam[cam["frame"].isin(kitti_val.frames[:5])]  # 5 of the 100 frames covered
+    with warnings.catch_warnings(record=True) as said:
+        warnings.simplefilter("always")
+        model.rescore(lidar, {"rgb": few}, kitti_val.image_sizes)
+    coverage = [w for w in said if "LiDAR frames" in str(w.message)]
+    assert len(coverage) == 1 and coverage[0].category is ValidSklearnWarning
+    assert str(coverage[0].message).startswith("cameras['rgb'] has boxes on ")  # the user's name
+    assert coverage[0].filename == __file__  # the line of the caller, not scikit-learn's

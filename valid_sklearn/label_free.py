@@ -149,7 +149,14 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
     mine = lidar[known]
     ranked = {n: with_quantiles(validate_table(t, require_score=True, name=f"camera {c!r}"))
               for n, (c, t) in zip(names, cameras.items())}  # fmt: skip
-    pipe = model.pipeline(mine, ranked, image_sizes)
+    with warnings.catch_warnings(record=True) as said:  # in the caller's camera names
+        warnings.simplefilter("always", ValidSklearnWarning)
+        pipe = model.pipeline(mine, ranked, image_sizes)
+    for w in said:
+        text = str(w.message)
+        for n, c in zip(names, cameras):
+            text = text.replace(f"cameras[{n!r}]", f"cameras[{c!r}]")
+        warnings.warn(text, w.category, stacklevel=3)  # at the caller of SavedModel.rescore
     out = rescore_detections(pipe, with_quantiles(mine), drop_rejected=False)
     out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
     rest = lidar[~known].assign(

@@ -83,7 +83,12 @@ def run(args) -> None:
                 f"false positive in every {args.by} stratum (the strata do not add up); AP is "
                 "blank where a stratum has no labels"
             )
-    if args.baseline and not table.empty:
+    if args.baseline and table.empty:  # every AP 0 against the baseline's, not nothing
+        base = read_lidar(args, frames, args.baseline, "--baseline", args.det_format)
+        zero = kitti_evaluate(base, gt, frames=frames, classes=classes, progress=False)
+        table = zero.drop(columns="precision").assign(ap_r11=0.0, ap_r40=0.0, tp=0, fp=0)
+        table = _against_baseline(args, table, det, gt, frames, classes, class_map, base)
+    elif args.baseline:
         table = _against_baseline(args, table, det, gt, frames, classes, class_map)
     if not table.empty:
         print_table(table.rename(columns={"ap_r11": "AP_R11", "ap_r40": "AP_R40"}))
@@ -98,7 +103,7 @@ def run(args) -> None:
 _KEYS = ["class", "metric", "difficulty"]
 
 
-def _against_baseline(args, table, det, gt, frames, classes, class_map):
+def _against_baseline(args, table, det, gt, frames, classes, class_map, base=None):
     """``table`` beside the baseline's AP with the gain and, where the verifier rejected
     boxes (demoted: scores below 0), the paper's Table I: the false positives the rejection
     removed and the true positives it lost, counted with the rejected boxes left out."""
@@ -108,7 +113,8 @@ def _against_baseline(args, table, det, gt, frames, classes, class_map):
 
     if args.by is not None:
         raise Fail("--baseline compares whole-set AP; drop --by")
-    base = read_lidar(args, frames, args.baseline, "--baseline", args.det_format)
+    if base is None:
+        base = read_lidar(args, frames, args.baseline, "--baseline", args.det_format)
     keys = [k for k in _KEYS if k in table.columns]
     ours = table.set_index(keys)
     theirs = kitti_evaluate(base, gt, frames=frames, classes=classes, progress=args.progress)
