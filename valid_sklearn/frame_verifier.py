@@ -62,7 +62,7 @@ class FrameVerifier:
         the default pipeline demotes, so every box comes back).
     calibration : DataFrame, default=None
         :func:`~valid_sklearn.io.read_kitti_calibration`'s table, for LiDAR boxes without a
-        2D box (``x1 .. y2`` absent or NaN): each call projects the frame's 3D boxes through
+        2D box (``x1`` to ``y2`` absent or NaN): each call projects the frame's 3D boxes through
         its ``P2`` (:func:`~valid_sklearn.projection.image_boxes`); given 2D boxes are used
         as given.
 

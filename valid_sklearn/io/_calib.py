@@ -341,13 +341,13 @@ def lidar_to_camera(
 def with_image_boxes(
     table: pd.DataFrame, calibration, image_sizes, *, replace: bool = False
 ) -> pd.DataFrame:
-    """``table`` with the 2D box of every row that has none (``x1 .. y2`` NaN) projected
+    """``table`` with the 2D box of every row that has none (``x1`` to ``y2`` NaN) projected
     from its 3D box through its frame's calibration (:func:`image_boxes`).
 
     Parameters
     ----------
     table : DataFrame
-        A LiDAR box table (``frame``, ``h w l x y z ry``; ``x1 .. y2`` where known).
+        A LiDAR box table (``frame``, ``h w l x y z ry``; ``x1`` to ``y2`` where known).
     calibration : DataFrame
         :func:`~valid_sklearn.io.read_kitti_calibration`'s table.
     image_sizes : DataFrame or mapping
