@@ -24,18 +24,20 @@ def _refuse_link(path: Path) -> None:
 STALE_SECONDS = 600
 
 
-def _clear_leftovers(path: Path) -> None:
+def _clear_leftovers(path: Path, name: str | None = None) -> None:
     """Remove, and say so, what a killed earlier write into ``path`` left beside it
-    (``.NAME.xxxx.tmp`` / ``.old``), never anything younger than :data:`STALE_SECONDS`."""
+    (``.NAME.xxxx.tmp`` / ``.old``), never anything younger than :data:`STALE_SECONDS`;
+    ``name='*'``: what any write left in the folder ``path.parent``."""
     import time
     import warnings
 
     from .tables import ValidSklearnWarning
 
     now = time.time()
+    name = path.name if name is None else name
     stale = [
         p
-        for pattern in (f".{path.name}.*.tmp", f".{path.name}.*.old")
+        for pattern in (f".{name}.*.tmp", f".{name}.*.old")
         for p in path.parent.glob(pattern)
         if not p.is_symlink() and now - p.lstat().st_mtime > STALE_SECONDS
     ]
@@ -50,12 +52,23 @@ def _clear_leftovers(path: Path) -> None:
         )
 
 
+def clear_folder_leftovers(folder: str | os.PathLike) -> None:
+    """What killed writes left in ``folder`` (``.NAME.xxxx.tmp`` / ``.old`` of any file),
+    removed once, for a writer of many files there (``atomic_file(..., clear=False)``)."""
+    _clear_leftovers(Path(folder) / "_", "*")
+
+
 @contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "wb", sync: bool = True) -> Iterator:
+def atomic_file(
+    path: str | os.PathLike, mode: str = "wb", sync: bool = True, clear: bool = True
+) -> Iterator:
     """Open a temporary file beside ``path``; it replaces ``path`` only if the block succeeds.
 
     ``sync=False`` skips the ``fsync`` before the rename: still complete or absent for every
     reader, but not forced to disk (a stream's per-frame files, written at sensor rate).
+    ``clear=False`` skips the look for an earlier write's leftovers beside ``path`` (a scan of
+    the folder: a writer of thousands of files there clears them once,
+    :func:`clear_folder_leftovers`).
 
     Examples
     --------
@@ -70,7 +83,8 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb", sync: bool = True) ->
     path = Path(path)
     _refuse_link(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _clear_leftovers(path)
+    if clear:
+        _clear_leftovers(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, mode) as f:

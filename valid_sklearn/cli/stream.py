@@ -238,12 +238,13 @@ def _check_target(frame: str, written: dict, overwrite: bool) -> None:
 
 
 def _out_folder(args) -> Path:
-    from .._atomic import check_folder_target
+    from .._atomic import check_folder_target, clear_folder_leftovers
     from ._inputs import check_out, input_paths
 
     check_out(Path(args.out), [p for p in input_paths(args) if p.exists()])
     folder = check_folder_target(Path(args.out), overwrite=args.overwrite)
     folder.mkdir(parents=True, exist_ok=True)
+    clear_folder_leftovers(folder)  # once: each frame's write then skips the folder scan
     return folder
 
 
@@ -269,7 +270,7 @@ def _write_kitti(folder: Path, frame: str, rescored: dict) -> None:
                           for c in COLUMNS[1:]})  # fmt: skip
     table["type"] = types
     text = "".join(kitti_lines(table)) if len(types) else ""
-    with atomic_file(folder / f"{frame}.txt", "w", sync=False) as f:  # complete or absent
+    with atomic_file(folder / f"{frame}.txt", "w", sync=False, clear=False) as f:  # all or none
         f.write(text)
 
 
