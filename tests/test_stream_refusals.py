@@ -336,3 +336,19 @@ def test_the_label_free_models_warnings_name_the_users_camera_and_code(kitti_val
     assert len(coverage) == 1 and coverage[0].category is ValidSklearnWarning
     assert str(coverage[0].message).startswith("cameras['rgb'] has boxes on ")  # the user's name
     assert coverage[0].filename == __file__  # the line of the caller, not scikit-learn's
+
+
+def test_the_stream_clears_what_a_killed_run_left_once_at_its_start(
+    tmp_path, monkeypatch, capsys, model_file, good
+):
+    out = tmp_path / "out"
+    out.mkdir()
+    old, young = out / ".000001.txt.k1ll.tmp", out / ".000002.txt.w0rk.tmp"
+    old.write_text("half")
+    young.write_text("another run's")
+    os.utime(old, (0, 0))  # 1970: a leftover, not a write in progress
+    args = ["--model", model_file, "--out", out, "--overwrite"]
+    status, answers, errors = run_stream(monkeypatch, capsys, args, [json.dumps(good[0]) + "\n"])
+    assert (status, answers) == (0, [good[0]["frame"]])
+    assert any("removed 1 leftover(s)" in line and old.name in line for line in errors)
+    assert not old.exists() and young.exists()
