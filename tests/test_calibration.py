@@ -87,11 +87,11 @@ def test_the_projection_is_ted_s_own_2d_box_but_for_its_small_box_tweak(kitti_va
     # OpenPCDet divides by the rectified depth, not by P2's third row (depth + 0.0027 m):
     # its boxes sit a tenth of a pixel further from the principal point at most
     assert np.quantile(np.abs(diff[:, :3]), 0.99) < 0.5 and np.median(np.abs(diff)) < 0.05
-    # TED-S writes the boxes of small cars 2 px taller at the bottom (y2), so that they
-    # count at Moderate (25 px): its result, not the geometry
+    # TED-S writes the boxes of small cars (under 25 px as projected) 2 px taller at the
+    # bottom (y2), so that they count at Moderate (25 px): its result, not the geometry
     taller = np.abs(diff[:, 3] + 2.01) < 0.05
-    height = (det["y2"] - det["y1"]).to_numpy()[front]
-    assert 1400 < taller.sum() < 1500 and height[taller].max() < 27.1
+    height = (proj["y2"] - proj["y1"]).to_numpy()[front]  # as projected
+    assert 1400 < taller.sum() < 1500 and height[taller].max() < 25.01
     assert np.quantile(np.abs(diff[~taller, 3]), 0.99) < 0.5
 
 
