@@ -1,5 +1,5 @@
-"""Round 5's hostile sweep: each failure a one-line error naming the file, option or field
-(or a correct result)."""
+"""Model files, verifier options and command-line options that cannot work: each failure a
+one-line error naming the file, option or field (or a correct result)."""
 
 import os
 import re
