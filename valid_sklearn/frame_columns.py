@@ -131,7 +131,11 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
             "a list of class names, one per box"
         )
     n = len(types)
-    boxes = {len(v) for v in (np.asarray(get(c)) for c in REQUIRED[1:]) if v.ndim == 1}
+    # a DataFrame's columns are of one length; a dict's box columns may agree among
+    # themselves and not with the names
+    boxes = set() if isinstance(table, pd.DataFrame) else {
+        len(v) for v in (np.asarray(get(c)) for c in REQUIRED[1:]) if v.ndim == 1
+    }  # fmt: skip
     if len(boxes) == 1 and n not in boxes:  # the box columns agree, the names do not
         raise KittiFormatError(
             f"frame {frame}, {name}, field 'type': got {n} class names; expected "
