@@ -13,7 +13,7 @@ from valid_sklearn import FrameVerifier, rescore_detections
 from valid_sklearn.cli import main
 from valid_sklearn.frame_columns import iter_frames
 from valid_sklearn.io import read_kitti_calibration, read_kitti_detections, read_openpcdet_results
-from valid_sklearn.io._calib import _corners
+from valid_sklearn.io._projection import _corners
 from valid_sklearn.projection import NEAR_PLANE, image_boxes, with_image_boxes
 from valid_sklearn.tables import KittiFormatError
 from valid_sklearn.training import fit_model

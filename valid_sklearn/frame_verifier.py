@@ -260,32 +260,31 @@ class FrameVerifier:
 
     def _placed(self, lidar, frame: str, image_size):
         """``lidar`` with the 2D boxes it lacks (columns absent or NaN) projected from its 3D
-        boxes through the frame's ``P2`` (:func:`~valid_sklearn.projection.image_boxes`)."""
+        boxes through the frame's ``P2`` (:func:`~valid_sklearn.io._projection.fill_image_boxes`);
+        the boxes it has are used as given."""
         from .io._calib import calibration_matrices
-        from .projection import image_boxes
+        from .io._projection import _BOX_3D, fill_image_boxes
         from .tables import BOX_2D
 
         get = lidar.__getitem__
         has = lidar.columns.__contains__ if isinstance(lidar, pd.DataFrame) else lidar.__contains__
-        if (
-            all(has(c) for c in BOX_2D)
-            and np.isfinite(
-                np.asarray([np.asarray(get(c), dtype=np.float64) for c in BOX_2D])
-            ).all()
-        ):
+        n = len(get("type")) if has("type") else 0
+        given = np.column_stack(
+            [np.asarray(get(c), dtype=np.float64) if has(c) else np.full(n, np.nan)
+             for c in BOX_2D]
+        ) if n else np.zeros((0, 4))  # fmt: skip
+        if all(has(c) for c in BOX_2D) and not np.isnan(given).any():
             return lidar  # given: used as given
-        cols = {}
-        for c in ("h", "w", "l", "x", "y", "z", "ry"):
-            if not has(c):
-                raise KittiFormatError(
-                    f"frame {frame}, lidar: no 2D box and no column {c!r}; expected the 3D "
-                    "box (h, w, l, x, y, z, ry) to project through the calibration"
-                )
-            cols[c] = np.asarray(get(c), dtype=np.float64)
+        absent = [c for c in _BOX_3D if not has(c)]
+        if absent:
+            raise KittiFormatError(
+                f"frame {frame}, lidar: no 2D box and no column {absent[0]!r}; expected the 3D "
+                "box (h, w, l, x, y, z, ry) to project through the calibration"
+            )
         width, height = self._image_size(frame, image_size)
         P2 = calibration_matrices(self._calibration, [frame])["P2"][0]
-        boxes = image_boxes(*cols.values(), P2, width, height,
-                            where=lambda pos: f"frame {frame}, lidar row {pos}")  # fmt: skip
+        boxes = fill_image_boxes(given, {c: get(c) for c in _BOX_3D}, P2, width, height,
+                                 where=lambda pos: f"frame {frame}, lidar row {pos}")  # fmt: skip
         placed = {c: boxes[:, i] for i, c in enumerate(BOX_2D)}
         if isinstance(lidar, pd.DataFrame):
             return lidar.assign(**placed)

@@ -4,10 +4,10 @@ KITTI's camera frame (:func:`lidar_to_camera`), a camera-frame box's 2D box in t
 
 For a detector that writes 3D boxes only (OpenPCDet's ``boxes_lidar``, mmdetection3d's
 ``LiDARInstance3DBoxes``): the VaLID features need the LiDAR box's 2D box. The code lives
-beside the calibration reader (:mod:`valid_sklearn.io._calib`), which the readers share.
+beside the readers that use it (:mod:`valid_sklearn.io._projection`).
 """
 
-from .io._calib import (
+from .io._projection import (
     LIDAR_ORIGINS,
     NEAR_PLANE,
     image_boxes,

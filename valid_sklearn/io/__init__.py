@@ -11,8 +11,11 @@
 * :mod:`valid_sklearn.io._images`: image sizes from PNG / JPEG headers;
 * :mod:`valid_sklearn.io._calib`: KITTI calibration files (``P2``, ``R0_rect``,
   ``Tr_velo_to_cam`` of every frame);
+* :mod:`valid_sklearn.io._projection`: 3D boxes through them, for detectors that write 3D
+  boxes only (public as :mod:`valid_sklearn.projection`);
 * :mod:`valid_sklearn.io._openpcdet`: OpenPCDet / mmdetection3d KITTI result pickles,
-  read with a restricted unpickler that admits only numpy arrays and plain containers.
+  read with a restricted unpickler (:mod:`valid_sklearn.io._unpickle`) that admits only
+  numpy arrays and plain containers.
 
 Every reader returns the schema of :mod:`valid_sklearn.tables` and names the file, line or
 record, and field of the first problem in a :class:`~valid_sklearn.tables.KittiFormatError`.

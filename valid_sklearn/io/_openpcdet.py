@@ -23,7 +23,8 @@ from ..tables import (
     validate_table,
 )
 from ._archive import decompress, read_regular
-from ._calib import CalibrationLookup, camera_boxes_from_lidar
+from ._calib import CalibrationLookup
+from ._projection import camera_boxes_from_lidar
 from ._unpickle import MIN_BOX_BYTES, ArraysOnly
 
 __all__ = ["read_openpcdet_results", "write_openpcdet_results"]
