@@ -24,29 +24,29 @@ def _refuse_link(path: Path) -> None:
 STALE_SECONDS = 600
 
 
-def _clear_leftovers(path: Path, name: str | None = None) -> None:
-    """Remove, and say so, what a killed earlier write into ``path`` left beside it
-    (``.NAME.xxxx.tmp`` / ``.old``), never anything younger than :data:`STALE_SECONDS`;
-    ``name='*'``: what any write left in the folder ``path.parent``."""
+def _clear_leftovers(folder: Path, name: str) -> None:
+    """Remove, and say so, what a killed earlier write of ``name`` left in ``folder``
+    (``.NAME.xxxx.tmp`` / ``.old``; ``name='*'``: of any file), never anything younger than
+    :data:`STALE_SECONDS`."""
     import time
     import warnings
 
     from .tables import ValidSklearnWarning
 
     now = time.time()
-    name = path.name if name is None else name
     stale = [
         p
         for pattern in (f".{name}.*.tmp", f".{name}.*.old")
-        for p in path.parent.glob(pattern)
+        for p in folder.glob(pattern)
         if not p.is_symlink() and now - p.lstat().st_mtime > STALE_SECONDS
     ]
     for p in stale:
         shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
     if stale:
+        names = ", ".join(sorted(p.name for p in stale)[:3])
         warnings.warn(
-            f"{path.parent}: removed {len(stale)} leftover(s) of an interrupted write of "
-            f"{path.name} ({', '.join(sorted(p.name for p in stale)[:3])})",
+            f"{folder}: removed {len(stale)} leftover(s) of an interrupted write of "
+            f"{'a file' if name == '*' else name} ({names})",
             ValidSklearnWarning,
             stacklevel=4,
         )
@@ -55,7 +55,7 @@ def _clear_leftovers(path: Path, name: str | None = None) -> None:
 def clear_folder_leftovers(folder: str | os.PathLike) -> None:
     """What killed writes left in ``folder`` (``.NAME.xxxx.tmp`` / ``.old`` of any file),
     removed once, for a writer of many files there (``atomic_file(..., clear=False)``)."""
-    _clear_leftovers(Path(folder) / "_", "*")
+    _clear_leftovers(Path(folder), "*")
 
 
 @contextmanager
@@ -84,7 +84,7 @@ def atomic_file(
     _refuse_link(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if clear:
-        _clear_leftovers(path)
+        _clear_leftovers(path.parent, path.name)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, mode) as f:
@@ -133,7 +133,7 @@ def atomic_folder(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     """
     path = check_folder_target(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
-    _clear_leftovers(path)
+    _clear_leftovers(path.parent, path.name)
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
