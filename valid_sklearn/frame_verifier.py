@@ -161,7 +161,9 @@ class FrameVerifier:
 
     @classmethod
     def load(cls, path, *, image_sizes=None, **params) -> FrameVerifier:
-        """A FrameVerifier of a model file written by ``valid-sklearn fit``.
+        """A FrameVerifier of a model file written by ``valid-sklearn fit``, or of its graph
+        written by :meth:`to_onnx` (``.onnx``: an
+        :class:`~valid_sklearn.deploy.OnnxFrameVerifier`, computed by onnxruntime).
 
         Parameters
         ----------
@@ -180,7 +182,27 @@ class FrameVerifier:
         """
         from .persistence import SavedModel
 
+        if str(path).endswith(".onnx"):
+            from .deploy import OnnxFrameVerifier
+
+            return OnnxFrameVerifier(path, image_sizes=image_sizes, **params)
         return cls.from_saved(SavedModel.load(path), image_sizes=image_sizes, **params)
+
+    def to_onnx(self, path=None):
+        """This verifier's model as one ONNX graph (:func:`~valid_sklearn.deploy.to_onnx`).
+
+        Parameters
+        ----------
+        path : str or Path, default=None
+            Where to write it (atomically); ``None`` only returns it.
+
+        Returns
+        -------
+        graph : onnx.ModelProto
+        """
+        from .deploy import to_onnx
+
+        return to_onnx(self, path)
 
     @classmethod
     def from_saved(cls, model, *, image_sizes=None, **params) -> FrameVerifier:
@@ -243,20 +265,25 @@ class FrameVerifier:
                 "takes larger tables)"
             )
         cams = self._camera_columns(cameras, frame)
-        sizes = self._frame_size(frame, image_size, n)
+        out = self._rescore(columns, types, cams, frame, image_size)
+        return attach_columns(lidar, out, self.drop_rejected)
+
+    def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+        """The rescored columns of one frame's checked columns (see :meth:`verify`)."""
+        n = len(types)
         model = self._model
         p, evidence = model.proba(
             box_arrays(columns),
             types,
             [(box_arrays(c), t) for c, t in cams],
-            sizes,
+            self._frame_size(frame, image_size, n),
             lambda pos: f"frame {frame}, lidar row {pos}",
         )
         out = rescored_columns(self.estimator, columns["score"], types, p, self.threshold)
         out["distance"] = np.hypot(columns["x"], columns["z"])
         if model.evidence:
             out.update(evidence_columns(self._cameras, evidence, n))
-        return attach_columns(lidar, out, self.drop_rejected)
+        return out
 
     def _placed(self, lidar, frame: str, image_size):
         """``lidar`` with the 2D boxes it lacks (columns absent or NaN) projected from its 3D

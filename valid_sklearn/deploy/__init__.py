@@ -1,0 +1,162 @@
+"""VaLID outside Python: a fitted model as one ONNX graph, and a verifier that runs it.
+
+:func:`to_onnx` writes everything :class:`~valid_sklearn.FrameVerifier` does to one frame
+(each camera's best same-class match, the features, the verifier, the class thresholds, the
+final score) as one graph of standard operators (``ai.onnx``, and ``ai.onnx.ml``'s
+``TreeEnsemble`` for the trees) that any ONNX runtime runs: onnxruntime from C++ in a
+perception stack, or :class:`OnnxFrameVerifier` here. Needs the ``onnx`` extra
+(``pip install valid-sklearn[onnx]``).
+
+The graph's inputs, outputs and metadata are in the user guide ("Deploying VaLID").
+"""
+
+from __future__ import annotations
+
+import json
+
+from ._graph import ML_OPSET, OPSET, exportable, graph_inputs
+from ._runtime import FORMAT, OnnxFrameVerifier
+
+__all__ = ["FORMAT", "ML_OPSET", "OPSET", "OnnxFrameVerifier", "read_metadata", "to_onnx"]
+
+#: The LiDAR-side columns of the graph's ``lidar_3d`` input, in order.
+LIDAR_3D_COLUMNS = ("h", "w", "l", "x", "y", "z", "ry")
+
+
+def _prepared(model):
+    """The :class:`~valid_sklearn._prepared.PreparedModel` and summary of a FrameVerifier,
+    a SavedModel or a fitted pipeline."""
+    from ..frame_verifier import FrameVerifier
+    from ..persistence import SavedModel
+
+    summary, threshold = {}, None
+    if isinstance(model, SavedModel):
+        summary = {"versions": model.versions, "features": model.features}
+        model = FrameVerifier.from_saved(model)
+    if not isinstance(model, FrameVerifier):
+        model = FrameVerifier(model)
+    prepared, threshold = model._model, model.threshold
+    if prepared.pair_fusion:
+        raise TypeError(
+            "to_onnx: a PairFusion (the CLOCs-style peer); expected a VaLID pipeline "
+            "(make_valid_pipeline or a model file of 'valid-sklearn fit')"
+        )
+    if prepared._middle:
+        raise TypeError("to_onnx: steps between FeatureBuilder and the verifier; expected "
+                        "FeatureBuilder then the verifier")  # fmt: skip
+    why = exportable(prepared._final)
+    if why is not None:
+        raise TypeError(f"to_onnx: {why} has no ONNX form here")
+    return prepared, summary, threshold
+
+
+def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
+    from .. import __version__
+
+    features, verifier = prepared.features, prepared._final
+    fusion = getattr(verifier, "fusion_", verifier.fusion)
+    return {
+        "format": FORMAT,
+        "valid_sklearn_version": __version__,
+        "classes": [str(c) for c in features.classes_],
+        "class_feature": bool(features.class_feature),
+        "cameras": list(prepared.camera_names),
+        "camera_iou_thresholds": [float(t) for t in prepared.thresholds],
+        "normalised": bool(prepared.normalised),
+        "feature_names": [str(n) for n in features.get_feature_names_out()],
+        "lidar_3d_columns": list(LIDAR_3D_COLUMNS),
+        "inputs": [list(i) for i in graph_inputs(len(prepared.camera_names))],
+        "verifier": type(verifier).__name__,
+        "fusion": fusion,
+        "final_scores": verifier.final_scores(),
+        "class_thresholds": {}
+        if threshold is not None
+        else {str(k): float(v) for k, v in verifier.class_thresholds_.items()},
+        "threshold": float(verifier.threshold_ if threshold is None else threshold),
+        "rejected": verifier.rejected,
+        "training": summary,
+    }
+
+
+def to_onnx(model, path=None):
+    """A fitted VaLID model as one ONNX graph of a frame's whole verification.
+
+    Parameters
+    ----------
+    model : FrameVerifier, SavedModel or fitted pipeline
+        A pipeline of :func:`~valid_sklearn.make_valid_pipeline` (FeatureBuilder, then
+        :class:`~valid_sklearn.HGBVerifier` or the paper's
+        :class:`~valid_sklearn.VaLIDVerifier`), a model file loaded by
+        :meth:`~valid_sklearn.persistence.SavedModel.load`, or a FrameVerifier of either.
+    path : str or Path, default=None
+        Where to write the graph (atomically); ``None`` only returns it.
+
+    Returns
+    -------
+    graph : onnx.ModelProto
+        Checked by ``onnx.checker.check_model(graph, full_check=True)``. Inputs per frame:
+        ``lidar_boxes`` (N, 4) pixels, ``lidar_scores`` (N,), ``lidar_classes`` (N,) int64
+        (positions in the ``classes`` metadata; a code past them: a class the model was not
+        trained on, matched only with camera boxes of the same code), ``lidar_3d`` (N, 7)
+        ``h, w, l, x, y, z, ry`` (NaN where unknown), ``image_size`` (width, height), and
+        per camera ``k`` in the ``cameras`` metadata's order ``camera{k}_boxes``,
+        ``camera{k}_scores``, ``camera{k}_classes`` (zero rows allowed). Outputs:
+        ``p_valid``, ``accepted``, ``score`` (the final score), ``evidence`` (N, cameras, 2:
+        matched IoU and score) and ``features`` (the verifier's input).
+
+    Raises
+    ------
+    TypeError
+        For a model that has no graph here (the CLOCs-style peer, steps between the
+        features and the verifier, the MLP's tabular options, a label-free model).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import FrameVerifier, label_detections, make_valid_pipeline
+    >>> from valid_sklearn.deploy import to_onnx
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["pointgnn"], data.cameras["fpointnet"]
+    >>> train = lidar[lidar["frame"].isin(data.frames[:300])]
+    >>> pipe = make_valid_pipeline({"rgb": cam}, data.image_sizes, max_iter=20,
+    ...                            ground_truth=data.ground_truth, random_state=0)
+    >>> pipe = pipe.fit(train, label_detections(train, data.ground_truth))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "valid.onnx"
+    >>> graph = to_onnx(pipe, path)
+    >>> [i.name for i in graph.graph.input][:3], [o.name for o in graph.graph.output][:3]
+    (['lidar_boxes', 'lidar_scores', 'lidar_classes'], ['p_valid', 'accepted', 'score'])
+    >>> onnx_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
+    >>> frame = data.frames[3000]
+    >>> boxes = lidar[lidar["frame"] == frame]
+    >>> cams = {"rgb": cam[cam["frame"] == frame]}
+    >>> got = onnx_verifier.verify(boxes, cams)
+    >>> want = FrameVerifier(pipe).verify(boxes, cams)
+    >>> bool((got["accepted"] == want["accepted"]).all())
+    True
+    >>> float(abs(got["score"] - want["score"]).max()) < 1e-12
+    True
+    """
+    import onnx
+
+    from .._atomic import atomic_file
+    from ._graph import build_graph
+
+    prepared, summary, threshold = _prepared(model)
+    graph = build_graph(prepared, _metadata(prepared, summary, threshold), threshold)
+    onnx.checker.check_model(graph, full_check=True)
+    if path is not None:
+        with atomic_file(path, "wb") as f:
+            f.write(graph.SerializeToString())
+    return graph
+
+
+def read_metadata(graph) -> dict:
+    """The metadata of a graph :func:`to_onnx` wrote, decoded (JSON values as Python)."""
+    out = {}
+    for prop in graph.metadata_props:
+        try:
+            out[prop.key] = json.loads(prop.value)
+        except ValueError:
+            out[prop.key] = prop.value
+    return out

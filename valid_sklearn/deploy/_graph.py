@@ -1,0 +1,380 @@
+"""A fitted VaLID pipeline -> one ONNX graph of everything :class:`FrameVerifier` does to a
+frame: the camera matching, the features, the verifier, the class thresholds and the final
+score.
+
+The graph computes in double precision with the operators of the default ``ai.onnx`` domain
+and ``ai.onnx.ml``'s ``TreeEnsemble`` for the trees, each step the formula of the Python room
+it mirrors (:func:`~valid_sklearn.features.feature_matrix`,
+:func:`~valid_sklearn.geometry.iou_2d`, the verifier's ``_predict_p``, its ``fuse``), so the
+two agree to a few units in the last place: the runtime's ``exp``, ``sin`` and ``pow`` are not
+the C library's.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+__all__ = ["OPSET", "ML_OPSET", "build_graph", "graph_inputs"]
+
+#: ``ai.onnx`` opset: onnxruntime runs it since 1.18.
+OPSET = 21
+#: ``ai.onnx.ml`` opset 5 has ``TreeEnsemble`` with double thresholds and leaf values.
+ML_OPSET = 5
+#: A class code no camera or LiDAR class has: the padding row of every camera never matches.
+_NO_CLASS = -(2**62)
+
+
+class _Builder:
+    """Nodes and constants of one graph, each output named once (``t0``, ``t1``, ...)."""
+
+    def __init__(self):
+        self.nodes, self.constants, self._n = [], [], 0
+
+    def _name(self, stem: str = "t") -> str:
+        self._n += 1
+        return f"{stem}{self._n}"
+
+    def const(self, value, dtype=np.float64) -> str:
+        from onnx import numpy_helper
+
+        name = self._name("c")
+        self.constants.append(numpy_helper.from_array(np.asarray(value, dtype=dtype), name))
+        return name
+
+    def op(self, kind: str, *inputs: str, out: str | None = None, domain: str = "", **attrs):
+        from onnx import helper
+
+        name = out or self._name()
+        self.nodes.append(helper.make_node(kind, list(inputs), [name], domain=domain, **attrs))
+        return name
+
+    def cols(self, x: str, start: int, stop: int) -> str:
+        """Columns ``start:stop`` of a 2D tensor."""
+        return self.op("Slice", x, self.const([start], np.int64), self.const([stop], np.int64),
+                       self.const([1], np.int64))  # fmt: skip
+
+    def col(self, x: str, j: int) -> str:
+        """Column ``j`` of a 2D tensor as a vector."""
+        return self.op("Squeeze", self.cols(x, j, j + 1), self.const([1], np.int64))
+
+    def unsqueeze(self, x: str, axis: int) -> str:
+        return self.op("Unsqueeze", x, self.const([axis], np.int64))
+
+    def where(self, cond: str, a: str, b: str) -> str:
+        return self.op("Where", cond, a, b)
+
+
+def _normalised(g: _Builder, box: str, wh: str) -> str:
+    """``features._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H)."""
+    low, high = g.cols(box, 0, 2), g.cols(box, 2, 4)
+    centre = g.op("Mul", g.const(0.5), g.op("Add", low, high))
+    return g.op("Concat", g.op("Div", centre, wh), g.op("Div", g.op("Sub", high, low), wh),
+                axis=1)  # fmt: skip
+
+
+def _iou(g: _Builder, a: str, b: str) -> str:
+    """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m)."""
+    a = [g.unsqueeze(g.col(a, k), 1) for k in range(4)]  # (n, 1) each
+    b = [g.unsqueeze(g.col(b, k), 0) for k in range(4)]  # (1, m) each
+    zero = g.const(0.0)
+    w = g.op("Sub", g.op("Min", a[2], b[2]), g.op("Max", a[0], b[0]))
+    h = g.op("Sub", g.op("Min", a[3], b[3]), g.op("Max", a[1], b[1]))
+    both = g.op("And", g.op("Greater", w, zero), g.op("Greater", h, zero))
+    inter = g.where(both, g.op("Mul", w, h), zero)
+    area_a = g.op("Mul", g.op("Sub", a[2], a[0]), g.op("Sub", a[3], a[1]))
+    area_b = g.op("Mul", g.op("Sub", b[2], b[0]), g.op("Sub", b[3], b[1]))
+    denom = g.op("Sub", g.op("Add", area_a, area_b), inter)
+    positive = g.op("Greater", denom, zero)
+    safe = g.where(positive, denom, g.const(1.0))  # no 0 / 0 where the answer is 0 anyway
+    return g.where(positive, g.op("Div", inter, safe), zero)
+
+
+def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
+    """A (rows of ``x``, ``width``) tensor filled with ``value``."""
+    n = g.op("Slice", g.op("Shape", x), g.const([0], np.int64), g.const([1], np.int64))
+    shape = g.op("Concat", n, g.const([width], np.int64), axis=0)
+    return g.op("Expand", g.const([[value]]), shape)
+
+
+def _lidar_3d(g: _Builder, box: str, box_3d: str) -> str:
+    """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding."""
+    h, w, l_, x, _, z, ry = (g.col(box_3d, k) for k in range(7))
+    rng = g.op("Sqrt", g.op("Add", g.op("Mul", x, x), g.op("Mul", z, z)))
+    iou = _iou(g, box, box)
+    eye = g.op("Cast", g.op("EyeLike", iou), to=9)  # bool
+    others = g.where(eye, g.const(0.0), iou)
+    crowd = g.op("ReduceMax", g.op("Concat", _rows_of(g, box, 0.0, 1), others, axis=1),
+                 g.const([1], np.int64), keepdims=0)  # fmt: skip
+    parts = [rng, h, w, l_, g.op("Sin", ry), g.op("Cos", ry), crowd]
+    block = g.op("Concat", *(g.unsqueeze(p, 1) for p in parts), axis=1)
+    return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
+
+
+def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bool):
+    """One camera's features (``features.best_matches`` and its zero-filled block) and its
+    evidence (matched IoU, score)."""
+    cbox, cscore, ccode = f"{cam}_boxes", f"{cam}_scores", f"{cam}_classes"
+    # a padding row that never matches: the arg max has a column even without camera boxes
+    cbox = g.op("Concat", cbox, g.const(np.zeros((1, 4))), axis=0)
+    cscore = g.op("Concat", cscore, g.const([0.0]), axis=0)
+    ccode = g.op("Concat", ccode, g.const([_NO_CLASS], np.int64), axis=0)
+    iou = _iou(g, box, cbox)
+    same = g.op("Equal", g.unsqueeze(code, 1), g.unsqueeze(ccode, 0))
+    ok = g.op("And", same, g.op("GreaterOrEqual", iou, g.const(float(threshold))))
+    masked = g.where(ok, iou, g.const(-1.0))
+    # of equal IoUs the first camera box wins, as in best_matches
+    best = g.op("ArgMax", masked, axis=1, keepdims=0, select_last_index=0)
+    best_iou = g.op("ReduceMax", masked, g.const([1], np.int64), keepdims=0)
+    hit = g.unsqueeze(g.op("GreaterOrEqual", best_iou, g.const(0.0)), 1)
+    parts = [
+        _normalised(g, g.op("Gather", cbox, best, axis=0), wh),
+        g.unsqueeze(g.op("Gather", cscore, best, axis=0), 1),
+        g.unsqueeze(best_iou, 1),
+    ]
+    if matched_flag:
+        parts.append(_rows_of(g, box, 1.0, 1))
+    block = g.where(hit, g.op("Concat", *parts, axis=1), g.const(0.0))
+    return block, g.op("Concat", g.cols(block, 5, 6), g.cols(block, 4, 5), axis=1)  # iou, score
+
+
+#: How far the runtime's value of a feature may lie from numpy's: onnxruntime's ``sin`` and
+#: ``cos`` are within 7e-16 of the C library's for angles within 50 rad, its
+#: ``sqrt(x*x + z*z)`` within one unit in the last place of ``hypot``; (absolute, relative).
+_FEATURE_SLACK = {"lidar_range": (0.0, 4 * np.finfo(float).eps), "lidar_sin_ry": (2e-15, 0.0),
+                  "lidar_cos_ry": (2e-15, 0.0)}  # fmt: skip
+
+
+def _split_slack(feature_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per feature, the (absolute, relative) room a split threshold is widened by."""
+    slack = np.array([_FEATURE_SLACK.get(n, (0.0, 0.0)) for n in feature_names])
+    return slack[:, 0], slack[:, 1]
+
+
+def _trees(g: _Builder, X: str, model, slack) -> str:
+    """A HistGradientBoostingClassifier's ``p`` (its trees as one ``TreeEnsemble``).
+
+    A bin edge is often a training value itself (a weighted quantile), so a box whose
+    feature equals it goes left in Python; where the runtime computes the feature a few
+    units in the last place off (``slack``), the edge is raised by that much, so the box
+    goes left here too. A box goes the other way only if its value lies within the slack
+    above an edge.
+    """
+    from onnx import numpy_helper
+
+    feature, split, true_id, true_leaf, false_id, false_leaf, missing, roots, leaves = (
+        [] for _ in range(9)
+    )
+    for (tree,) in model._predictors:
+        nodes = tree.nodes
+        is_leaf = nodes["is_leaf"].astype(bool)
+        inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
+        # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
+        number = np.empty(len(nodes), dtype=np.int64)
+        number[inner] = len(feature) + np.arange(len(inner))
+        number[leaf] = len(leaves) + np.arange(len(leaf))
+        if not len(inner):  # a lone leaf: a split whose both sides reach it
+            roots.append(len(feature))
+            feature.append(0), split.append(0.0), missing.append(1)
+            true_id.append(int(number[0])), true_leaf.append(1)
+            false_id.append(int(number[0])), false_leaf.append(1)
+        else:
+            roots.append(int(number[0]))
+            left, right = nodes["left"][inner], nodes["right"][inner]
+            feature += nodes["feature_idx"][inner].astype(int).tolist()
+            split += nodes["num_threshold"][inner].astype(float).tolist()
+            missing += nodes["missing_go_to_left"][inner].astype(int).tolist()
+            true_id += number[left].tolist()
+            true_leaf += is_leaf[left].astype(int).tolist()
+            false_id += number[right].tolist()
+            false_leaf += is_leaf[right].astype(int).tolist()
+        leaves += nodes["value"][leaf].astype(float).tolist()
+    feature_at = np.asarray(feature, dtype=np.intp)
+    split = np.asarray(split, dtype=np.float64)
+    split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
+    raw = g.op(
+        "TreeEnsemble",
+        X,
+        domain="ai.onnx.ml",
+        nodes_featureids=feature,
+        nodes_splits=numpy_helper.from_array(split),
+        nodes_modes=numpy_helper.from_array(np.zeros(len(feature), dtype=np.uint8)),  # x <= t
+        nodes_truenodeids=true_id,
+        nodes_trueleafs=true_leaf,
+        nodes_falsenodeids=false_id,
+        nodes_falseleafs=false_leaf,
+        nodes_missing_value_tracks_true=missing,
+        tree_roots=roots,
+        leaf_targetids=[0] * len(leaves),
+        leaf_weights=numpy_helper.from_array(np.asarray(leaves, dtype=np.float64)),
+        n_targets=1,
+        aggregate_function=1,  # sum
+        post_transform=0,
+    )
+    baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
+    logit = g.op("Add", g.const([baseline]), g.col(raw, 0))
+    return g.op("Sigmoid", logit)
+
+
+def _network(g: _Builder, X: str, verifier) -> str:
+    """The paper's MLP (a Linear/ReLU stack behind a standardisation) and its sigmoid."""
+    from ..verifiers._nn import plain_layers
+
+    h = g.op("Div", g.op("Sub", X, g.const(verifier.mean_)), g.const(verifier.scale_))
+    layers = plain_layers(verifier.net_.module_)
+    for k, (weight_t, bias) in enumerate(layers):
+        h = g.op("Add", g.op("MatMul", h, g.const(weight_t)), g.const(bias))
+        if k < len(layers) - 1:
+            h = g.op("Relu", h)
+    return g.op("Sigmoid", g.col(h, 0))
+
+
+def exportable(verifier) -> str | None:
+    """Why a pipeline's final step cannot be exported, or ``None``."""
+    from ..verifiers import HGBVerifier, VaLIDVerifier
+    from ..verifiers._nn import plain_layers
+
+    if isinstance(verifier, HGBVerifier):
+        return None
+    if isinstance(verifier, VaLIDVerifier):
+        if getattr(verifier, "quantiles_", None) is not None:
+            return "an MLP with quantiles (its rank transform)"
+        if plain_layers(verifier.net_.module_) is None:
+            return f"module {verifier.module!r} (only the paper's Linear/ReLU network)"
+        return None
+    return f"a {type(verifier).__name__} (expected HGBVerifier or VaLIDVerifier)"
+
+
+def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, np.ndarray]:
+    """Per class code (the vocabulary's, then one for every other class): the threshold and
+    the final score's exponent, as the verifier's ``row_thresholds`` and ``fuse`` read them."""
+    from ..fusion._rules import row_gammas
+    from ..rescoring import row_thresholds
+
+    names = np.asarray([*vocabulary, "\x00 any other class"], dtype=str)
+    fusion = getattr(verifier, "fusion_", verifier.fusion)
+    cut = row_thresholds(verifier, names) if threshold is None else np.full(len(names), threshold)
+    rules = {"threshold": np.asarray(cut, dtype=np.float64)}
+    if fusion == "blend":
+        rules["b"] = row_gammas(verifier.fusion_b_, names, 0.0)
+    elif fusion == "power":
+        rules["gamma"] = row_gammas(verifier.fusion_gamma_, names, verifier._fixed_gamma())
+    return rules
+
+
+def _per_class(g: _Builder, code: str, values: np.ndarray) -> str:
+    """``values[code]`` for codes of the vocabulary, the last value for any other code."""
+    k = len(values) - 1
+    known = g.op("And", g.op("GreaterOrEqual", code, g.const(0, np.int64)),
+                 g.op("Less", code, g.const(k, np.int64)))  # fmt: skip
+    index = g.where(known, code, g.const(k, np.int64))
+    return g.op("Gather", g.const(values), index, axis=0)
+
+
+def _final_score(g: _Builder, verifier, rules, score: str, p: str, accepted: str) -> str:
+    """The verifier's ``fuse``: its fusion rule, then the rejected boxes' rule."""
+    fusion = getattr(verifier, "fusion_", verifier.fusion)
+    if fusion == "blend":
+        b = rules["b"]
+        fused = g.op("Mul", g.op("Pow", score, g.op("Sub", g.const(1.0), b)), g.op("Pow", p, b))
+    elif fusion == "power":
+        fused = g.op("Mul", score, g.op("Pow", p, rules["gamma"]))
+    elif fusion == "product":
+        fused = g.op("Mul", score, p)
+    else:  # 'lidar'
+        fused = g.op("Identity", score)
+    if verifier.rejected == "demote":  # below every accepted box, in their own order
+        demoted = g.op("Neg", g.op("Reciprocal", g.op("Add", g.const(1.0), fused)))
+        fused = g.where(accepted, fused, demoted)
+    return g.op("Identity", fused, out="score")
+
+
+def graph_inputs(camera_count: int) -> list[tuple[str, str, list]]:
+    """``(name, element type, shape)`` of the graph's inputs, in order."""
+    inputs = [
+        ("lidar_boxes", "double", ["N", 4]),
+        ("lidar_scores", "double", ["N"]),
+        ("lidar_classes", "int64", ["N"]),
+        ("lidar_3d", "double", ["N", 7]),
+        ("image_size", "double", [2]),
+    ]
+    for k in range(camera_count):
+        inputs += [
+            (f"camera{k}_boxes", "double", [f"M{k}", 4]),
+            (f"camera{k}_scores", "double", [f"M{k}"]),
+            (f"camera{k}_classes", "int64", [f"M{k}"]),
+        ]
+    return inputs
+
+
+def build_graph(prepared, metadata: dict, threshold: float | None = None):
+    """The ONNX model of a :class:`~valid_sklearn._prepared.PreparedModel` of a
+    FeatureBuilder pipeline ending in an exportable verifier (see :func:`exportable`);
+    ``threshold`` replaces the class thresholds (as FrameVerifier's)."""
+    from onnx import TensorProto, helper
+
+    features, verifier = prepared.features, prepared._final
+    g = _Builder()
+    box, code = "lidar_boxes", "lidar_classes"
+    wh = g.unsqueeze("image_size", 0) if prepared.normalised else g.const([[1.0, 1.0]])
+    blocks = [_normalised(g, box, wh), g.unsqueeze("lidar_scores", 1)]
+    if features.lidar_3d:
+        blocks.append(_lidar_3d(g, box, "lidar_3d"))
+    evidence = []
+    for k, iou_threshold in enumerate(prepared.thresholds):
+        block, seen = _camera_block(
+            g, box, code, wh, f"camera{k}", iou_threshold, bool(features.matched_flag)
+        )
+        blocks.append(block)
+        evidence.append(g.unsqueeze(seen, 1))
+    vocabulary = [str(c) for c in features.classes_]
+    if features.class_feature:
+        arange = g.const([np.arange(len(vocabulary))], np.int64)
+        blocks.append(g.op("Cast", g.op("Equal", g.unsqueeze(code, 1), arange), to=11))
+    X = g.op("Concat", *blocks, axis=1, out="features")
+    if hasattr(verifier, "model_"):  # the trees
+        slack = _split_slack([str(n) for n in features.get_feature_names_out()])
+        p = _trees(g, X, verifier.model_, slack)
+        a = float(getattr(verifier, "weight_2d_", 0.0))
+        if a > 0:  # verifiers.mix_2d
+            p2 = _trees(g, X, verifier.model_2d_, slack)
+            p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
+    else:
+        p = _network(g, X, verifier)
+    p = g.op("Identity", p, out="p_valid")
+    rules = _class_rules(verifier, vocabulary, threshold)
+    rules = {name: _per_class(g, code, values) for name, values in rules.items()}
+    accepted = g.op("GreaterOrEqual", p, rules["threshold"], out="accepted")
+    _final_score(g, verifier, rules, "lidar_scores", p, accepted)
+    n_cameras = len(prepared.thresholds)
+    if n_cameras:
+        g.op("Concat", *evidence, axis=1, out="evidence")
+    else:
+        g.op("Reshape", _rows_of(g, box, 0.0, 0), g.const([-1, 0, 2], np.int64), out="evidence")
+    types = {"double": TensorProto.DOUBLE, "int64": TensorProto.INT64}
+    inputs = [
+        helper.make_tensor_value_info(name, types[kind], shape)
+        for name, kind, shape in graph_inputs(n_cameras)
+    ]
+    outputs = [
+        helper.make_tensor_value_info("p_valid", TensorProto.DOUBLE, ["N"]),
+        helper.make_tensor_value_info("accepted", TensorProto.BOOL, ["N"]),
+        helper.make_tensor_value_info("score", TensorProto.DOUBLE, ["N"]),
+        helper.make_tensor_value_info("evidence", TensorProto.DOUBLE, ["N", n_cameras, 2]),
+        helper.make_tensor_value_info("features", TensorProto.DOUBLE, ["N", "F"]),
+    ]
+    graph = helper.make_graph(g.nodes, "valid_sklearn", inputs, outputs, g.constants)
+    model = helper.make_model(
+        graph,
+        opset_imports=[
+            helper.make_opsetid("", OPSET),
+            helper.make_opsetid("ai.onnx.ml", ML_OPSET),
+        ],
+        producer_name="valid_sklearn",
+        doc_string="VaLID: a LiDAR box verified by the camera boxes of its frame",
+    )
+    model.ir_version = 10  # what onnxruntime >= 1.18 reads
+    helper.set_model_props(model, {k: v if isinstance(v, str) else json.dumps(v)
+                                   for k, v in metadata.items()})  # fmt: skip
+    return model

@@ -1,0 +1,157 @@
+"""An exported graph run by onnxruntime behind :class:`~valid_sklearn.FrameVerifier`'s
+``verify``: the same inputs, checks and columns, the arithmetic in the graph."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+
+from ..frame_verifier import FrameVerifier
+from ..image_sizes import image_size_table
+from ..rescoring import evidence_columns
+from ..tables import BOX_2D, KittiFormatError, format_problem
+
+__all__ = ["FORMAT", "OnnxFrameVerifier"]
+
+#: The ``format`` metadata of the graphs :func:`~valid_sklearn.deploy.to_onnx` writes.
+FORMAT = "valid_sklearn.frame/1"
+_LIDAR_3D = ("h", "w", "l", "x", "y", "z", "ry")
+_OUTPUTS = ["p_valid", "accepted", "score", "evidence"]
+
+
+class OnnxFrameVerifier(FrameVerifier):
+    """:class:`~valid_sklearn.FrameVerifier` over a graph of
+    :func:`~valid_sklearn.deploy.to_onnx`, computed by onnxruntime.
+
+    Made by :meth:`FrameVerifier.load <valid_sklearn.FrameVerifier.load>` of an ``.onnx``
+    file. :meth:`verify` takes and checks the same inputs and returns the same columns; its
+    ``p_valid`` and ``score`` agree with the Python path's to a few units in the last place
+    (the runtime's ``exp`` and ``pow`` are not the C library's), ``accepted`` is the same.
+
+    Parameters
+    ----------
+    path : str or Path
+        The graph (protocol buffers: loading it executes nothing).
+    image_sizes : DataFrame or dict, default=None
+        As FrameVerifier's; ``None``: every call gives ``image_size=`` (for a model whose
+        features are normalised by the image size).
+    drop_rejected : bool, default=None
+        ``None``: the model's rule (its ``rejected`` metadata).
+    calibration : DataFrame, default=None
+        As FrameVerifier's.
+    threads : int, default=1
+        onnxruntime's intra-op threads (one frame's work is too small to share).
+
+    Attributes
+    ----------
+    metadata : dict
+        The graph's metadata (classes, cameras, feature layout, training summary).
+    """
+
+    def __init__(self, path, *, image_sizes=None, drop_rejected=None, calibration=None,
+                 threads: int = 1):  # fmt: skip
+        import onnx
+        import onnxruntime
+
+        from . import read_metadata
+
+        path = Path(path)
+        try:
+            graph = onnx.load_model(path, load_external_data=False)
+        except Exception as exc:  # noqa: BLE001 - protobuf's errors have no common type
+            raise ValueError(f"{path}: not an ONNX model ({exc})") from None
+        meta = read_metadata(graph)
+        if meta.get("format") != FORMAT:
+            raise ValueError(
+                f"{path}, metadata 'format': got {meta.get('format')!r}; expected {FORMAT!r} "
+                "(a graph of valid_sklearn.deploy.to_onnx)"
+            )
+        if drop_rejected is not None and not isinstance(drop_rejected, bool | np.bool_):
+            raise TypeError(f"OnnxFrameVerifier: drop_rejected={drop_rejected!r}; expected "
+                            "True, False or None (the model's own rule)")  # fmt: skip
+        self.metadata = meta
+        self.estimator, self.threshold = None, None
+        self.drop_rejected = (
+            meta["rejected"] == "drop" if drop_rejected is None else bool(drop_rejected)
+        )
+        self._vocabulary = list(meta["classes"])
+        self._code = {c: i for i, c in enumerate(self._vocabulary)}
+        classes = np.asarray(self._vocabulary, dtype=str) if meta["class_feature"] else None
+        self._model = SimpleNamespace(normalised=meta["normalised"], classes=classes)
+        self._cameras = list(meta["cameras"])
+        self._nonnegative = meta["fusion"] == "blend" or meta["rejected"] == "demote"
+        self._sizes = None
+        if image_sizes is not None:
+            table = image_size_table(image_sizes)
+            self._sizes = dict(zip(table.index, table.to_numpy(dtype=np.float64)))
+        elif meta["normalised"]:
+            self._sizes = {}
+        self._calibration = None
+        if calibration is not None:
+            from ..io._calib import CalibrationLookup
+
+            self._calibration = CalibrationLookup(calibration)
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads, options.inter_op_num_threads = int(threads), 1
+        self._session = onnxruntime.InferenceSession(
+            graph.SerializeToString(), options, providers=["CPUExecutionProvider"]
+        )
+
+    def to_onnx(self, path=None):
+        raise TypeError("OnnxFrameVerifier: already a graph; copy its file")
+
+    def _codes(self, types: np.ndarray, cams: list, frame: str) -> list[np.ndarray]:
+        """Every LiDAR and camera box's class code: its position in the graph's classes, a
+        code past them shared by the boxes of each other class."""
+        parts = [types, *(t for _, t in cams)]
+        names, row = np.unique(np.concatenate(parts), return_inverse=True)
+        code = np.array([self._code.get(c, -1) for c in names], dtype=np.int64)
+        other = code < 0
+        if other.any() and self._model.classes is not None:
+            lidar_other = other[row[: len(types)]]
+            if lidar_other.any():
+                pos = int(np.flatnonzero(lidar_other)[0])
+                raise KittiFormatError(format_problem(
+                    f"frame {frame}, lidar row {pos}", "type", types[pos],
+                    f"a class seen in fit ({', '.join(self._vocabulary)})"))  # fmt: skip
+        code[other] = len(self._vocabulary) + np.arange(int(other.sum()))
+        codes = code[row.reshape(-1)]
+        ends = np.cumsum([len(p) for p in parts])
+        return np.split(codes, ends[:-1])
+
+    def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+        n = len(types)
+        score = columns["score"]
+        if self._nonnegative and (score < 0).any():
+            pos = int(np.flatnonzero(score < 0)[0])
+            raise ValueError(
+                f"frame {frame}, lidar row {pos}: score {float(score[pos])!r}; the model's "
+                "final score needs non-negative LiDAR scores"
+            )
+        codes = self._codes(types, cams, frame)
+        size = (self._image_size(frame, image_size) if self._model.normalised
+                else np.ones(2))  # fmt: skip
+        feeds = {
+            "lidar_boxes": _stack(columns, BOX_2D, n),
+            "lidar_scores": np.ascontiguousarray(score, dtype=np.float64),
+            "lidar_classes": codes[0],
+            "lidar_3d": _stack(columns, _LIDAR_3D, n),
+            "image_size": np.asarray(size, dtype=np.float64),
+        }
+        for k, ((cols, _), code) in enumerate(zip(cams, codes[1:])):
+            feeds[f"camera{k}_boxes"] = _stack(cols, BOX_2D, len(code))
+            feeds[f"camera{k}_scores"] = np.ascontiguousarray(cols["score"], dtype=np.float64)
+            feeds[f"camera{k}_classes"] = code
+        p, accepted, fused, evidence = self._session.run(_OUTPUTS, feeds)
+        out = {"score_lidar": score, "p_valid": p, "accepted": accepted, "score": fused,
+               "distance": np.hypot(columns["x"], columns["z"])}  # fmt: skip
+        out.update(evidence_columns(self._cameras, evidence, n))
+        return out
+
+
+def _stack(columns: dict, names, n: int) -> np.ndarray:
+    if not n:
+        return np.zeros((0, len(names)))
+    return np.column_stack([columns[c] for c in names]).astype(np.float64, copy=False)
