@@ -1,8 +1,8 @@
 """``valid-sklearn`` command line: parse, call the public functions, write files.
 
 One module per command (:mod:`.evaluate`, :mod:`.fit`, :mod:`.verify`, :mod:`.stream`,
-:mod:`.demo`), listed here (:data:`COMMANDS`), over one input grammar (:mod:`._inputs`) and
-the parser's helpers (:mod:`._parser`). Bad input ends with a
+:mod:`.export`, :mod:`.demo`), listed here (:data:`COMMANDS`), over one input grammar
+(:mod:`._inputs`) and the parser's helpers (:mod:`._parser`). Bad input ends with a
 one-line message and exit status 2, never a traceback.
 """
 
@@ -21,13 +21,13 @@ import argparse  # noqa: E402 - after the BLAS setting
 
 from .. import __version__  # noqa: E402
 from .._progress import ENV as PROGRESS_ENV  # noqa: E402
-from . import demo, evaluate, fit, stream, verify  # noqa: E402
+from . import demo, evaluate, export, fit, stream, verify  # noqa: E402
 from ._inputs import Fail  # noqa: E402
 
 __all__ = ["EXIT_BAD_INPUT", "build_parser", "main"]
 
 #: The commands, in the order ``--help`` lists them; each module adds its own parser.
-COMMANDS = (demo, evaluate, fit, verify, stream)
+COMMANDS = (demo, evaluate, fit, verify, stream, export)
 EXIT_BAD_INPUT = 2
 #: the shell's status for a program ended by Ctrl-C (128 + SIGINT)
 EXIT_INTERRUPTED = 130

@@ -144,16 +144,21 @@ def run(args) -> None:
             "whole result set, not one frame's; expected a model file from 'valid-sklearn "
             "fit' (or 'valid-sklearn verify --model pretrained:kitti' on a result set)"
         )
-    model = SavedModel.load(args.model)
     drop = False if args.keep_rejected else None  # None: the model's own rule
     calibration = None
     if args.calib is not None:
         from ..io import read_kitti_calibration
 
         calibration = read_kitti_calibration(args.calib)
-    verifier = FrameVerifier.from_saved(
-        model, image_sizes=sizes, drop_rejected=drop, calibration=calibration
-    )
+    if args.model.endswith(".onnx"):  # 'valid-sklearn export': onnxruntime computes
+        verifier = FrameVerifier.load(
+            args.model, image_sizes=sizes, drop_rejected=drop, calibration=calibration
+        )
+    else:
+        verifier = FrameVerifier.from_saved(
+            SavedModel.load(args.model), image_sizes=sizes, drop_rejected=drop,
+            calibration=calibration,
+        )  # fmt: skip
     out_dir = _out_folder(args) if args.out else None
     written: dict[str, int] = {}  # frame -> the line that wrote it under --out
     import signal
@@ -298,7 +303,12 @@ def add_parser(sub, common) -> None:
         ),
         reads_files=False,
     )
-    p.add_argument("--model", required=True, help="model file from 'valid-sklearn fit'")
+    p.add_argument(
+        "--model",
+        required=True,
+        help="model file from 'valid-sklearn fit', or its graph from 'valid-sklearn export' "
+        "(.onnx: computed by onnxruntime)",
+    )
     p.add_argument(
         "--image-sizes",
         help="the frames' image sizes: a 'frame width height' file, a folder of the frames' "

@@ -98,6 +98,15 @@ def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
     return g.op("Expand", g.const([[value]]), shape)
 
 
+def _zero_row(g: _Builder, x: str) -> str:
+    """One row of zeros as wide as the 2D tensor ``x``."""
+    from onnx import numpy_helper
+
+    width = g.op("Slice", g.op("Shape", x), g.const([1], np.int64), g.const([2], np.int64))
+    shape = g.op("Concat", g.const([1], np.int64), width, axis=0)
+    return g.op("ConstantOfShape", shape, value=numpy_helper.from_array(np.zeros(1)))
+
+
 def _lidar_3d(g: _Builder, box: str, box_3d: str) -> str:
     """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding."""
     h, w, l_, x, _, z, ry = (g.col(box_3d, k) for k in range(7))
@@ -193,9 +202,12 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
     feature_at = np.asarray(feature, dtype=np.intp)
     split = np.asarray(split, dtype=np.float64)
     split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
+    # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
+    # reference evaluator) run frames without LiDAR boxes too
+    padded = g.op("Concat", X, _zero_row(g, X), axis=0)
     raw = g.op(
         "TreeEnsemble",
-        X,
+        padded,
         domain="ai.onnx.ml",
         nodes_featureids=feature,
         nodes_splits=numpy_helper.from_array(split),
@@ -212,6 +224,7 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
         aggregate_function=1,  # sum
         post_transform=0,
     )
+    raw = g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64))
     baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
     logit = g.op("Add", g.const([baseline]), g.col(raw, 0))
     return g.op("Sigmoid", logit)

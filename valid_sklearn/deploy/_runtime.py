@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..frame_columns import frame_columns
 from ..frame_verifier import FrameVerifier
 from ..image_sizes import image_size_table
 from ..rescoring import evidence_columns
@@ -121,7 +122,27 @@ class OnnxFrameVerifier(FrameVerifier):
         ends = np.cumsum([len(p) for p in parts])
         return np.split(codes, ends[:-1])
 
-    def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+    def inputs(self, lidar, cameras=None, *, frame=None, image_size=None) -> dict:
+        """The graph's inputs for one frame, as :meth:`verify` gives them to onnxruntime:
+        what a C++ caller hands over (see the user guide, "Deploying VaLID").
+
+        Parameters
+        ----------
+        lidar, cameras, frame, image_size
+            As :meth:`verify`'s.
+
+        Returns
+        -------
+        inputs : dict of str to ndarray
+        """
+        frame = self._frame(lidar, frame)
+        if self._calibration is not None:
+            lidar = self._placed(lidar, frame, image_size)
+        columns, types = frame_columns(lidar, frame, "lidar")
+        cams = self._camera_columns(cameras, frame)
+        return self._graph_inputs(columns, types, cams, frame, image_size)
+
+    def _graph_inputs(self, columns, types, cams, frame, image_size) -> dict:
         n = len(types)
         score = columns["score"]
         if self._nonnegative and (score < 0).any():
@@ -131,8 +152,7 @@ class OnnxFrameVerifier(FrameVerifier):
                 "final score needs non-negative LiDAR scores"
             )
         codes = self._codes(types, cams, frame)
-        size = (self._image_size(frame, image_size) if self._model.normalised
-                else np.ones(2))  # fmt: skip
+        size = self._image_size(frame, image_size) if self._model.normalised else np.ones(2)
         feeds = {
             "lidar_boxes": _stack(columns, BOX_2D, n),
             "lidar_scores": np.ascontiguousarray(score, dtype=np.float64),
@@ -144,10 +164,19 @@ class OnnxFrameVerifier(FrameVerifier):
             feeds[f"camera{k}_boxes"] = _stack(cols, BOX_2D, len(code))
             feeds[f"camera{k}_scores"] = np.ascontiguousarray(cols["score"], dtype=np.float64)
             feeds[f"camera{k}_classes"] = code
+        return feeds
+
+    def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+        feeds = self._graph_inputs(columns, types, cams, frame, image_size)
         p, accepted, fused, evidence = self._session.run(_OUTPUTS, feeds)
-        out = {"score_lidar": score, "p_valid": p, "accepted": accepted, "score": fused,
-               "distance": np.hypot(columns["x"], columns["z"])}  # fmt: skip
-        out.update(evidence_columns(self._cameras, evidence, n))
+        out = {
+            "score_lidar": columns["score"],
+            "p_valid": p,
+            "accepted": accepted,
+            "score": fused,
+            "distance": np.hypot(columns["x"], columns["z"]),
+        }
+        out.update(evidence_columns(self._cameras, evidence, len(types)))
         return out
 
 
