@@ -30,7 +30,7 @@ class _Builder:
     """Nodes and constants of one graph, each output named once (``t0``, ``t1``, ...)."""
 
     def __init__(self):
-        self.nodes, self.constants, self._n = [], [], 0
+        self.nodes, self.constants, self._n, self._memo = [], [], 0, {}
 
     def _name(self, stem: str = "t") -> str:
         self._n += 1
@@ -49,6 +49,23 @@ class _Builder:
         name = out or self._name()
         self.nodes.append(helper.make_node(kind, list(inputs), [name], domain=domain, **attrs))
         return name
+
+    def split(self, x: str, parts: int, axis: int) -> list[str]:
+        """``x`` cut into ``parts`` slices of one along ``axis``, each cut made once."""
+        key = ("split", x, parts, axis)
+        if key not in self._memo:
+            from onnx import helper
+
+            names = [self._name() for _ in range(parts)]
+            self.nodes.append(helper.make_node("Split", [x], names, axis=axis, num_outputs=parts))
+            self._memo[key] = names
+        return self._memo[key]
+
+    def once(self, key, make) -> str:
+        """``make()``, computed once per ``key`` (a box tensor's columns, areas)."""
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]
 
     def cols(self, x: str, start: int, stop: int) -> str:
         """Columns ``start:stop`` of a 2D tensor."""
@@ -76,15 +93,16 @@ def _normalised(g: _Builder, box: str, wh: str) -> str:
 
 def _iou(g: _Builder, a: str, b: str) -> str:
     """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m)."""
-    a = [g.unsqueeze(g.col(a, k), 1) for k in range(4)]  # (n, 1) each
-    b = [g.unsqueeze(g.col(b, k), 0) for k in range(4)]  # (1, m) each
+    a = g.split(a, 4, axis=1)  # (n, 1) each
+    b = g.once(("rows", b), lambda: g.split(g.op("Transpose", b, perm=[1, 0]), 4, axis=0))
     zero = g.const(0.0)
     w = g.op("Sub", g.op("Min", a[2], b[2]), g.op("Max", a[0], b[0]))
     h = g.op("Sub", g.op("Min", a[3], b[3]), g.op("Max", a[1], b[1]))
     both = g.op("And", g.op("Greater", w, zero), g.op("Greater", h, zero))
     inter = g.where(both, g.op("Mul", w, h), zero)
-    area_a = g.op("Mul", g.op("Sub", a[2], a[0]), g.op("Sub", a[3], a[1]))
-    area_b = g.op("Mul", g.op("Sub", b[2], b[0]), g.op("Sub", b[3], b[1]))
+    area = lambda c: g.op("Mul", g.op("Sub", c[2], c[0]), g.op("Sub", c[3], c[1]))  # noqa: E731
+    area_a = g.once(("area", a[0]), lambda: area(a))
+    area_b = g.once(("area", b[0]), lambda: area(b))
     denom = g.op("Sub", g.op("Add", area_a, area_b), inter)
     positive = g.op("Greater", denom, zero)
     safe = g.where(positive, denom, g.const(1.0))  # no 0 / 0 where the answer is 0 anyway
@@ -109,15 +127,14 @@ def _zero_row(g: _Builder, x: str) -> str:
 
 def _lidar_3d(g: _Builder, box: str, box_3d: str) -> str:
     """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding."""
-    h, w, l_, x, _, z, ry = (g.col(box_3d, k) for k in range(7))
+    h, w, l_, x, _, z, ry = g.split(box_3d, 7, axis=1)  # (n, 1) each
     rng = g.op("Sqrt", g.op("Add", g.op("Mul", x, x), g.op("Mul", z, z)))
     iou = _iou(g, box, box)
     eye = g.op("Cast", g.op("EyeLike", iou), to=9)  # bool
     others = g.where(eye, g.const(0.0), iou)
-    crowd = g.op("ReduceMax", g.op("Concat", _rows_of(g, box, 0.0, 1), others, axis=1),
-                 g.const([1], np.int64), keepdims=0)  # fmt: skip
-    parts = [rng, h, w, l_, g.op("Sin", ry), g.op("Cos", ry), crowd]
-    block = g.op("Concat", *(g.unsqueeze(p, 1) for p in parts), axis=1)
+    # the diagonal's 0 is the floor, as crowding starts at 0 in the Python room
+    crowd = g.op("ReduceMax", others, g.const([1], np.int64), keepdims=1)
+    block = g.op("Concat", rng, h, w, l_, g.op("Sin", ry), g.op("Cos", ry), crowd, axis=1)
     return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
 
 
@@ -130,22 +147,21 @@ def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bo
     cscore = g.op("Concat", cscore, g.const([0.0]), axis=0)
     ccode = g.op("Concat", ccode, g.const([_NO_CLASS], np.int64), axis=0)
     iou = _iou(g, box, cbox)
-    same = g.op("Equal", g.unsqueeze(code, 1), g.unsqueeze(ccode, 0))
+    column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
+    same = g.op("Equal", column, g.unsqueeze(ccode, 0))
     ok = g.op("And", same, g.op("GreaterOrEqual", iou, g.const(float(threshold))))
     masked = g.where(ok, iou, g.const(-1.0))
     # of equal IoUs the first camera box wins, as in best_matches
     best = g.op("ArgMax", masked, axis=1, keepdims=0, select_last_index=0)
-    best_iou = g.op("ReduceMax", masked, g.const([1], np.int64), keepdims=0)
-    hit = g.unsqueeze(g.op("GreaterOrEqual", best_iou, g.const(0.0)), 1)
-    parts = [
-        _normalised(g, g.op("Gather", cbox, best, axis=0), wh),
-        g.unsqueeze(g.op("Gather", cscore, best, axis=0), 1),
-        g.unsqueeze(best_iou, 1),
-    ]
+    best_iou = g.op("ReduceMax", masked, g.const([1], np.int64), keepdims=1)
+    hit = g.op("GreaterOrEqual", best_iou, g.const(0.0))
+    score = g.unsqueeze(g.op("Gather", cscore, best, axis=0), 1)
+    parts = [_normalised(g, g.op("Gather", cbox, best, axis=0), wh), score, best_iou]
     if matched_flag:
         parts.append(_rows_of(g, box, 1.0, 1))
     block = g.where(hit, g.op("Concat", *parts, axis=1), g.const(0.0))
-    return block, g.op("Concat", g.cols(block, 5, 6), g.cols(block, 4, 5), axis=1)  # iou, score
+    evidence = g.where(hit, g.op("Concat", best_iou, score, axis=1), g.const(0.0))
+    return block, evidence
 
 
 #: How far the runtime's value of a feature may lie from numpy's: onnxruntime's ``sin`` and
@@ -344,7 +360,8 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None):
     vocabulary = [str(c) for c in features.classes_]
     if features.class_feature:
         arange = g.const([np.arange(len(vocabulary))], np.int64)
-        blocks.append(g.op("Cast", g.op("Equal", g.unsqueeze(code, 1), arange), to=11))
+        column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
+        blocks.append(g.op("Cast", g.op("Equal", column, arange), to=11))
     X = g.op("Concat", *blocks, axis=1, out="features")
     if hasattr(verifier, "model_"):  # the trees
         slack = _split_slack([str(n) for n in features.get_feature_names_out()])
