@@ -92,6 +92,11 @@ def canonical_types(types: pd.Series) -> pd.Series:
     return types.map(mapping)
 
 
+#: Up to this many names (one frame's boxes) are spelled one by one instead of per distinct
+#: name.
+_FEW = 256
+
+
 def canonical_names(names: np.ndarray) -> np.ndarray:
     """:func:`canonical_types` of a numpy array of class names (a str array back).
 
@@ -103,6 +108,10 @@ def canonical_names(names: np.ndarray) -> np.ndarray:
     ['Car', 'Car', 'bus']
     """
     names = np.asarray(names, dtype=str)
+    if len(names) <= _FEW:  # a frame's boxes: a look-up per name beats sorting them
+        given = names.tolist()
+        spelled = [_CANONICAL.get(n.lower(), n) for n in given]
+        return names if spelled == given else np.array(spelled, dtype=str)
     distinct, row = np.unique(names, return_inverse=True)
     spelled = np.array([_CANONICAL.get(n.lower(), n) for n in distinct], dtype=str)
     if (spelled == distinct).all():

@@ -222,7 +222,10 @@ def class_values(values: Mapping[str, float], classes, default: float) -> np.nda
     >>> class_values({"Car": 0.2}, ["Car", "Van", "Car"], 0.5).tolist()
     [0.2, 0.5, 0.2]
     """
-    names, row = np.unique(np.asarray(classes, dtype=str), return_inverse=True)
+    classes = np.asarray(classes, dtype=str)
+    if len(classes) <= 256:  # a frame's boxes: a look-up per box beats sorting them
+        return np.array([values.get(c, default) for c in classes.tolist()], dtype=np.float64)
+    names, row = np.unique(classes, return_inverse=True)
     per_class = np.array([values.get(str(c), default) for c in names], dtype=np.float64)
     return per_class[row.reshape(-1)] if len(names) else np.zeros(0)
 
