@@ -1,0 +1,124 @@
+"""VaLID outside Python: the exported graph's latency per frame beside FrameVerifier's.
+
+For each LiDAR, the default pipeline with both shipped cameras (trees) and the paper's MLP
+are fitted on one half of the val frames (``default_rng(0)``, as ``bench_frames.py``) and
+exported (:func:`valid_sklearn.deploy.to_onnx`); then every val frame (3769) is replayed back
+to back, one thread, after a warm-up of 50 frames. Per frame, median and p99 of:
+
+* ``onnxruntime``: one ``InferenceSession.run`` on the frame's prepared inputs (what a C++
+  caller pays);
+* ``load("m.onnx").verify``: :class:`~valid_sklearn.deploy.OnnxFrameVerifier` on numpy
+  columns (the Python wrapper: checks, class codes, the run, the output columns);
+* ``FrameVerifier.verify`` on numpy columns and on small DataFrames (the Python path);
+
+and the largest difference of ``p_valid`` / ``score`` between the graph and the Python path
+and how many ``accepted`` differ, over every frame.
+
+    python benchmarks/bench_onnx.py [--lidars pointgnn pointrcnn ted_s] [--frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from _common import machine
+from bench_frames import WARM_UP, fitted, halves, latencies
+
+from valid_sklearn import FrameVerifier
+from valid_sklearn.datasets import load_kitti_val
+from valid_sklearn.frame_columns import iter_frames
+
+
+def quantiles(seconds: np.ndarray) -> str:
+    ms = seconds * 1e3
+    return f"{np.median(ms):.3f} / {np.percentile(ms, 99):.3f}"
+
+
+def main() -> None:
+    import onnxruntime
+
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--lidars", nargs="+", default=["pointgnn", "pointrcnn", "ted_s"])
+    parser.add_argument("--frames", type=int, default=None, help="the first N val frames")
+    args = parser.parse_args()
+    print(f"machine: {machine()}, onnxruntime {onnxruntime.__version__}")
+    data = load_kitti_val()
+    train_frames, _ = halves(data.frames)
+    frames = list(data.frames)[: args.frames]
+    folder = Path(tempfile.mkdtemp())
+    print(f"{len(frames)} val frames back to back, warm-up {WARM_UP}; median / p99 ms a frame")
+    print(
+        "| LiDAR, verifier | graph nodes | onnxruntime run | load('m.onnx').verify | "
+        "FrameVerifier numpy | FrameVerifier DataFrame | max abs diff p / score | "
+        "accepted differ |"
+    )
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    for name in args.lidars:
+        lidar = data.lidar[name]
+        replay = list(iter_frames(lidar, data.cameras, frames=frames))
+        as_frames = [
+            (pd.DataFrame(boxes), {c: pd.DataFrame(v) for c, v in cams.items()}, frame)
+            for frame, boxes, cams in replay
+        ]
+        items = [(boxes, cams, frame) for frame, boxes, cams in replay]
+        for kind in ("hgb", "mlp"):
+            pipe = fitted(data, name, kind, train_frames)
+            python = FrameVerifier(pipe)
+            path = folder / f"{name}_{kind}.onnx"
+            graph = python.to_onnx(path)
+            graph_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
+            feeds = [(graph_verifier.inputs(b, c, frame=f),) for b, c, f in items]
+            session = graph_verifier._session
+
+            def run(inputs, session=session):
+                session.run(None, inputs)
+
+            def verify(boxes, cams, frame, fv=graph_verifier):
+                fv.verify(boxes, cams, frame=frame)
+
+            def verify_python(boxes, cams, frame, fv=python):
+                fv.verify(boxes, cams, frame=frame)
+
+            timed = {}
+            for label, fn, work in (
+                ("run", run, feeds),
+                ("graph", verify, items),
+                ("numpy", verify_python, items),
+                ("frames", verify_python, as_frames),
+            ):
+                latencies(fn, work[:WARM_UP], 0)
+                timed[label] = latencies(fn, work, 0)
+            worst_p = worst_s = 0.0
+            flips = 0
+            for boxes, cams, frame in items:
+                a = python.verify(boxes, cams, frame=frame)
+                b = graph_verifier.verify(boxes, cams, frame=frame)
+                if len(a["p_valid"]):
+                    worst_p = max(worst_p, float(np.abs(a["p_valid"] - b["p_valid"]).max()))
+                    worst_s = max(worst_s, float(np.abs(a["score"] - b["score"]).max()))
+                flips += int((a["accepted"] != b["accepted"]).sum())
+            boxes = len(lidar[lidar["frame"].isin(frames)]) / len(frames)
+            print(
+                f"| {name} ({boxes:.1f} boxes/frame), {kind} | {len(graph.graph.node)} | "
+                f"{quantiles(timed['run'])} | {quantiles(timed['graph'])} | "
+                f"{quantiles(timed['numpy'])} | {quantiles(timed['frames'])} | "
+                f"{worst_p:.1e} / {worst_s:.1e} | {flips} |"
+            )
+            sys.stdout.flush()
+    control = np.random.default_rng(0).random(50)
+    t = time.perf_counter()
+    for _ in range(20000):
+        np.add(control, control)
+    print(
+        f"control: 20000 numpy additions of 50 numbers, {(time.perf_counter() - t) * 1e3:.0f} ms"
+    )
+
+
+if __name__ == "__main__":
+    main()

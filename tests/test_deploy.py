@@ -1,0 +1,166 @@
+"""VaLID outside Python: the exported graph is standard ONNX that documents itself, computes
+the features and answers of the Python path, runs from the command line, and refuses what it
+cannot hold. (Every val frame of every shipped LiDAR: tests/test_frame_verifier.py.)"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import onnx
+import pandas as pd
+import pytest
+
+from conftest import KITTI
+from valid_sklearn import FrameVerifier, __version__, label_detections, make_valid_pipeline
+from valid_sklearn.cli import main
+from valid_sklearn.cli.stream import frame_record
+from valid_sklearn.deploy import FORMAT, read_metadata, to_onnx
+from valid_sklearn.frame_columns import iter_frames
+from valid_sklearn.peers import PairFusion
+from valid_sklearn.tables import KittiFormatError
+from valid_sklearn.training import fit_model
+
+
+@pytest.fixture(scope="module")
+def train(kitti_val):
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:200])]
+    return part, label_detections(part, kitti_val.ground_truth)
+
+
+@pytest.fixture(scope="module")
+def pipe(kitti_val, train):
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    pipe = make_valid_pipeline(cams, kitti_val.image_sizes, max_iter=20, metrics=("3d",),
+                               ground_truth=kitti_val.ground_truth, random_state=0)  # fmt: skip
+    return pipe.fit(*train)
+
+
+def frames_of(data, frames, cameras):
+    return list(iter_frames(data.lidar["pointgnn"], cameras, frames=frames))
+
+
+def test_the_graph_is_standard_onnx_that_names_its_inputs_and_layout(pipe, kitti_val, tmp_path):
+    graph = to_onnx(pipe, tmp_path / "m.onnx")
+    onnx.checker.check_model(onnx.load(tmp_path / "m.onnx"), full_check=True)
+    assert {o.domain for o in graph.opset_import} == {"", "ai.onnx.ml"}
+    assert {n.domain for n in graph.graph.node} <= {"", "ai.onnx.ml"}
+    meta = read_metadata(graph)
+    features = pipe[0]
+    assert meta["format"] == FORMAT and meta["valid_sklearn_version"] == __version__
+    assert meta["classes"] == list(features.classes_) and meta["cameras"] == ["rgb"]
+    assert meta["feature_names"] == list(features.get_feature_names_out())
+    assert meta["class_thresholds"] == pytest.approx(pipe[-1].class_thresholds_, abs=0)
+    assert meta["final_scores"] == pipe[-1].final_scores()
+    assert [i[0] for i in meta["inputs"]] == [i.name for i in graph.graph.input]
+    # the graph's feature rows are FeatureBuilder's: exactly, but for the three the runtime
+    # computes with its own sqrt, sin and cos (a few units in the last place)
+    from onnxruntime import InferenceSession
+
+    session = InferenceSession(graph.SerializeToString(), providers=["CPUExecutionProvider"])
+    verifier = FrameVerifier.load(tmp_path / "m.onnx", image_sizes=kitti_val.image_sizes)
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    lidar = kitti_val.lidar["pointgnn"]
+    rows = lidar[lidar["frame"].isin(kitti_val.frames[1000:1100])]
+    want = pd.DataFrame(features.transform(rows), columns=meta["feature_names"], index=rows.index)
+    approximate = ["lidar_range", "lidar_sin_ry", "lidar_cos_ry"]
+    for frame, boxes, frame_cams in frames_of(kitti_val, kitti_val.frames[1000:1100], cams):
+        (got,) = session.run(["features"], verifier.inputs(boxes, frame_cams, frame=frame))
+        expected = want.loc[rows.index[rows["frame"] == frame]]
+        got = pd.DataFrame(got, columns=meta["feature_names"], index=expected.index)
+        exact = expected.drop(columns=approximate)
+        assert got[exact.columns].equals(exact), frame
+        assert np.allclose(got[approximate], expected[approximate], rtol=1e-15, atol=1e-15)
+
+
+def test_export_and_stream_through_onnxruntime_answer_as_the_model_file(kitti_val, train,
+                                                                         tmp_path):  # fmt: skip
+    model = fit_model(*train[:1], {"fpointnet": kitti_val.cameras["fpointnet"]},
+                      kitti_val.ground_truth, kitti_val.image_sizes, max_iter=20)  # fmt: skip
+    model.save(tmp_path / "m.skops")
+    out = tmp_path / "m.onnx"
+    assert main(["export", "--model", str(tmp_path / "m.skops"), "--out", str(out)]) == 0
+    assert main(["export", "--model", str(tmp_path / "m.skops"), "--out", str(out)]) == 2
+    cams = {"fpointnet": kitti_val.cameras["fpointnet"]}
+    lines = [frame_record(f, b, c) for f, b, c in frames_of(kitti_val, kitti_val.frames[:150],
+                                                            cams)]  # fmt: skip
+    answers = {}
+    for name in ("m.skops", "m.onnx"):
+        command = [sys.executable, "-m", "valid_sklearn", "stream", "--model",
+                   str(tmp_path / name), "--image-sizes", str(KITTI / "image_sizes.txt"),
+                   "--out", str(tmp_path / f"out_{name}")]  # fmt: skip
+        done = subprocess.run(command, input="\n".join(lines) + "\n", capture_output=True,
+                              text=True, timeout=300, check=True)  # fmt: skip
+        answers[name] = [json.loads(line)["lidar"] for line in done.stdout.splitlines()]
+    assert len(answers["m.onnx"]) == len(answers["m.skops"]) == 150
+    for got, want in zip(answers["m.onnx"], answers["m.skops"]):
+        assert got["accepted"] == want["accepted"] and got["camera"] == want["camera"]
+        assert np.allclose(got["score"], want["score"], rtol=0, atol=1e-12)
+    files = sorted(p.name for p in (tmp_path / "out_m.skops").iterdir())
+    assert len(files) == 150
+    for name in files:  # the KITTI files: every field as written, the score to 1e-12
+        got, want = ((tmp_path / f"out_{m}" / name).read_text().split("\n") for m in answers)
+        assert [g.split()[:-1] for g in got] == [w.split()[:-1] for w in want], name
+        scores = [[float(line.split()[-1]) for line in f if line] for f in (got, want)]
+        assert np.allclose(*scores, rtol=0, atol=1e-12), name
+
+
+def test_another_class_matches_by_its_code_as_by_its_name(kitti_val, train):
+    """A model without the class one-hot verifies any class; the graph gives every other
+    class its own code past the vocabulary, matched only with camera boxes of that code."""
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    pipe = make_valid_pipeline(cams, kitti_val.image_sizes, max_iter=20, metrics=("3d",),
+                               class_feature=False, ground_truth=kitti_val.ground_truth,
+                               random_state=0).fit(*train)  # fmt: skip
+    python = FrameVerifier(pipe)
+    graph = FrameVerifier.load(_written(pipe), image_sizes=kitti_val.image_sizes)
+    checked = 0
+    for frame, boxes, frame_cams in frames_of(kitti_val, kitti_val.frames[2000:2040], cams):
+        boxes = pd.DataFrame(boxes, index=np.arange(len(boxes["type"])) + 7)
+        boxes.loc[boxes.index[::2], "type"] = "Van"  # every other box, and its camera twin
+        cam = pd.DataFrame(frame_cams["rgb"])
+        cam.loc[cam.index[::2], "type"] = "Van"
+        want = python.verify(boxes, {"rgb": cam}, frame=frame)
+        got = graph.verify(boxes, {"rgb": cam}, frame=frame)
+        assert got.index.equals(want.index) and list(got.columns) == list(want.columns)
+        assert got["accepted"].equals(want["accepted"]) and got["camera"].equals(want["camera"])
+        assert np.allclose(got["score"], want["score"], rtol=0, atol=1e-12)
+        checked += int((want["camera"] != "none").sum())
+    assert checked > 20
+
+
+def _written(model):
+    import tempfile
+    from pathlib import Path
+
+    path = Path(tempfile.mkdtemp()) / "m.onnx"
+    to_onnx(model, path)
+    return path
+
+
+def test_what_the_graph_cannot_hold_is_refused_by_name(pipe, kitti_val, train, tmp_path):
+    peer = PairFusion({"rgb": kitti_val.cameras["fpointnet"]}, max_epochs=1, random_state=0)
+    with pytest.raises(TypeError, match="PairFusion"):
+        to_onnx(peer.fit(*train))
+    (tmp_path / "bad.onnx").write_bytes(b"not a graph")
+    with pytest.raises(ValueError, match="bad.onnx: not an ONNX model"):
+        FrameVerifier.load(tmp_path / "bad.onnx")
+    foreign = to_onnx(pipe)
+    del foreign.metadata_props[:]
+    onnx.save(foreign, tmp_path / "foreign.onnx")
+    with pytest.raises(ValueError, match="metadata 'format': got None"):
+        FrameVerifier.load(tmp_path / "foreign.onnx")
+    graph = FrameVerifier.load(_written(pipe), image_sizes=kitti_val.image_sizes)
+    python = FrameVerifier(pipe)
+    frame, boxes, cams = frames_of(
+        kitti_val, kitti_val.frames[5:6], {"rgb": kitti_val.cameras["fpointnet"]}
+    )[0]
+    boxes = {**boxes, "type": np.array(["Van"] * len(boxes["type"]), dtype=object)}
+    messages = []
+    for verifier in (python, graph):
+        with pytest.raises(KittiFormatError) as err:
+            verifier.verify(boxes, cams, frame=frame)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1] and "field 'type'" in messages[0]
+    assert main(["export", "--model", "m.skops", "--out", str(tmp_path / "m.txt")]) == 2
