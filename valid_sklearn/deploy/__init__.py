@@ -152,7 +152,28 @@ def to_onnx(model, path=None):
 
 
 def read_metadata(graph) -> dict:
-    """The metadata of a graph :func:`to_onnx` wrote, decoded (JSON values as Python)."""
+    """The metadata of a graph :func:`to_onnx` wrote, decoded (JSON values as Python).
+
+    Parameters
+    ----------
+    graph : onnx.ModelProto
+        E.g. ``onnx.load("model.onnx")``.
+
+    Returns
+    -------
+    metadata : dict
+        See the user guide, "Deploying VaLID".
+
+    Examples
+    --------
+    >>> import onnx
+    >>> from valid_sklearn.deploy import read_metadata
+    >>> graph = onnx.helper.make_model(onnx.helper.make_graph([], "g", [], []))
+    >>> onnx.helper.set_model_props(graph, {"format": "valid_sklearn.frame/1",
+    ...                                     "classes": '["Car", "Pedestrian"]'})
+    >>> read_metadata(graph)
+    {'format': 'valid_sklearn.frame/1', 'classes': ['Car', 'Pedestrian']}
+    """
     out = {}
     for prop in graph.metadata_props:
         try:

@@ -49,6 +49,28 @@ class OnnxFrameVerifier(FrameVerifier):
     ----------
     metadata : dict
         The graph's metadata (classes, cameras, feature layout, training summary).
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn import FrameVerifier, label_detections, make_valid_pipeline
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["ted_s"], data.cameras["yolo"]
+    >>> train = lidar[lidar["frame"].isin(data.frames[:150])]
+    >>> pipe = make_valid_pipeline({"yolo": cam}, data.image_sizes, max_iter=10,
+    ...                            metrics=("3d",), ground_truth=data.ground_truth)
+    >>> pipe = pipe.fit(train, label_detections(train, data.ground_truth))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ted_s.onnx"
+    >>> _ = FrameVerifier(pipe).to_onnx(path)
+    >>> verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
+    >>> type(verifier).__name__, verifier.camera_names, verifier.metadata["verifier"]
+    ('OnnxFrameVerifier', ['yolo'], 'HGBVerifier')
+    >>> frame = data.frames[2000]
+    >>> boxes = lidar[lidar["frame"] == frame]
+    >>> inputs = verifier.inputs(boxes, {"yolo": cam[cam["frame"] == frame]})
+    >>> sorted(inputs)[:4], inputs["lidar_boxes"].shape == (len(boxes), 4)
+    (['camera0_boxes', 'camera0_classes', 'camera0_scores', 'image_size'], True)
     """
 
     def __init__(self, path, *, image_sizes=None, drop_rejected=None, calibration=None,
