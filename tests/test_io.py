@@ -16,6 +16,7 @@ from valid_sklearn.io import (
     read_kitti_labels,
     write_kitti_detections,
 )
+from valid_sklearn.io._kitti import frame_lines, kitti_lines
 from valid_sklearn.tables import COLUMNS, known_frames
 
 LABEL = "Car 0.00 0 1.85 387.63 181.54 423.81 203.12 1.67 1.87 3.69 -16.53 2.39 58.49 1.57\n"
@@ -98,6 +99,19 @@ def test_round_trip_camera_placeholders(tmp_path, yolo):
     np.testing.assert_array_equal(
         back[list(COLUMNS[2:])].to_numpy(), part[list(COLUMNS[2:])].to_numpy()
     )
+
+
+@pytest.mark.parametrize("name", ["pointgnn", "pointrcnn", "yolo"])
+def test_frame_text_is_the_tables_text(request, name):
+    # the stream's per-frame writer spells every real box as the table writer does
+    table = request.getfixturevalue(name)
+    columns = {c: table[c].to_numpy() for c in COLUMNS[2:]}
+    columns["score"] = columns["score"].copy()
+    columns["score"][::97] = np.nan  # a blank, as pandas leaves it
+    text = frame_lines(table["type"].to_numpy(dtype=str), columns)
+    blanked = table.assign(score=columns["score"])
+    assert text == "".join(kitti_lines(blanked))
+    assert text.count("\n") == len(table) and text.count(" \n") == len(range(0, len(table), 97))
 
 
 def test_write_refuses_boxes_outside_frames(tmp_path, pointgnn):

@@ -258,7 +258,7 @@ def _write_kitti(folder: Path, frame: str, rescored: dict) -> None:
     import pandas as pd
 
     from .._atomic import atomic_file
-    from ..io._kitti import kitti_lines
+    from ..io._kitti import frame_lines, kitti_lines
     from ..tables import COLUMNS
 
     types = np.asarray(rescored["type"], dtype=str)
@@ -271,10 +271,15 @@ def _write_kitti(folder: Path, frame: str, rescored: dict) -> None:
     # the rows passed the frame checks: the columns only need the table's order (a
     # column the record did not give is unknown, as in a detection table)
     n = len(types)
-    table = pd.DataFrame({c: rescored[c] if c in rescored else np.full(n, np.nan)
-                          for c in COLUMNS[1:]})  # fmt: skip
-    table["type"] = types
-    text = "".join(kitti_lines(table)) if len(types) else ""
+    columns = {c: np.asarray(rescored[c]) if c in rescored else np.full(n, np.nan)
+               for c in COLUMNS[2:]}  # fmt: skip
+    # float64 and integers spell as pandas spells them; anything else as pandas writes it
+    if all(v.dtype == np.float64 or v.dtype.kind in "iu" for v in columns.values()):
+        text = frame_lines(types, columns)
+    else:
+        table = pd.DataFrame(columns)
+        table.insert(0, "type", types)
+        text = "".join(kitti_lines(table)) if n else ""
     with atomic_file(folder / f"{frame}.txt", "w", sync=False, clear=False) as f:  # all or none
         f.write(text)
 

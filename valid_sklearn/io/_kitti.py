@@ -313,6 +313,31 @@ def kitti_lines(table: pd.DataFrame) -> np.ndarray:
     return np.array(text.splitlines(keepends=True), dtype=object)
 
 
+def frame_lines(types: np.ndarray, columns: dict) -> str:
+    """One frame's KITTI result text from numeric columns (``truncated`` to ``score``, in the
+    table's order): what :func:`kitti_lines` writes, without a DataFrame, for a frame's few
+    boxes (numbers in Python's shortest round-trip spelling, as pandas writes them).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.io._kitti import frame_lines
+    >>> from valid_sklearn.tables import COLUMNS
+    >>> cols = {c: np.array([np.nan]) for c in COLUMNS[2:]}
+    >>> cols.update(x1=np.array([1.5]), y1=np.array([2.0]), x2=np.array([30.25]),
+    ...             y2=np.array([40.0]), score=np.array([0.9]))
+    >>> print(frame_lines(np.array(["Car"]), cols), end="")
+    Car -1.0 -1.0 -10.0 1.5 2.0 30.25 40.0 -1.0 -1.0 -1.0 -1000.0 -1000.0 -1000.0 -10.0 0.9
+    """
+    fields = [types.tolist()]
+    for col, values in columns.items():
+        text = values.astype(str)
+        if values.dtype.kind == "f":  # NaN: KITTI's placeholder, or blank as pandas leaves it
+            text[np.isnan(values)] = str(PLACEHOLDERS.get(col, ""))
+        fields.append(text.tolist())
+    return "".join(" ".join(row) + "\n" for row in zip(*fields))
+
+
 def write_kitti_detections(
     table: pd.DataFrame,
     folder: PathLike,
