@@ -58,7 +58,15 @@ def _gains(data, rescored, lidar, frames) -> pd.DataFrame:
     return (ours - base).rename("gain").reset_index()
 
 
-def _one(data, target: str, split: str) -> pd.DataFrame:
+def thinned(det: pd.DataFrame, keep: float) -> pd.DataFrame:
+    """The detector as if written with a higher score floor: each class's top ``keep``."""
+    if keep >= 1:
+        return det
+    floor = det.groupby("type", observed=True)["score"].transform(lambda s: s.quantile(1 - keep))
+    return det[(det["score"] >= floor).to_numpy()]
+
+
+def _one(data, target: str, split: str, densities) -> pd.DataFrame:
     warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
     train, test = halves(data, split)
     others = {k: t for k, t in data.lidar.items() if k != target}
@@ -71,10 +79,11 @@ def _one(data, target: str, split: str) -> pd.DataFrame:
     for cam, label in CAMERAS.items():
         per_camera = []
         cam_test = data.cameras[cam][data.cameras[cam]["frame"].astype(str).isin(test)]
-        unseen = model.rescore(det[on_test], {"any name": cam_test}, data.image_sizes)
-        per_camera.append(
-            _gains(data, unseen, det[on_test], test).assign(kind="unseen, no labels")
-        )
+        for keep in densities:  # the target re-written at other densities
+            part = thinned(det[on_test], keep)
+            unseen = model.rescore(part, {"any name": cam_test}, data.image_sizes)
+            per_camera.append(_gains(data, unseen, part, test).assign(
+                kind="unseen, no labels" if keep >= 1 else f"unseen, top {keep:.0%}"))  # fmt: skip
         own = make_valid_pipeline({cam: data.cameras[cam]}, data.image_sizes,
                                   ground_truth=data.ground_truth, random_state=0)  # fmt: skip
         on_train = det["frame"].astype(str).isin(train).to_numpy()
@@ -119,23 +128,28 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument("--splits", nargs="+", default=["half A / B", "seed 1", "seed 2"])
     parser.add_argument("--summarise", action="store_true")
+    parser.add_argument("--densities", nargs="+", type=float, default=[1.0, 0.7, 0.4],
+                        help="the target's share of boxes kept (its top scores per class)")
+    parser.add_argument("--tag", default="", help="suffix of the results files")
     args = parser.parse_args()
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
     head = ""
     if args.summarise:
-        rows = pd.read_csv(OUT / "pretrained.csv")
+        rows = pd.read_csv(OUT / f"pretrained{args.tag}.csv")
     else:
         data = load_kitti_val()
         assert known_frames(data.ground_truth)  # the embedded copy, all val frames
         jobs = [(t, s) for s in args.splits for t in LIDARS]
         start = time.perf_counter()
-        parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs)
+        parts = Parallel(n_jobs=args.n_jobs)(
+            delayed(_one)(data, *job, args.densities) for job in jobs
+        )
         rows = pd.concat(parts, ignore_index=True)
-        rows.to_csv(OUT / "pretrained.csv", index=False)
+        rows.to_csv(OUT / f"pretrained{args.tag}.csv", index=False)
         head = (f"machine: {machine()}\n{len(jobs)} leave-one-out fits in "
                 f"{time.perf_counter() - start:.0f} s ({args.n_jobs} jobs)\n")  # fmt: skip
     text = head + summary(rows)
-    (OUT / "pretrained.txt").write_text(text + "\n")
+    (OUT / f"pretrained{args.tag}.txt").write_text(text + "\n")
     print(text)
 
 
