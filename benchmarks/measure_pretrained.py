@@ -128,8 +128,13 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument("--splits", nargs="+", default=["half A / B", "seed 1", "seed 2"])
     parser.add_argument("--summarise", action="store_true")
-    parser.add_argument("--densities", nargs="+", type=float, default=[1.0, 0.7, 0.4],
-                        help="the target's share of boxes kept (its top scores per class)")
+    parser.add_argument(
+        "--densities",
+        nargs="+",
+        type=float,
+        default=[1.0, 0.7, 0.4],
+        help="the target's share of boxes kept (its top scores per class)",
+    )
     parser.add_argument("--tag", default="", help="suffix of the results files")
     args = parser.parse_args()
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
