@@ -16,11 +16,24 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-__all__ = ["FRAME_OFFSET", "pool_pairs", "rescore_label_free", "score_quantiles", "with_quantiles"]
+__all__ = [
+    "FRAME_OFFSET",
+    "GUARD_PERCENTILES",
+    "boxes_per_frame",
+    "density_limits",
+    "pool_pairs",
+    "rescore_label_free",
+    "score_quantiles",
+    "with_quantiles",
+]
 
 #: Frame ids of the ``k``-th pooled pair are shifted by ``k * FRAME_OFFSET``: KITTI's
 #: frames stay below it, so every pair's frames stay apart and six digits long.
 FRAME_OFFSET = 10_000
+#: The guard's limits: a detector whose average frame holds fewer boxes of a class than
+#: the teachers' 1st percentile frame, or more than their 99th, is outside what the model
+#: learnt quantiles from.
+GUARD_PERCENTILES = (1.0, 99.0)
 
 
 def score_quantiles(table: pd.DataFrame) -> np.ndarray:
@@ -54,6 +67,83 @@ def score_quantiles(table: pd.DataFrame) -> np.ndarray:
 def with_quantiles(table: pd.DataFrame) -> pd.DataFrame:
     """``table`` with its scores replaced by :func:`score_quantiles`."""
     return table.assign(score=score_quantiles(table)) if len(table) else table
+
+
+def _frame_counts(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(class names, boxes of each class in each frame holding a box: classes x frames)."""
+    frame = pd.factorize(table["frame"].astype(str))[0]
+    names, cls = np.unique(table["type"].astype(str).to_numpy(), return_inverse=True)
+    counts = np.zeros((len(names), frame.max() + 1 if len(frame) else 0), dtype=np.int64)
+    np.add.at(counts, (cls, frame), 1)
+    return names, counts
+
+
+def boxes_per_frame(table: pd.DataFrame) -> dict[str, float]:
+    """Each class's boxes per frame, over the frames holding a box of ``table``.
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.label_free import boxes_per_frame
+    >>> boxes_per_frame(pd.DataFrame({"frame": ["000001", "000001", "000002"],
+    ...                               "type": ["Car", "Car", "Cyclist"]}))
+    {'Car': 1.0, 'Cyclist': 0.5}
+    """
+    names, counts = _frame_counts(table)
+    return {str(n): float(c.mean()) for n, c in zip(names, counts)}
+
+
+def density_limits(lidars: Mapping[str, pd.DataFrame]) -> dict[str, list[float]]:
+    """The guard's limits per class: the :data:`GUARD_PERCENTILES` of the boxes a frame
+    of the class, pooled over every training detector's frames that hold a box.
+
+    Examples
+    --------
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> from valid_sklearn.label_free import density_limits
+    >>> density_limits(load_kitti_val().lidar)["Car"]
+    [1.0, 15.0]
+    """
+    pooled: dict[str, list] = {}
+    for table in lidars.values():
+        names, counts = _frame_counts(table)
+        for name, c in zip(names, counts):
+            pooled.setdefault(str(name), []).append(c)
+    return {
+        name: [float(v) for v in np.percentile(np.concatenate(parts), GUARD_PERCENTILES)]
+        for name, parts in sorted(pooled.items())
+    }
+
+
+def _guarded(model, lidar: pd.DataFrame, camera: str) -> list[str]:
+    """The classes of ``lidar`` whose boxes a frame lie outside the model's limits, said
+    in one warning with the numbers."""
+    import warnings
+
+    from .tables import ValidSklearnWarning
+
+    limits = model.features.get("density_limits")
+    if not limits or not len(lidar):
+        return []
+    density = boxes_per_frame(lidar)
+    out = {
+        c: d for c, d in density.items() if c in limits and not limits[c][0] <= d <= limits[c][1]
+    }
+    if out:
+        said = "; ".join(
+            f"{c} {d:.1f} boxes a frame (the teachers' frames: {limits[c][0]:g} to "
+            f"{limits[c][1]:g}, percentiles {GUARD_PERCENTILES[0]:g} to {GUARD_PERCENTILES[1]:g})"
+            for c, d in out.items()
+        )
+        warnings.warn(
+            f"the label-free model was not trained on a detector like this one: {said}; "
+            f"{', '.join(out)} keep{'s' if len(out) == 1 else ''} the LiDAR scores (nothing "
+            f"rejected; camera {camera!r} still reported). guard=False (verify --no-guard) "
+            "verifies them all the same",
+            ValidSklearnWarning,
+            stacklevel=4,
+        )
+    return list(out)
 
 
 def _shifted(table: pd.DataFrame, k: int) -> pd.DataFrame:
@@ -110,7 +200,7 @@ def pool_pairs(
     }
 
 
-def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=None):
+def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=None, guard=True):
     """Rescore ``lidar`` with a label-free model: scores ranked within the tables given.
 
     The LiDAR scores become their quantiles within ``lidar`` (per class), the camera's
@@ -119,6 +209,13 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
     class), ``score_lidar`` keeps the detector's own. Boxes of a class the model does not
     know pass through unchanged (``p_valid`` NaN, accepted), with a
     :class:`~valid_sklearn.tables.ValidSklearnWarning`.
+
+    The guard (``guard=True``, needing no label): a class whose boxes a frame lie outside
+    what the training detectors wrote (``features['density_limits']``, see
+    :func:`density_limits`) keeps the detector's scores, every box accepted (``p_valid``
+    and the camera evidence still given), said in one warning with the numbers: its
+    quantiles would not mean what the model learnt (a detector writing 30 weak candidates
+    a frame puts a weak box where a teacher keeps its confident ones).
 
     Returns
     -------
@@ -159,6 +256,10 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
         warnings.warn(text, w.category, stacklevel=3)  # at the caller of SavedModel.rescore
     out = rescore_detections(pipe, with_quantiles(mine), drop_rejected=False)
     out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
+    if guard:
+        kept = mine["type"].astype(str).isin(_guarded(model, mine, next(iter(cameras)))).to_numpy()
+        out.loc[kept, "score"] = out["score_lidar"].to_numpy()[kept]
+        out.loc[kept, "accepted"] = True
     rest = lidar[~known].assign(
         score_lidar=lambda t: t["score"].astype(np.float64),
         p_valid=np.nan,

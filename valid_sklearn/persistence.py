@@ -184,13 +184,15 @@ class SavedModel:
         pipe._label_free = f.get("scores") == "quantile"
         return pipe
 
-    def rescore(self, lidar, cameras, image_sizes=None, drop_rejected=None) -> pd.DataFrame:
+    def rescore(
+        self, lidar, cameras, image_sizes=None, drop_rejected=None, *, guard=True
+    ) -> pd.DataFrame:
         """:func:`~valid_sklearn.rescore_detections` with this model (a label-free model's
-        by :func:`~valid_sklearn.label_free.rescore_label_free`)."""
+        by :func:`~valid_sklearn.label_free.rescore_label_free`, with its ``guard``)."""
         if self.features.get("scores") == "quantile":
             from .label_free import rescore_label_free
 
-            return rescore_label_free(self, lidar, cameras, image_sizes, drop_rejected)
+            return rescore_label_free(self, lidar, cameras, image_sizes, drop_rejected, guard)
         return rescore_detections(
             self.pipeline(lidar, cameras, image_sizes), lidar, drop_rejected=drop_rejected
         )
@@ -339,6 +341,19 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
     if scores not in ("own", "quantile"):
         raise ValueError(
             f"{path}: field 'features.scores': got {scores!r}; expected 'own' or 'quantile'"
+        )
+    limits = payload["features"].get("density_limits", {})
+    if not isinstance(limits, dict) or not all(
+        isinstance(c, str)
+        and isinstance(v, list)
+        and len(v) == 2
+        and all(isinstance(x, float) and x >= 0 for x in v)
+        and v[0] <= v[1]
+        for c, v in limits.items()
+    ):
+        raise ValueError(
+            f"{path}: field 'features.density_limits': expected a dict of class names to "
+            "[low, high] boxes a frame (0 <= low <= high)"
         )
 
 

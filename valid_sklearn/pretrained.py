@@ -87,7 +87,7 @@ def fit_label_free(
     """
     from .features import FeatureBuilder
     from .fusion import race_blends, race_choice_across
-    from .label_free import pool_pairs
+    from .label_free import density_limits, pool_pairs
     from .labels import label_detections
     from .persistence import SavedModel
     from .pipeline import VaLIDPipeline
@@ -133,6 +133,9 @@ def fit_label_free(
     pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
     model = SavedModel.from_pipeline(pipe)
     model.features["scores"] = "quantile"
+    model.features["density_limits"] = density_limits(
+        {name: t[t["frame"].astype(str).isin(set(map(str, frames)))] for name, t in lidars.items()}
+    )
     return model
 
 
@@ -145,7 +148,9 @@ def load_pretrained(name: str = "kitti"):
     detector and with a KITTI-trained YOLO as its one camera. It reads scores as their
     quantile within the outputs it is given (so give it a whole result set, not one
     frame), takes one camera of any name, and passes boxes of other classes through
-    unchanged (with a warning).
+    unchanged (with a warning). A class whose boxes a frame lie outside what its training
+    detectors wrote keeps the detector's scores, with a warning (its guard:
+    :func:`~valid_sklearn.label_free.rescore_label_free`).
 
     Parameters
     ----------

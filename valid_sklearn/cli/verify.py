@@ -61,7 +61,13 @@ def run(args) -> None:
             parts = as_partitions(lidar, n)
             rescored = rescore_detections_dask(pipe, parts, drop_rejected=False).compute()
         rescored = rescored.sort_index().astype({"frame": lidar["frame"].dtype})
+    elif model.features.get("scores") == "quantile":
+        rescored = model.rescore(
+            lidar, cameras, sizes, drop_rejected=False, guard=not args.no_guard
+        )
     else:
+        if args.no_guard:
+            raise Fail("--no-guard: only for a label-free model (--model pretrained:kitti)")
         rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
     accepted = rescored["accepted"].to_numpy()
     demoted = getattr(model.verifier, "rejected", "drop") != "drop"  # kept, below the rest
@@ -119,7 +125,16 @@ def add_parser(sub, common) -> None:
         required=True,
         help="model file from 'valid-sklearn fit', or pretrained:kitti, the verifier shipped "
         "for a detector without labels (one --camera of any name; scores ranked within the "
-        f"result files given): trained on {PRETRAINED['kitti'][1]}",
+        f"result files given): trained on {PRETRAINED['kitti'][1]}. Its guard: a class whose "
+        "boxes a frame lie outside what those detectors write in 98 of 100 frames (their 1st "
+        "to 99th percentile frame, e.g. Car 0 to 15) keeps the detector's scores, said in one "
+        "warning with the numbers",
+    )
+    p.add_argument(
+        "--no-guard",
+        action="store_true",
+        help="with pretrained:kitti: verify every class the model knows, even where the "
+        "detector writes more or fewer boxes a frame than the model was trained on",
     )
     add_detection_options(p)
     p.add_argument(
