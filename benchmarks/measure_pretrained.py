@@ -81,9 +81,13 @@ def _one(data, target: str, split: str, densities) -> pd.DataFrame:
         cam_test = data.cameras[cam][data.cameras[cam]["frame"].astype(str).isin(test)]
         for keep in densities:  # the target re-written at other densities
             part = thinned(det[on_test], keep)
-            unseen = model.rescore(part, {"any name": cam_test}, data.image_sizes)
+            with warnings.catch_warnings(record=True) as said:
+                warnings.simplefilter("always", ValidSklearnWarning)
+                unseen = model.rescore(part, {"any name": cam_test}, data.image_sizes)
+            fired = [str(w.message) for w in said if "not trained on a detector" in str(w.message)]
             per_camera.append(_gains(data, unseen, part, test).assign(
-                kind="unseen, no labels" if keep >= 1 else f"unseen, top {keep:.0%}"))  # fmt: skip
+                kind="unseen, no labels" if keep >= 1 else f"unseen, top {keep:.0%}",
+                guard=" | ".join(fired)))  # fmt: skip
         own = make_valid_pipeline({cam: data.cameras[cam]}, data.image_sizes,
                                   ground_truth=data.ground_truth, random_state=0)  # fmt: skip
         on_train = det["frame"].astype(str).isin(train).to_numpy()
@@ -116,7 +120,12 @@ def summary(rows: pd.DataFrame) -> str:
     other = rows[rows["metric"] != "3d"].pivot_table(
         index=["lidar", "class", "camera", "kind"], columns=["metric", "difficulty"], values="gain"
     )
+    fired = rows[rows["guard"].fillna("") != ""] if "guard" in rows else rows.iloc[:0]
+    guard = "the guard fired on no held-out detector" if fired.empty else (
+        "the guard fired:\n" + fired[["lidar", "camera", "kind", "split", "guard"]]
+        .drop_duplicates().to_string(index=False))  # fmt: skip
     return "\n".join([
+        guard, "",
         "3D AP R40 gain over the LiDAR scores (mean over splits; worst split):",
         t.round(2).to_string(), "", ratio.round(2).to_string(), "",
         "2D / BEV / AOS (mean over splits):", other.round(2).to_string(),
