@@ -164,3 +164,31 @@ def test_what_the_graph_cannot_hold_is_refused_by_name(pipe, kitti_val, train, t
         messages.append(str(err.value))
     assert messages[0] == messages[1] and "field 'type'" in messages[0]
     assert main(["export", "--model", "m.skops", "--out", str(tmp_path / "m.txt")]) == 2
+
+
+def test_the_graphs_logistic_is_scipys_to_the_last_place():
+    # onnxruntime's own double Sigmoid is off by 8.7e-7 relative at -23 and 0 below -37: a
+    # rejected box's p**b then moves its final score by 1e-10 (seen on TED-S's MLP)
+    from onnx import TensorProto, helper
+    from onnx.reference import ReferenceEvaluator
+    from onnxruntime import InferenceSession
+    from scipy.special import expit
+
+    from valid_sklearn.deploy._graph import _Builder, _sigmoid
+
+    g = _Builder()
+    out = _sigmoid(g, "z")
+    graph = helper.make_graph(
+        g.nodes,
+        "logistic",
+        [helper.make_tensor_value_info("z", TensorProto.DOUBLE, [None])],
+        [helper.make_tensor_value_info(out, TensorProto.DOUBLE, [None])],
+        initializer=g.constants,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 21)])
+    z = np.concatenate([np.linspace(-745.0, 40.0, 100_001), [-23.2, -0.0, 5e-324]])
+    want = expit(z)
+    runtime = InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    for got in (runtime.run(None, {"z": z})[0], ReferenceEvaluator(model).run(None, {"z": z})[0]):
+        assert np.abs(got - want).max() <= 2.3e-16
+        np.testing.assert_allclose(got[want > 0], want[want > 0], rtol=1e-15, atol=0)

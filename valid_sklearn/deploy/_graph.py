@@ -243,7 +243,16 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
     raw = g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64))
     baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
     logit = g.op("Add", g.const([baseline]), g.col(raw, 0))
-    return g.op("Sigmoid", logit)
+    return _sigmoid(g, logit)
+
+
+def _sigmoid(g: _Builder, z: str) -> str:
+    """``exp(min(z, 0)) / (1 + exp(-|z|))``: the logistic to a unit in the last place
+    everywhere, as scipy's ``expit``. onnxruntime's double ``Sigmoid`` loses relative
+    precision below ``z = -20`` (8.7e-7 at -23) and gives 0 below about -37, which a final
+    score ``p**b`` magnifies."""
+    top = g.op("Exp", g.op("Min", z, g.const(0.0)))
+    return g.op("Div", top, g.op("Add", g.const(1.0), g.op("Exp", g.op("Neg", g.op("Abs", z)))))
 
 
 def _network(g: _Builder, X: str, verifier) -> str:
@@ -256,7 +265,7 @@ def _network(g: _Builder, X: str, verifier) -> str:
         h = g.op("Add", g.op("MatMul", h, g.const(weight_t)), g.const(bias))
         if k < len(layers) - 1:
             h = g.op("Relu", h)
-    return g.op("Sigmoid", g.col(h, 0))
+    return _sigmoid(g, g.col(h, 0))
 
 
 def exportable(verifier) -> str | None:
