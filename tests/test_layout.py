@@ -26,7 +26,7 @@ FLOORS = [
     ("scorer", ["metrics._scorer", "metrics"]),
     ("models, scale, reports", ["label_free", "persistence", "training", "pretrained", "scale",
                                 "report"]),
-    ("the deployed end", ["frame_columns", "frame_verifier", "deploy"]),
+    ("the deployed end", ["frame_columns", "frame_verifier", "frame_label_free", "deploy"]),
     ("experiment", ["experiment"]),
     ("command line", ["cli", "__main__"]),
 ]  # fmt: skip

@@ -29,8 +29,9 @@ MAX_FRAME_BOXES = 4096
 
 _LABEL_FREE = (
     "a label-free model (pretrained) ranks a detector's scores within its outputs over many "
-    "frames, not one frame's; expected a model trained on the detector's own labels "
-    "('valid-sklearn fit'), or SavedModel.rescore on a result set"
+    "frames, not one frame's; expected it given a reference of the detector's outputs "
+    "(model.with_reference(lidar, {camera: table})), a model trained on the detector's own "
+    "labels ('valid-sklearn fit'), or SavedModel.rescore on a result set"
 )
 
 
@@ -119,10 +120,12 @@ class FrameVerifier:
     True
     """
 
+    _reads_quantiles = False  # a label-free model's subclass ranks scores first
+
     def __init__(
         self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None, calibration=None
     ):
-        if getattr(estimator, "_label_free", False):
+        if getattr(estimator, "_label_free", False) and not self._reads_quantiles:
             raise ValueError(_LABEL_FREE)
         if drop_rejected is not None and not isinstance(drop_rejected, bool | np.bool_):
             raise TypeError(
@@ -210,7 +213,12 @@ class FrameVerifier:
         from .tables import empty_table
 
         if model.features.get("scores") == "quantile":
-            raise ValueError(_LABEL_FREE)
+            if "reference" not in model.features:
+                raise ValueError(_LABEL_FREE)
+            from .frame_label_free import LabelFreeFrameVerifier
+
+            sizes = image_sizes if image_sizes is not None else {}
+            return LabelFreeFrameVerifier(model, image_sizes=sizes, **params)
         no_boxes = empty_table()
         cameras = {name: no_boxes for name in model.camera_names}
         sizes = image_sizes

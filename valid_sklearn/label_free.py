@@ -22,8 +22,12 @@ __all__ = [
     "boxes_per_frame",
     "density_limits",
     "pool_pairs",
+    "quantiles_against",
+    "verified_classes",
+    "with_reference",
     "rescore_label_free",
     "score_quantiles",
+    "score_reference",
     "with_quantiles",
 ]
 
@@ -67,6 +71,124 @@ def score_quantiles(table: pd.DataFrame) -> np.ndarray:
 def with_quantiles(table: pd.DataFrame) -> pd.DataFrame:
     """``table`` with its scores replaced by :func:`score_quantiles`."""
     return table.assign(score=score_quantiles(table)) if len(table) else table
+
+
+def quantiles_against(
+    types: np.ndarray, scores: np.ndarray, reference: Mapping[str, np.ndarray]
+) -> np.ndarray:
+    """Every score's mid-rank quantile among the sorted ``reference`` scores of its class:
+    what :func:`score_quantiles` gives a box of the reference set, for a box of any frame.
+    NaN for a class the reference lacks.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.label_free import quantiles_against
+    >>> ref = {"Car": np.array([0.1, 0.9, 0.9, 120.0])}
+    >>> quantiles_against(np.array(["Car", "Car", "Van"]), np.array([0.9, 200.0, 0.5]), ref)
+    array([0.5, 1. , nan])
+    """
+    out = np.full(len(scores), np.nan)
+    for name in np.unique(types):  # a handful of classes
+        ref = reference.get(str(name))
+        if ref is None:
+            continue
+        rows = types == name
+        s = scores[rows]
+        out[rows] = (np.searchsorted(ref, s, "left") + np.searchsorted(ref, s, "right")) / (
+            2.0 * len(ref)
+        )
+    return out
+
+
+def score_reference(lidar: pd.DataFrame, camera: pd.DataFrame, camera_name: str) -> dict:
+    """A detector's and its camera's unlabelled outputs, kept as what a label-free model
+    needs to rank one frame's scores: each class's sorted scores, and the LiDAR's boxes a
+    frame for the guard (see :func:`with_reference`).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> from valid_sklearn.label_free import score_reference
+    >>> lidar = pd.DataFrame({"frame": ["000001"] * 3, "type": ["Car"] * 3,
+    ...                       "score": [0.9, 0.2, 0.5]})
+    >>> ref = score_reference(lidar, lidar, "rgb")
+    >>> ref["lidar"]["Car"].tolist(), ref["boxes_per_frame"], ref["camera_name"]
+    ([0.2, 0.5, 0.9], {'Car': 3.0}, 'rgb')
+    """
+
+    def sorted_scores(table):
+        score = table["score"].to_numpy(dtype=np.float64)
+        names = table["type"].astype(str).to_numpy()
+        return {str(n): np.sort(score[names == n]) for n in np.unique(names)}
+
+    return {
+        "lidar": sorted_scores(lidar),
+        "camera": sorted_scores(camera),
+        "camera_name": str(camera_name),
+        "boxes_per_frame": boxes_per_frame(lidar),
+    }
+
+
+def with_reference(model, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame]):
+    """A label-free model with a reference of the detector's unlabelled outputs stored in
+    it (``features['reference']``, :func:`score_reference`), so that it ranks one frame's
+    scores as it ranks a result set's.
+
+    Parameters
+    ----------
+    model : SavedModel
+        A label-free model (:func:`~valid_sklearn.load_pretrained`).
+    lidar : DataFrame
+        The detector's outputs on frames like the ones it will verify (a few hundred
+        frames); only ``frame``, ``type`` and ``score`` are read, no label.
+    cameras : dict of str to DataFrame
+        The one camera of any name, on the same frames; ``verify`` then takes it by
+        that name.
+
+    Returns
+    -------
+    model : SavedModel
+        A copy holding each class's sorted LiDAR and camera scores and the LiDAR's boxes a
+        frame (which the guard checks once). With the whole result set as its reference a
+        frame's answer is what ``rescore`` gives that set, bit for bit.
+
+    Examples
+    --------
+    >>> from valid_sklearn import FrameVerifier, load_pretrained
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["pointrcnn"], data.cameras["fpointnet"]
+    >>> model = load_pretrained().with_reference(lidar, {"rgb": cam})
+    >>> verifier = FrameVerifier.from_saved(model, image_sizes=data.image_sizes)
+    >>> out = verifier.verify(lidar[lidar["frame"] == "000008"],
+    ...                       {"rgb": cam[cam["frame"] == "000008"]})
+    >>> whole = load_pretrained().rescore(lidar, {"rgb": cam}, data.image_sizes,
+    ...                                   drop_rejected=False)
+    >>> bool((out["score"] == whole.loc[out.index, "score"]).all())
+    True
+    """
+    from dataclasses import replace
+
+    from .tables import validate_table
+
+    if model.features.get("scores") != "quantile":
+        raise ValueError(
+            "with_reference: the model reads the detector's own scores; a reference is for a "
+            "label-free model (load_pretrained)"
+        )
+    if len(cameras) != len(model.camera_names):
+        raise ValueError(
+            f"with_reference: the model takes {len(model.camera_names)} camera(s) of any "
+            f"name; got {len(cameras)}"
+        )
+    ((name, camera),) = cameras.items()
+    lidar = validate_table(lidar, require_score=True, name="lidar")
+    camera = validate_table(camera, require_score=True, name=f"camera {name!r}")
+    if not len(lidar):
+        raise ValueError("with_reference: lidar holds no box; expected the detector's outputs")
+    reference = score_reference(lidar, camera, name)
+    return replace(model, features={**model.features, "reference": reference})
 
 
 def _frame_counts(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -123,9 +245,10 @@ def _guarded(model, lidar: pd.DataFrame, camera: str) -> list[str]:
     from .tables import ValidSklearnWarning
 
     limits = model.features.get("density_limits")
-    if not limits or not len(lidar):
+    reference = model.features.get("reference")
+    if not limits or not (len(lidar) or reference):
         return []
-    density = boxes_per_frame(lidar)
+    density = reference["boxes_per_frame"] if reference else boxes_per_frame(lidar)
     out = {
         c: d for c, d in density.items() if c in limits and not limits[c][0] <= d <= limits[c][1]
     }
@@ -200,11 +323,32 @@ def pool_pairs(
     }
 
 
+def verified_classes(model) -> list[str]:
+    """The classes a label-free model verifies: its own, and of those, with a reference,
+    the ones the reference's LiDAR wrote."""
+    classes = list(model.features["classes"])
+    reference = model.features.get("reference")
+    return [c for c in classes if c in reference["lidar"]] if reference else classes
+
+
+def _ranked(table: pd.DataFrame, reference) -> pd.DataFrame:
+    """``table``'s scores as quantiles: within it, or among ``reference``'s (its rows of
+    a class the reference lacks left out)."""
+    if reference is None:
+        return with_quantiles(table)
+    q = quantiles_against(table["type"].astype(str).to_numpy(),
+                          table["score"].to_numpy(dtype=np.float64), reference)  # fmt: skip
+    return table.assign(score=q)[~np.isnan(q)]
+
+
 def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=None, guard=True):
     """Rescore ``lidar`` with a label-free model: scores ranked within the tables given.
 
     The LiDAR scores become their quantiles within ``lidar`` (per class), the camera's
-    within its table, and the one camera of any name takes the model's camera's place;
+    within its table (or, for a model given a reference of the detector's outputs, among
+    the reference's scores: :func:`quantiles_against`; a camera box of a class the
+    reference's camera never wrote is not used), and the one camera of any name takes the
+    model's camera's place;
     the final score is the model's rule on the quantile score (the same order within a
     class), ``score_lidar`` keeps the detector's own. Boxes of a class the model does not
     know pass through unchanged (``p_valid`` NaN, accepted), with a
@@ -234,17 +378,20 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
             f"{len(cameras)} ({', '.join(map(str, cameras)) or 'none'})"
         )
     lidar = validate_table(lidar, require_score=True, name="lidar")
-    known = lidar["type"].astype(str).isin(model.features["classes"]).to_numpy()
+    reference = model.features.get("reference")
+    classes = verified_classes(model)
+    known = lidar["type"].astype(str).isin(classes).to_numpy()
     if not known.all():
         other = sorted(set(lidar.loc[~known, "type"].astype(str)))
         warnings.warn(
             f"{int((~known).sum())} boxes of {', '.join(other)} pass through unchanged: the "
-            f"model knows {', '.join(model.features['classes'])}",
+            f"model {'and its reference know' if reference else 'knows'} {', '.join(classes)}",
             ValidSklearnWarning,
             stacklevel=3,
         )
     mine = lidar[known]
-    ranked = {n: with_quantiles(validate_table(t, require_score=True, name=f"camera {c!r}"))
+    ranked = {n: _ranked(validate_table(t, require_score=True, name=f"camera {c!r}"),
+                         reference and reference["camera"])
               for n, (c, t) in zip(names, cameras.items())}  # fmt: skip
     with warnings.catch_warnings(record=True) as said:  # in the caller's camera names
         warnings.simplefilter("always", ValidSklearnWarning)
@@ -254,8 +401,11 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
         for n, c in zip(names, cameras):
             text = text.replace(f"cameras[{n!r}]", f"cameras[{c!r}]")
         warnings.warn(text, w.category, stacklevel=3)  # at the caller of SavedModel.rescore
-    out = rescore_detections(pipe, with_quantiles(mine), drop_rejected=False)
+    out = rescore_detections(pipe, _ranked(mine, reference and reference["lidar"]),
+                             drop_rejected=False)  # fmt: skip
     out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
+    if "camera" in out:  # the match named by the caller's camera, not the model's
+        out["camera"] = out["camera"].replace(dict(zip(names, map(str, cameras))))
     if guard:
         kept = mine["type"].astype(str).isin(_guarded(model, mine, next(iter(cameras)))).to_numpy()
         out.loc[kept, "score"] = out["score_lidar"].to_numpy()[kept]

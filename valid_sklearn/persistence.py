@@ -14,9 +14,10 @@ from dataclasses import dataclass, field
 from numbers import Integral
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from . import __version__
+from . import __version__, _schema
 from ._atomic import atomic_file
 from ._zip import check_inflation, reproducible
 from .pipeline import VaLIDPipeline, make_valid_pipeline
@@ -126,6 +127,14 @@ class SavedModel:
                 "normalised": fb.image_sizes is not None,
             },
         )
+
+    def with_reference(self, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame]):
+        """This label-free model with a reference of the detector's unlabelled outputs, so
+        that it ranks one frame's scores (:class:`~valid_sklearn.FrameVerifier`) as it
+        ranks a result set's: :func:`~valid_sklearn.label_free.with_reference`."""
+        from .label_free import with_reference
+
+        return with_reference(self, lidar, cameras)
 
     @property
     def threshold(self) -> float:
@@ -342,6 +351,7 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
         raise ValueError(
             f"{path}: field 'features.scores': got {scores!r}; expected 'own' or 'quantile'"
         )
+    _check_reference(path, payload["features"].get("reference"))
     limits = payload["features"].get("density_limits", {})
     if not isinstance(limits, dict) or not all(
         isinstance(c, str)
@@ -355,6 +365,27 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
             f"{path}: field 'features.density_limits': expected a dict of class names to "
             "[low, high] boxes a frame (0 <= low <= high)"
         )
+
+
+def _check_reference(path: Path, reference) -> None:
+    """A label-free model's reference (``SavedModel.with_reference``), typed: each class's
+    scores finite and sorted, the camera's name, the boxes a frame."""
+    if reference is None:
+        return
+    at = f"{path}: field 'features.reference'"
+    keys = ("lidar", "camera", "camera_name", "boxes_per_frame")
+    _schema.fields(reference, at, keys, keys)
+    if not isinstance(reference["camera_name"], str):
+        raise ValueError(f"{at}, field 'camera_name': expected a string")
+    _schema.number_map(reference["boxes_per_frame"], f"{at}, field 'boxes_per_frame'")
+    for side in ("lidar", "camera"):
+        for cls, v in _schema.fields(
+            reference[side], f"{at}, field '{side}'", reference[side]
+        ).items():
+            where = f"{at}, field '{side}.{cls}'"
+            v = _schema.array(v, where, (len(v),) if hasattr(v, "__len__") else (1,))
+            if not len(v) or (np.diff(v) < 0).any():
+                raise ValueError(f"{where}: expected the class's scores, sorted, at least one")
 
 
 def _check_class_lists(path: Path, payload: dict) -> None:

@@ -146,8 +146,9 @@ def load_pretrained(name: str = "kitti"):
     ``val_half_a.txt``; the 1885 of half B it has never seen): Point-GNN (Car), PointRCNN
     (Car, Pedestrian, Cyclist) and TED-S (Car), each paired with the Frustum-PointNets 2D
     detector and with a KITTI-trained YOLO as its one camera. It reads scores as their
-    quantile within the outputs it is given (so give it a whole result set, not one
-    frame), takes one camera of any name, and passes boxes of other classes through
+    quantile within the outputs it is given (a whole result set; for one frame at a time,
+    give it a reference of the detector's outputs: :meth:`SavedModel.with_reference
+    <valid_sklearn.persistence.SavedModel.with_reference>`), takes one camera of any name, and passes boxes of other classes through
     unchanged (with a warning). A class whose boxes a frame lie outside what its training
     detectors wrote keeps the detector's scores, with a warning (its guard:
     :func:`~valid_sklearn.label_free.rescore_label_free`).

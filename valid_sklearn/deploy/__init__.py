@@ -35,6 +35,12 @@ def _prepared(model):
         model = FrameVerifier.from_saved(model)
     if not isinstance(model, FrameVerifier):
         model = FrameVerifier(model)
+    if model._reads_quantiles:
+        raise TypeError(
+            "to_onnx: a label-free model (its scores ranked among a reference of the "
+            "detector's outputs) has no ONNX form here; expected a model trained on the "
+            "detector's own labels"
+        )
     prepared, threshold = model._model, model.threshold
     if prepared.pair_fusion:
         raise TypeError(
