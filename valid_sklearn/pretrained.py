@@ -41,9 +41,9 @@ PRETRAINED = {
 #: The metrics the held-out detectors' races may not lower: 3D AP, the objective. Guarding
 #: 2D and AOS too left PointRCNN's Car, held out, without any gain (benchmarks/README.md).
 UNSEEN_METRICS = ("3d",)
-#: Their admission: a gain less one standard error not below -0.1 (round 4's). The stricter
-#: default of a pair's own race (two errors, 0) halved the gain of PointRCNN's Car held out
-#: (3D Moderate +0.45 against +0.96, the three splits of benchmarks/measure_pretrained.py).
+#: Their admission: a gain less one standard error not below -0.1. The stricter default of
+#: a pair's own race (two errors, 0) halved what a held-out LiDAR gained
+#: (``benchmarks/measure_pretrained.py``; the figures in ``benchmarks/README.md``).
 UNSEEN_SIGMAS, UNSEEN_TOLERANCE = 1.0, 0.1
 
 
@@ -148,10 +148,10 @@ def load_pretrained(name: str = "kitti"):
     detector and with a KITTI-trained YOLO as its one camera. It reads scores as their
     quantile within the outputs it is given (a whole result set; for one frame at a time,
     give it a reference of the detector's outputs: :meth:`SavedModel.with_reference
-    <valid_sklearn.persistence.SavedModel.with_reference>`), takes one camera of any name, and passes boxes of other classes through
-    unchanged (with a warning). A class whose boxes a frame lie outside what its training
-    detectors wrote keeps the detector's scores, with a warning (its guard:
-    :func:`~valid_sklearn.label_free.rescore_label_free`).
+    <valid_sklearn.persistence.SavedModel.with_reference>`), takes one camera of any name,
+    and passes boxes of other classes through unchanged (with a warning). A class whose
+    boxes a frame lie outside what its training detectors wrote keeps the detector's
+    scores, with a warning (its guard: :func:`~valid_sklearn.label_free.rescore_label_free`).
 
     Parameters
     ----------
