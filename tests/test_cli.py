@@ -183,7 +183,7 @@ def test_fit_then_verify_then_evaluate(tmp_path, capsys, shared, val_frames):
 
 def test_default_fit_demotes_and_the_peer_fits(tmp_path, capsys, shared, val_frames):
     """The defaults (tree ensemble, rejected boxes kept below every accepted one), the
-    CLOCs-style fusion, and the refusals of round 3 (each one line, exit 2)."""
+    CLOCs-style fusion, and the refusals of fit's options (each one line, exit 2)."""
     frames = tmp_path / "part.txt"
     frames.write_text("\n".join(val_frames[:300]))
     rgb = f"rgb={KITTI / 'camera' / 'fpointnet_rgb_val.txt.gz'}"

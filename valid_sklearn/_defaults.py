@@ -46,12 +46,12 @@ DEFAULT_METRICS = ("2d", "bev", "3d", "aos")
 DEFAULT_ADMISSION = "harm"
 #: The LiDAR-side features of FeatureBuilder (range, 3D size, yaw, crowding) are on in the
 #: pipeline: with the final score chosen by KITTI AP they lifted every shared pair's mean
-#: Moderate gain (+0.54 on average over 15 pairs x 7 splits) and lowered no pair's mean by
-#: more than 0.09 at any difficulty (``benchmarks/measure_final_score.py``). FeatureBuilder
-#: alone keeps the paper's feature vector.
+#: Moderate gain and lowered none beyond noise at any difficulty
+#: (``benchmarks/measure_final_score.py``; the figures in ``benchmarks/README.md``).
+#: FeatureBuilder alone keeps the paper's feature vector.
 DEFAULT_LIDAR_3D = True
 
 #: Without ground truth at fit time the final score falls back to ``score * p**gamma``:
 #: the largest exponents that lowered no difficulty of any shared pair and class on any of
-#: three frame splits, per verifier (round 3's measurement).
+#: three frame splits, per verifier (``benchmarks/measure_fusion.py``).
 DEFAULT_GAMMA = {"mlp": 0.1, "hgb": 0.25}

@@ -200,7 +200,7 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
     Notes
     -----
     Held-out data is always split by ``groups`` (the frame of every row;
-    :func:`~valid_sklearn.experiment.make_valid_pipeline` passes them), never by row: boxes
+    :func:`~valid_sklearn.make_valid_pipeline` passes them), never by row: boxes
     of one frame share a camera image. Without ``groups`` the rows are cut into 20
     contiguous blocks, which keeps the frames of a frame-sorted table together except at the
     block edges. A progress bar over epochs shows on a terminal;
