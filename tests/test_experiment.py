@@ -11,7 +11,7 @@ from conftest import frames_subset
 from valid_sklearn import kitti_evaluate, label_detections
 from valid_sklearn.cli import main
 from valid_sklearn.experiment import split_frames
-from valid_sklearn.report._tables import OCCLUSION_LEVELS
+from valid_sklearn.report._outcomes import OCCLUSION_LEVELS
 from valid_sklearn.tables import known_frames
 
 PAIRS = {

@@ -1,9 +1,9 @@
 """The VaLID experiment on the embedded KITTI val data: the protocol (:mod:`._protocol`:
-frame splits, fits, controls, tidy rows) apart from its presentation (:mod:`._demo`:
+frame splits, fits, controls, tidy rows) apart from its presentation (:mod:`._presentation`:
 tables, figures, the demo)."""
 
 from ..pipeline import make_valid_pipeline
-from ._demo import CAMERAS, MAIN_SETTINGS, methods_table, run_demo
+from ._presentation import CAMERAS, MAIN_SETTINGS, methods_table, run_demo
 from ._protocol import (
     CLOCS,
     DEFAULT,

@@ -12,11 +12,11 @@ __all__ = ["MAX_DISTANCE", "SENTINEL", "PairFusion", "pair_features", "pair_fusi
 __getattr__, __dir__ = lazy_exports(
     __name__,
     {
-        "MAX_DISTANCE": "._pairs",
-        "SENTINEL": "._pairs",
+        "MAX_DISTANCE": "._pair_features",
+        "SENTINEL": "._pair_features",
         "PairFusion": "._clocs",
-        "pair_features": "._pairs",
-        "pair_fusion_weights": "._pairs",
+        "pair_features": "._pair_features",
+        "pair_fusion_weights": "._pair_features",
     },
     globals(),
 )

@@ -27,8 +27,8 @@ from ..verifiers._nn import (
     frame_early_stopping,
     torch_threads,
 )
+from ._pair_features import box_distance, pair_features, pair_matrix
 from ._pair_net import _DTYPE, _Boxes, _PairModule, _PairNet
-from ._pairs import box_distance, pair_features, pair_matrix
 
 __all__ = ["PairFusion"]
 

@@ -1,14 +1,7 @@
 """Reports (DataFrames) and figures (Display objects) of a verification experiment."""
 
 from ._frame import FrameDisplay
-from ._plots import (
-    ConfidenceBandDisplay,
-    FPReductionDisplay,
-    KittiPRCurveDisplay,
-    StrataDisplay,
-)
-from ._splits import PAPER_TED, paper_table, summarise_splits, ted_table
-from ._tables import (
+from ._outcomes import (
     ap_table,
     confidence_bands,
     difficulty_counts,
@@ -17,6 +10,13 @@ from ._tables import (
     strata_table,
     tp_fp_counts,
 )
+from ._plots import (
+    ConfidenceBandDisplay,
+    FPReductionDisplay,
+    KittiPRCurveDisplay,
+    StrataDisplay,
+)
+from ._splits import PAPER_TED, paper_table, summarise_splits, ted_table
 
 __all__ = [
     "PAPER_TED",

@@ -137,7 +137,7 @@ class ConfidenceBandDisplay:
         cls, scores, labels, edges=None, n_bands: int = 10, title: str = "", ax=None
     ):
         """Bands of scores labelled real/false, then plot."""
-        from ._tables import confidence_bands
+        from ._outcomes import confidence_bands
 
         return cls(confidence_bands(scores, labels, edges, n_bands), title).plot(ax=ax)
 
