@@ -17,7 +17,7 @@ import pandas as pd
 from ._prepared import PreparedModel
 from .frame_columns import attach_columns, box_arrays, frame_columns, frame_id
 from .image_sizes import bad_sides, image_size_table, side_rule
-from .rescoring import check_threshold, evidence_columns, rejected_rule, rescored_columns
+from .rescoring import check_threshold, match_columns, rejected_rule, rescored_columns
 from .tables import KittiFormatError
 
 __all__ = ["FrameVerifier"]
@@ -290,7 +290,7 @@ class FrameVerifier:
         out = rescored_columns(self.estimator, columns["score"], types, p, self.threshold)
         out["distance"] = np.hypot(columns["x"], columns["z"])
         if model.evidence:
-            out.update(evidence_columns(self._cameras, evidence, n))
+            out.update(match_columns(self._cameras, evidence, n))
         return out
 
     def _placed(self, lidar, frame: str, image_size):

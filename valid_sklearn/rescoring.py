@@ -27,7 +27,7 @@ def rejected_rule(estimator) -> str:
     return getattr(_final(estimator), "rejected", "drop")
 
 
-def fused_scores(estimator, scores, p, classes, accepted) -> np.ndarray:
+def final_scores_of(estimator, scores, p, classes, accepted) -> np.ndarray:
     """The final scores by the estimator's fusion rule (its ``fuse``), else ``score * p``."""
     final = _final(estimator)
     if hasattr(final, "fuse"):
@@ -98,7 +98,7 @@ def _proba_in_chunks(estimator, detections, frames: pd.Series, max_boxes):
     return p, evidence
 
 
-def evidence_columns(camera_names, evidence: np.ndarray | None, n: int) -> dict:
+def match_columns(camera_names, evidence: np.ndarray | None, n: int) -> dict:
     """The camera match that decided every box (the best IoU of any camera): ``camera``
     (its name, ``'none'`` without a match), ``camera_iou``, ``camera_score``."""
     if evidence is None or evidence.shape[1] == 0:
@@ -124,7 +124,7 @@ def rescored_columns(estimator, score, classes, p, threshold) -> dict:
     the estimator's threshold (or ``threshold``) and fusion rule."""
     cut = (row_thresholds(estimator, classes) if threshold is None else threshold) if len(p) else 0
     accepted = p >= cut
-    fused = fused_scores(estimator, score, p, classes, accepted) if len(p) else score * p
+    fused = final_scores_of(estimator, score, p, classes, accepted) if len(p) else score * p
     return {"score_lidar": score, "p_valid": p, "accepted": accepted, "score": fused}
 
 
@@ -217,7 +217,7 @@ def rescore_detections(
     table["distance"] = np.hypot(table["x"].to_numpy(float), table["z"].to_numpy(float))
     features = _features_step(estimator)
     if features is not None:
-        for name, values in evidence_columns(features.camera_names_, evidence, len(table)).items():
+        for name, values in match_columns(features.camera_names_, evidence, len(table)).items():
             table[name] = values
     if drop_rejected is None:
         drop_rejected = rejected_rule(estimator) == "drop"

@@ -11,7 +11,7 @@ import numpy as np
 from ..frame_columns import frame_columns
 from ..frame_verifier import FrameVerifier
 from ..image_sizes import image_size_table
-from ..rescoring import evidence_columns
+from ..rescoring import match_columns
 from ..tables import BOX_2D, KittiFormatError, format_problem
 
 __all__ = ["FORMAT", "OnnxFrameVerifier"]
@@ -198,7 +198,7 @@ class OnnxFrameVerifier(FrameVerifier):
             "score": fused,
             "distance": np.hypot(columns["x"], columns["z"]),
         }
-        out.update(evidence_columns(self._cameras, evidence, len(types)))
+        out.update(match_columns(self._cameras, evidence, len(types)))
         return out
 
 
