@@ -110,3 +110,42 @@ def tampered_model_file(tmp_path, model, change):
     change(payload["verifier"])
     path.write_bytes(dumps(payload))
     return path
+
+
+def graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path):
+    """The exported graph against ``verifier``'s per-frame ``parts`` (every val frame):
+    onnxruntime's answers equal the Python path's on every frame: ``accepted``, the
+    camera evidence and every passed-through column exactly, ``p_valid`` and ``score`` to
+    1e-12 (its exp, sin and pow are not the C library's); onnx's reference evaluator, a
+    second runtime, agrees on a frame, the frame without its LiDAR boxes, without its camera
+    boxes, and without either."""
+    import numpy as np
+    from onnx.reference import ReferenceEvaluator
+
+    from valid_sklearn import FrameVerifier
+    from valid_sklearn.frame_columns import iter_frames
+
+    path = tmp_path / "m.onnx"
+    graph = verifier.to_onnx(path)
+    onnx_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes, drop_rejected=False)
+    replay = iter_frames(lidar, cameras, frames=data.frames)
+    answers = [onnx_verifier.verify(boxes, cams, frame=f) for f, boxes, cams in replay]
+    assert [set(a) for a in answers] == [set(p) for p in parts]
+    for column in parts[0]:
+        got = np.concatenate([a[column] for a in answers])
+        want = np.concatenate([p[column] for p in parts])
+        if column in ("p_valid", "score"):
+            assert np.allclose(got, want, rtol=0, atol=1e-12, equal_nan=True), column
+        else:  # NaN passed through is NaN
+            assert np.array_equal(got, want, equal_nan=want.dtype.kind == "f"), column
+    reference = ReferenceEvaluator(graph)
+    frame, boxes, cams = next(iter_frames(lidar, cameras, frames=data.frames[3000:]))
+    none = {c: v[:0] for c, v in boxes.items()}
+    blind = {name: {c: v[:0] for c, v in cam.items()} for name, cam in cams.items()}
+    for lidar_boxes, camera_boxes in ((boxes, cams), (none, cams), (boxes, blind), (none, blind)):
+        want = verifier.verify(lidar_boxes, camera_boxes, frame=frame)
+        feeds = onnx_verifier.inputs(lidar_boxes, camera_boxes, frame=frame)
+        p, accepted, score = reference.run(["p_valid", "accepted", "score"], feeds)
+        assert len(p) == len(want["p_valid"]) and np.array_equal(accepted, want["accepted"])
+        assert np.allclose(p, want["p_valid"], rtol=0, atol=1e-12, equal_nan=True), frame
+        assert np.allclose(score, want["score"], rtol=0, atol=1e-12), frame

@@ -8,6 +8,7 @@ import pytest
 from sklearn.ensemble import HistGradientBoostingClassifier
 from sklearn.preprocessing import StandardScaler
 
+from conftest import graph_agrees_on_every_frame
 from valid_sklearn import (
     FrameVerifier,
     label_detections,
@@ -85,40 +86,6 @@ def test_every_val_frame_equals_the_batch_bit_for_bit(kitti_val, name, kind, tmp
         assert np.array_equal(got, want), (name, kind, column)
     if kind in ("hgb", "mlp"):  # the exported graph, through onnxruntime, on the same frames
         graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path)
-
-
-def graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path):
-    """onnxruntime's answers equal the Python path's on every frame: ``accepted``, the
-    camera evidence and every passed-through column exactly, ``p_valid`` and ``score`` to
-    1e-12 (its exp, sin and pow are not the C library's); onnx's reference evaluator, a
-    second runtime, agrees on a frame, the frame without its LiDAR boxes, without its camera
-    boxes, and without either."""
-    from onnx.reference import ReferenceEvaluator
-
-    path = tmp_path / "m.onnx"
-    graph = verifier.to_onnx(path)
-    onnx_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes, drop_rejected=False)
-    replay = iter_frames(lidar, cameras, frames=data.frames)
-    answers = [onnx_verifier.verify(boxes, cams, frame=f) for f, boxes, cams in replay]
-    assert [set(a) for a in answers] == [set(p) for p in parts]
-    for column in parts[0]:
-        got = np.concatenate([a[column] for a in answers])
-        want = np.concatenate([p[column] for p in parts])
-        if column in ("p_valid", "score"):
-            assert np.allclose(got, want, rtol=0, atol=1e-12), column
-        else:  # NaN passed through is NaN
-            assert np.array_equal(got, want, equal_nan=want.dtype.kind == "f"), column
-    reference = ReferenceEvaluator(graph)
-    frame, boxes, cams = next(iter_frames(lidar, cameras, frames=data.frames[3000:]))
-    none = {c: v[:0] for c, v in boxes.items()}
-    blind = {name: {c: v[:0] for c, v in cam.items()} for name, cam in cams.items()}
-    for lidar_boxes, camera_boxes in ((boxes, cams), (none, cams), (boxes, blind), (none, blind)):
-        want = verifier.verify(lidar_boxes, camera_boxes, frame=frame)
-        feeds = onnx_verifier.inputs(lidar_boxes, camera_boxes, frame=frame)
-        p, accepted, score = reference.run(["p_valid", "accepted", "score"], feeds)
-        assert len(p) == len(want["p_valid"]) and np.array_equal(accepted, want["accepted"])
-        assert np.allclose(p, want["p_valid"], rtol=0, atol=1e-12), frame
-        assert np.allclose(score, want["score"], rtol=0, atol=1e-12), frame
 
 
 @pytest.fixture(scope="module")

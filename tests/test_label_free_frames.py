@@ -6,8 +6,9 @@ import pandas as pd
 import pytest
 from skops.io import dumps, loads
 
+from conftest import graph_agrees_on_every_frame
 from valid_sklearn import FrameVerifier, load_pretrained
-from valid_sklearn.deploy import to_onnx
+from valid_sklearn.deploy import read_metadata, to_onnx
 from valid_sklearn.frame_columns import iter_frames
 from valid_sklearn.io import read_frame_list
 from valid_sklearn.label_free import boxes_per_frame, quantiles_against, score_quantiles
@@ -100,8 +101,6 @@ def test_the_reference_is_refused_where_it_cannot_serve(kitti_val, tmp_path):
     with pytest.raises(ValueError, match="takes 1 camera"):
         load_pretrained().with_reference(det, {"a": cam, "b": cam})
     model = load_pretrained().with_reference(det, {"rgb": cam})
-    with pytest.raises(TypeError, match="to_onnx: a label-free model"):
-        to_onnx(FrameVerifier.from_saved(model, image_sizes=kitti_val.image_sizes))
     path = tmp_path / "m.skops"
     model.save(path)
     for field, bad in [("lidar", {"Car": np.array([2.0, 1.0])}),
@@ -137,3 +136,47 @@ def test_a_dense_reference_trips_the_guard_once(kitti_val):
     with pytest.warns(ValidSklearnWarning, match=said):
         batch = model.rescore(dense, {"rgb": cam}, kitti_val.image_sizes, drop_rejected=False)
     np.testing.assert_array_equal(got["score"], batch["score"].to_numpy())
+
+
+def test_the_graph_ranks_among_its_reference_as_python_does(kitti_val, shared, tmp_path):
+    half_a = read_frame_list(shared / "kitti" / "splits" / "val_half_a.txt")[:300]
+    det, cam = kitti_val.lidar["pointrcnn"], kitti_val.cameras["yolo"]
+    ref = _on(det, half_a)
+    ref = ref[ref["type"] != "Cyclist"]  # Cyclist passes through, in both runtimes
+    model = load_pretrained().with_reference(ref, {"front": _on(cam, half_a)})
+    python = FrameVerifier.from_saved(model, image_sizes=kitti_val.image_sizes)
+    with pytest.warns(ValidSklearnWarning, match="boxes of Cyclist pass through"):
+        parts = [python.verify(boxes, cams, frame=frame)
+                 for frame, boxes, cams in iter_frames(det, {"front": cam})]  # fmt: skip
+    graph = to_onnx(model, tmp_path / "as_saved.onnx")
+    meta = read_metadata(graph)
+    assert meta["cameras"] == ["front"] and meta["scores"] == "quantile among the reference"
+    assert meta["training"]["label_free"]["verified"] == ["Car", "Pedestrian"]
+    cyclist = np.concatenate([p["type"] == "Cyclist" for p in parts])
+    assert cyclist.sum() > 1000 and np.isnan(np.concatenate([p["p_valid"] for p in parts])[
+        cyclist]).all()  # fmt: skip
+    with pytest.warns(ValidSklearnWarning, match="boxes of Cyclist pass through"):
+        graph_agrees_on_every_frame(python, det, {"front": cam}, kitti_val, parts, tmp_path)
+
+
+def test_the_graph_keeps_what_the_guard_keeps(kitti_val, tmp_path):
+    frames = kitti_val.frames[:150]
+    det = _on(kitti_val.lidar["pointrcnn"], frames)
+    car = det[det["type"] == "Car"]
+    weak = [car.assign(x1=car["x1"] + k, x2=car["x2"] + k, score=car["score"] / (10 * k))
+            for k in range(1, 5)]  # fmt: skip
+    dense = pd.concat([det, *weak]).sort_values("frame", kind="stable").reset_index(drop=True)
+    cam = _on(kitti_val.cameras["fpointnet"], frames)
+    model = load_pretrained().with_reference(dense, {"rgb": cam})
+    with pytest.warns(ValidSklearnWarning, match="Car .* boxes a frame"):
+        python = FrameVerifier.from_saved(model, image_sizes=kitti_val.image_sizes)
+    path = tmp_path / "guarded.onnx"
+    python.to_onnx(path)
+    with pytest.warns(ValidSklearnWarning, match=r"guard keeps the detector's scores of Car"):
+        graph = FrameVerifier.load(path, image_sizes=kitti_val.image_sizes)
+    for frame, boxes, cams in iter_frames(dense, {"rgb": cam}):
+        want, got = python.verify(boxes, cams, frame=frame), graph.verify(boxes, cams, frame=frame)
+        np.testing.assert_array_equal(got["accepted"], want["accepted"])
+        np.testing.assert_allclose(got["score"], want["score"], rtol=0, atol=1e-12)
+        car = boxes["type"] == "Car"
+        np.testing.assert_array_equal(got["score"][car], boxes["score"][car])

@@ -24,24 +24,25 @@ LIDAR_3D_COLUMNS = ("h", "w", "l", "x", "y", "z", "ry")
 
 
 def _prepared(model):
-    """The :class:`~valid_sklearn._prepared.PreparedModel` and summary of a FrameVerifier,
-    a SavedModel or a fitted pipeline."""
+    """The :class:`~valid_sklearn._prepared.PreparedModel`, summary, threshold and (for a
+    label-free model with its reference) lookups of a FrameVerifier, a SavedModel or a
+    fitted pipeline."""
     from ..frame_verifier import FrameVerifier
     from ..persistence import SavedModel
+    from ._label_free import tables
 
     summary, threshold = {}, None
     if isinstance(model, SavedModel):
-        summary = {"versions": model.versions, "features": model.features}
+        kept = {k: v for k, v in model.features.items() if k != "reference"}  # arrays: below
+        summary = {"versions": model.versions, "features": kept}
         model = FrameVerifier.from_saved(model)
     if not isinstance(model, FrameVerifier):
         model = FrameVerifier(model)
-    if model._reads_quantiles:
-        raise TypeError(
-            "to_onnx: a label-free model (its scores ranked among a reference of the "
-            "detector's outputs) has no ONNX form here; expected a model trained on the "
-            "detector's own labels"
-        )
     prepared, threshold = model._model, model.threshold
+    lookups = None
+    if model._reads_quantiles:
+        summary["label_free"] = _label_free_summary(model)
+        lookups = tables(model, [str(c) for c in prepared.features.classes_])
     if prepared.pair_fusion:
         raise TypeError(
             "to_onnx: a PairFusion (the CLOCs-style peer); expected a VaLID pipeline "
@@ -53,7 +54,20 @@ def _prepared(model):
     why = exportable(prepared._final)
     if why is not None:
         raise TypeError(f"to_onnx: {why} has no ONNX form here")
-    return prepared, summary, threshold
+    return prepared, summary, threshold, lookups
+
+
+def _label_free_summary(model) -> dict:
+    """What a C++ caller of a label-free model's graph needs to know of its reference."""
+    reference = model._reference
+    return {
+        "camera_name": reference["camera_name"],
+        "lidar_classes": sorted(reference["lidar"]),
+        "camera_classes": sorted(reference["camera"]),
+        "verified": [str(c) for c in model._known],
+        "guarded": [str(c) for c in model._guarded],
+        "boxes_per_frame": dict(reference["boxes_per_frame"]),
+    }
 
 
 def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
@@ -61,12 +75,14 @@ def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
 
     features, verifier = prepared.features, prepared._final
     fusion = getattr(verifier, "fusion_", verifier.fusion)
+    label_free = summary.get("label_free")
     return {
         "format": FORMAT,
         "valid_sklearn_version": __version__,
         "classes": [str(c) for c in features.classes_],
         "class_feature": bool(features.class_feature),
-        "cameras": list(prepared.camera_names),
+        "cameras": [label_free["camera_name"]] if label_free else list(prepared.camera_names),
+        "scores": "quantile among the reference" if label_free else "own",
         "camera_iou_thresholds": [float(t) for t in prepared.thresholds],
         "normalised": bool(prepared.normalised),
         "feature_names": [str(n) for n in features.get_feature_names_out()],
@@ -114,7 +130,10 @@ def to_onnx(model, path=None):
     ------
     TypeError
         For a model that has no graph here (the CLOCs-style peer, steps between the
-        features and the verifier, the MLP's tabular options, a label-free model).
+        features and the verifier, the MLP's tabular options). A label-free model needs its
+        reference (:meth:`SavedModel.with_reference
+        <valid_sklearn.persistence.SavedModel.with_reference>`): the graph ranks a frame's
+        scores among it.
 
     Examples
     --------
@@ -148,8 +167,8 @@ def to_onnx(model, path=None):
     from .._atomic import atomic_file
     from ._graph import build_graph
 
-    prepared, summary, threshold = _prepared(model)
-    graph = build_graph(prepared, _metadata(prepared, summary, threshold), threshold)
+    prepared, summary, threshold, lookups = _prepared(model)
+    graph = build_graph(prepared, _metadata(prepared, summary, threshold), threshold, lookups)
     onnx.checker.check_model(graph, full_check=True)
     if path is not None:
         with atomic_file(path, "wb") as f:

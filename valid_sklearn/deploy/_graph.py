@@ -79,8 +79,8 @@ class _Builder:
     def unsqueeze(self, x: str, axis: int) -> str:
         return self.op("Unsqueeze", x, self.const([axis], np.int64))
 
-    def where(self, cond: str, a: str, b: str) -> str:
-        return self.op("Where", cond, a, b)
+    def where(self, cond: str, a: str, b: str, out: str | None = None) -> str:
+        return self.op("Where", cond, a, b, out=out)
 
 
 def _normalised(g: _Builder, box: str, wh: str) -> str:
@@ -125,12 +125,16 @@ def _zero_row(g: _Builder, x: str) -> str:
     return g.op("ConstantOfShape", shape, value=numpy_helper.from_array(np.zeros(1)))
 
 
-def _lidar_3d(g: _Builder, box: str, box_3d: str) -> str:
-    """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding."""
+def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> str:
+    """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding
+    (among the boxes not ``absent``: a label-free model's passed-through boxes are not in
+    its table)."""
     h, w, l_, x, _, z, ry = g.split(box_3d, 7, axis=1)  # (n, 1) each
     rng = g.op("Sqrt", g.op("Add", g.op("Mul", x, x), g.op("Mul", z, z)))
     iou = _iou(g, box, box)
     eye = g.op("Cast", g.op("EyeLike", iou), to=9)  # bool
+    if absent is not None:
+        eye = g.op("Or", eye, g.unsqueeze(absent, 0))
     others = g.where(eye, g.const(0.0), iou)
     # the diagonal's 0 is the floor, as crowding starts at 0 in the Python room
     crowd = g.op("ReduceMax", others, g.const([1], np.int64), keepdims=1)
@@ -138,10 +142,12 @@ def _lidar_3d(g: _Builder, box: str, box_3d: str) -> str:
     return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
 
 
-def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bool):
+def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bool,
+                  cscore: str | None = None, ccode: str | None = None):  # fmt: skip
     """One camera's features (``features.best_matches`` and its zero-filled block) and its
-    evidence (matched IoU, score)."""
-    cbox, cscore, ccode = f"{cam}_boxes", f"{cam}_scores", f"{cam}_classes"
+    evidence (matched IoU, score); ``cscore`` / ``ccode`` in place of the camera's inputs
+    (a label-free model's ranked scores)."""
+    cbox, cscore, ccode = f"{cam}_boxes", cscore or f"{cam}_scores", ccode or f"{cam}_classes"
     # a padding row that never matches: the arg max has a column even without camera boxes
     cbox = g.op("Concat", cbox, g.const(np.zeros((1, 4))), axis=0)
     cscore = g.op("Concat", cscore, g.const([0.0]), axis=0)
@@ -307,10 +313,12 @@ def _per_class(g: _Builder, code: str, values: np.ndarray) -> str:
     known = g.op("And", g.op("GreaterOrEqual", code, g.const(0, np.int64)),
                  g.op("Less", code, g.const(k, np.int64)))  # fmt: skip
     index = g.where(known, code, g.const(k, np.int64))
-    return g.op("Gather", g.const(values), index, axis=0)
+    return g.op("Gather", g.const(values, np.asarray(values).dtype), index, axis=0)
 
 
-def _final_score(g: _Builder, verifier, rules, score: str, p: str, accepted: str) -> str:
+def _final_score(
+    g: _Builder, verifier, rules, score: str, p: str, accepted: str, out: str | None = "score"
+) -> str:
     """The verifier's ``fuse``: its fusion rule, then the rejected boxes' rule."""
     fusion = getattr(verifier, "fusion_", verifier.fusion)
     if fusion == "blend":
@@ -325,7 +333,7 @@ def _final_score(g: _Builder, verifier, rules, score: str, p: str, accepted: str
     if verifier.rejected == "demote":  # below every accepted box, in their own order
         demoted = g.op("Neg", g.op("Reciprocal", g.op("Add", g.const(1.0), fused)))
         fused = g.where(accepted, fused, demoted)
-    return g.op("Identity", fused, out="score")
+    return g.op("Identity", fused, out=out)
 
 
 def graph_inputs(camera_count: int) -> list[tuple[str, str, list]]:
@@ -346,27 +354,35 @@ def graph_inputs(camera_count: int) -> list[tuple[str, str, list]]:
     return inputs
 
 
-def build_graph(prepared, metadata: dict, threshold: float | None = None):
+def build_graph(prepared, metadata: dict, threshold: float | None = None, label_free=None):
     """The ONNX model of a :class:`~valid_sklearn._prepared.PreparedModel` of a
     FeatureBuilder pipeline ending in an exportable verifier (see :func:`exportable`);
-    ``threshold`` replaces the class thresholds (as FrameVerifier's)."""
+    ``threshold`` replaces the class thresholds (as FrameVerifier's); ``label_free``: the
+    lookups of a label-free model (:func:`~valid_sklearn.deploy._label_free.tables`)."""
     from onnx import TensorProto, helper
 
+    from . import _label_free as lf
+
     features, verifier = prepared.features, prepared._final
+    vocabulary = [str(c) for c in features.classes_]
     g = _Builder()
     box, code = "lidar_boxes", "lidar_classes"
     wh = g.unsqueeze("image_size", 0) if prepared.normalised else g.const([[1.0, 1.0]])
-    blocks = [_normalised(g, box, wh), g.unsqueeze("lidar_scores", 1)]
+    score, unknown = "lidar_scores", None
+    if label_free:
+        score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
+        unknown = g.op("Not", lf.flag(g, code, label_free["verified"], _per_class))
+    blocks = [_normalised(g, box, wh), g.unsqueeze(score, 1)]
     if features.lidar_3d:
-        blocks.append(_lidar_3d(g, box, "lidar_3d"))
+        blocks.append(_lidar_3d(g, box, "lidar_3d", unknown))
     evidence = []
     for k, iou_threshold in enumerate(prepared.thresholds):
+        ranked = lf.camera(g, k, label_free, _per_class, _NO_CLASS) if label_free else {}
         block, seen = _camera_block(
-            g, box, code, wh, f"camera{k}", iou_threshold, bool(features.matched_flag)
+            g, box, code, wh, f"camera{k}", iou_threshold, bool(features.matched_flag), **ranked
         )
         blocks.append(block)
         evidence.append(g.unsqueeze(seen, 1))
-    vocabulary = [str(c) for c in features.classes_]
     if features.class_feature:
         arange = g.const([np.arange(len(vocabulary))], np.int64)
         column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
@@ -381,12 +397,23 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None):
             p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
     else:
         p = _network(g, X, verifier)
-    p = g.op("Identity", p, out="p_valid")
     rules = _class_rules(verifier, vocabulary, threshold)
     rules = {name: _per_class(g, code, values) for name, values in rules.items()}
-    accepted = g.op("GreaterOrEqual", p, rules["threshold"], out="accepted")
-    _final_score(g, verifier, rules, "lidar_scores", p, accepted)
     n_cameras = len(prepared.thresholds)
+    if not label_free:
+        p = g.op("Identity", p, out="p_valid")
+        accepted = g.op("GreaterOrEqual", p, rules["threshold"], out="accepted")
+        _final_score(g, verifier, rules, score, p, accepted)
+    else:  # a class it or its reference lacks, or its guard keeps: the detector's score
+        accepted = g.op("GreaterOrEqual", p, rules["threshold"])
+        fused = _final_score(g, verifier, rules, score, p, accepted, out=None)
+        own = lf.flag(g, code, label_free["own_score"], _per_class)
+        g.where(own, "lidar_scores", fused, out="score")
+        g.op("Or", accepted, own, out="accepted")
+        g.where(unknown, g.const(np.nan), p, out="p_valid")
+        if n_cameras:
+            column = g.unsqueeze(g.unsqueeze(unknown, 1), 2)
+            evidence = [g.where(column, g.const(0.0), g.op("Concat", *evidence, axis=1))]
     if n_cameras:
         g.op("Concat", *evidence, axis=1, out="evidence")
     else:

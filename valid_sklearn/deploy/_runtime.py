@@ -101,10 +101,20 @@ class OnnxFrameVerifier(FrameVerifier):
         )
         self._vocabulary = list(meta["classes"])
         self._code = {c: i for i, c in enumerate(self._vocabulary)}
-        classes = np.asarray(self._vocabulary, dtype=str) if meta["class_feature"] else None
+        # a label-free model passes other classes through: no class is refused
+        label_free = meta.get("training", {}).get("label_free")
+        self._label_free = label_free
+        classes = np.asarray(self._vocabulary, dtype=str)
+        classes = classes if meta["class_feature"] and not label_free else None
         self._model = SimpleNamespace(normalised=meta["normalised"], classes=classes)
         self._cameras = list(meta["cameras"])
-        self._nonnegative = meta["fusion"] == "blend" or meta["rejected"] == "demote"
+        # a label-free model's final score reads ranks, never the detector's own scale
+        self._nonnegative = not label_free and (
+            meta["fusion"] == "blend" or meta["rejected"] == "demote"
+        )
+        self._warned: set = set()
+        if label_free and label_free["guarded"]:
+            _say_guarded(path, label_free)
         self._sizes = None
         if image_sizes is not None:
             table = image_size_table(image_sizes)
@@ -189,6 +199,8 @@ class OnnxFrameVerifier(FrameVerifier):
         return feeds
 
     def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+        if self._label_free:
+            self._say_passed(types)
         feeds = self._graph_inputs(columns, types, cams, frame, image_size)
         p, accepted, fused, evidence = self._session.run(_OUTPUTS, feeds)
         out = {
@@ -200,6 +212,38 @@ class OnnxFrameVerifier(FrameVerifier):
         }
         out.update(match_columns(self._cameras, evidence, len(types)))
         return out
+
+    def _say_passed(self, types: np.ndarray) -> None:
+        """A label-free graph's classes it or its reference lacks, said once each."""
+        verified = self._label_free["verified"]
+        new = sorted(set(types.tolist()) - set(verified) - self._warned)
+        if new:
+            import warnings
+
+            from ..tables import ValidSklearnWarning
+
+            self._warned.update(new)
+            warnings.warn(
+                f"boxes of {', '.join(new)} pass through unchanged: the model and its "
+                f"reference know {', '.join(verified)}",
+                ValidSklearnWarning,
+                stacklevel=5,
+            )
+
+
+def _say_guarded(path, label_free: dict) -> None:
+    import warnings
+
+    from ..tables import ValidSklearnWarning
+
+    density = label_free["boxes_per_frame"]
+    said = ", ".join(f"{c} ({density[c]:.1f} boxes a frame)" for c in label_free["guarded"])
+    warnings.warn(
+        f"{path}: the label-free model's guard keeps the detector's scores of {said}: its "
+        "reference lies outside what the model was trained on",
+        ValidSklearnWarning,
+        stacklevel=4,
+    )
 
 
 def _stack(columns: dict, names, n: int) -> np.ndarray:
