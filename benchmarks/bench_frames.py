@@ -31,9 +31,8 @@ import numpy as np
 from _common import machine
 
 from valid_sklearn import FrameVerifier, label_detections, make_valid_pipeline, rescore_detections
-from valid_sklearn.cli.stream import frame_record
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.frame_columns import iter_frames
+from valid_sklearn.frame_columns import frame_record, iter_frames
 from valid_sklearn.persistence import SavedModel
 
 WARM_UP = 50

@@ -14,9 +14,8 @@ import pytest
 from conftest import KITTI
 from valid_sklearn import FrameVerifier, __version__, label_detections, make_valid_pipeline
 from valid_sklearn.cli import main
-from valid_sklearn.cli.stream import frame_record
 from valid_sklearn.deploy import FORMAT, read_metadata, to_onnx
-from valid_sklearn.frame_columns import iter_frames
+from valid_sklearn.frame_columns import frame_record, iter_frames
 from valid_sklearn.peers import PairFusion
 from valid_sklearn.tables import KittiFormatError
 from valid_sklearn.training import fit_model

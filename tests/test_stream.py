@@ -12,8 +12,7 @@ import pytest
 
 from conftest import KITTI
 from valid_sklearn.cli import main
-from valid_sklearn.cli.stream import frame_record
-from valid_sklearn.frame_columns import iter_frames
+from valid_sklearn.frame_columns import frame_record, iter_frames
 from valid_sklearn.training import fit_model
 
 
@@ -130,3 +129,13 @@ def test_records_round_trip_nan_as_null(kitti_val):
     boxes = next(iter_frames(kitti_val.lidar["pointgnn"], frames=kitti_val.frames[:1]))[1]
     assert np.array_equal(np.asarray(record["lidar"]["x1"]), boxes["x1"])
     assert os.linesep not in line
+
+
+def test_the_record_builder_moved_to_the_library_and_the_old_name_warns():
+    import valid_sklearn.cli.stream as stream
+    from valid_sklearn.frame_columns import frame_record as moved
+
+    with pytest.warns(FutureWarning, match="moved to valid_sklearn.frame_columns.frame_record"):
+        assert stream.frame_record is moved
+    with pytest.raises(AttributeError, match="no attribute 'frame_recorder'"):
+        stream.frame_recorder  # noqa: B018

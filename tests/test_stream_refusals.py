@@ -15,8 +15,8 @@ import pytest
 
 from valid_sklearn import FrameVerifier
 from valid_sklearn.cli import main
-from valid_sklearn.cli.stream import MAX_LINE_BYTES, frame_record
-from valid_sklearn.frame_columns import iter_frames
+from valid_sklearn.cli.stream import MAX_LINE_BYTES
+from valid_sklearn.frame_columns import frame_record, iter_frames
 from valid_sklearn.frame_verifier import MAX_FRAME_BOXES
 from valid_sklearn.fusion import choose_blends, race_choice
 from valid_sklearn.io import read_image_folder_sizes

@@ -4,6 +4,7 @@ detection tables replayed frame by frame as such columns."""
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
 from numbers import Integral
 
@@ -24,7 +25,9 @@ __all__ = [
     "box_arrays",
     "frame_columns",
     "frame_id",
+    "frame_record",
     "iter_frames",
+    "json_columns",
 ]
 
 #: The columns a frame's box table must hold; the other numeric columns default to NaN,
@@ -212,3 +215,32 @@ def attach_columns(lidar, out: dict, drop: bool):
             for k, v in table.items()
         }
     return table
+
+
+def frame_record(frame, lidar, cameras, image_size=None) -> str:
+    """One input line of ``valid-sklearn stream`` from a frame's columns (what
+    :func:`iter_frames` yields).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from valid_sklearn.frame_columns import frame_record
+    >>> frame_record("000001", {"type": np.array(["Car"]), "score": np.array([0.5])}, {})
+    '{"frame": "000001", "lidar": {"type": ["Car"], "score": [0.5]}, "cameras": {}}'
+    """
+    record = {"frame": frame, "lidar": json_columns(lidar)}
+    record["cameras"] = {name: json_columns(cols) for name, cols in cameras.items()}
+    if image_size is not None:
+        record["image_size"] = [float(v) for v in image_size]
+    return json.dumps(record, allow_nan=False)
+
+
+def json_columns(cols) -> dict:
+    """numpy columns -> JSON lists, NaN as null (valid JSON for jq and friends)."""
+    out = {}
+    for name, values in cols.items():
+        values = np.asarray(values)
+        if values.dtype.kind == "f" and np.isnan(values).any():
+            values = np.where(np.isnan(values), None, values.astype(object))
+        out[name] = values.tolist()
+    return out

@@ -25,39 +25,26 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frame_columns import REQUIRED
+from ..frame_columns import REQUIRED, json_columns
 from ._parser import sub_parser
 
-__all__ = ["add_parser", "frame_record", "run"]
+__all__ = ["add_parser", "run"]
 
 
-def frame_record(frame, lidar, cameras, image_size=None) -> str:
-    """One input line of ``valid-sklearn stream`` from a frame's columns (what
-    :func:`~valid_sklearn.frame_columns.iter_frames` yields).
+def __getattr__(name: str):
+    if name == "frame_record":  # moved in 0.6: the stream's record is the library's
+        import warnings
 
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from valid_sklearn.cli.stream import frame_record
-    >>> frame_record("000001", {"type": np.array(["Car"]), "score": np.array([0.5])}, {})
-    '{"frame": "000001", "lidar": {"type": ["Car"], "score": [0.5]}, "cameras": {}}'
-    """
-    record = {"frame": frame, "lidar": _columns(lidar)}
-    record["cameras"] = {name: _columns(cols) for name, cols in cameras.items()}
-    if image_size is not None:
-        record["image_size"] = [float(v) for v in image_size]
-    return json.dumps(record, allow_nan=False)
+        from ..frame_columns import frame_record
 
-
-def _columns(cols) -> dict:
-    """numpy columns -> JSON lists, NaN as null (valid JSON for jq and friends)."""
-    out = {}
-    for name, values in cols.items():
-        values = np.asarray(values)
-        if values.dtype.kind == "f" and np.isnan(values).any():
-            values = np.where(np.isnan(values), None, values.astype(object))
-        out[name] = values.tolist()
-    return out
+        warnings.warn(
+            "valid_sklearn.cli.stream.frame_record moved to "
+            "valid_sklearn.frame_columns.frame_record; the old name goes in 0.7",
+            FutureWarning,
+            stacklevel=2,
+        )
+        return frame_record
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _frame_input(record):
@@ -93,7 +80,7 @@ def _box_columns(boxes, name: str) -> dict:
 
 
 def _output(frame: str, rescored: dict) -> str:
-    return json.dumps({"frame": frame, "lidar": _columns(rescored)}, allow_nan=False)
+    return json.dumps({"frame": frame, "lidar": json_columns(rescored)}, allow_nan=False)
 
 
 #: The longest record a line may hold (bytes): 100,000 boxes in column form fit in a tenth of
