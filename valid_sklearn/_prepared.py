@@ -18,12 +18,10 @@ import numpy as np
 import pandas as pd
 
 from ._pairs import codes, same_key_pair_blocks
+from .features import _PAIR_BLOCK  # box pairs formed at once, as FeatureBuilder pairs them
 from .tables import BOX_2D, KittiFormatError, format_problem
 
 __all__ = ["PreparedModel", "supports"]
-
-#: Box pairs formed at once (as FeatureBuilder pairs them).
-_PAIR_BLOCK = 1_000_000
 
 
 def _pair_fusion_class():
