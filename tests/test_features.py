@@ -179,7 +179,7 @@ def test_pairs_in_blocks_give_the_same_features(kitti_val, monkeypatch):
     lidar = kitti_val.lidar["pointrcnn"]
     fb = FeatureBuilder(kitti_val.cameras, image_sizes=kitti_val.image_sizes, lidar_3d=True)
     whole = fb.fit(lidar).transform(lidar)
-    monkeypatch.setattr(features, "_PAIR_BLOCK", 997)  # blocks that cut frames anywhere
+    monkeypatch.setattr(features, "PAIR_BLOCK", 997)  # blocks that cut frames anywhere
     np.testing.assert_array_equal(fb.transform(lidar), whole)
     names = list(fb.get_feature_names_out())
     assert (whole[:, names.index("yolo_iou")] > 0).mean() > 0.3  # matches were made

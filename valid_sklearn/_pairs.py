@@ -5,6 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+#: Box pairs formed at once when matching a table's or a frame's boxes (about 100 MB of
+#: temporaries).
+PAIR_BLOCK = 1_000_000
 #: Up to this many candidate pairs, pairs come from one comparison of every key with every
 #: other (the same pairs in the same order as the sorted join, with less set-up).
 _DENSE_PAIRS = 4096

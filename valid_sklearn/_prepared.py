@@ -17,8 +17,7 @@ from collections.abc import Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
-from ._pairs import codes, same_key_pair_blocks
-from .features import _PAIR_BLOCK  # box pairs formed at once, as FeatureBuilder pairs them
+from ._pairs import PAIR_BLOCK, codes, same_key_pair_blocks
 from .tables import BOX_2D, KittiFormatError, format_problem
 
 __all__ = ["PreparedModel", "supports"]
@@ -152,13 +151,13 @@ class PreparedModel:
             (
                 cols["box"],
                 cols["score"],
-                same_key_pair_blocks(key, ckey, _PAIR_BLOCK),
+                same_key_pair_blocks(key, ckey, PAIR_BLOCK),
                 threshold,
             )
             for (cols, _), ckey, threshold in zip(cameras, camera_keys, self.thresholds)
         ]
         self_pairs = (
-            same_key_pair_blocks(frame_key, frame_key, _PAIR_BLOCK) if features.lidar_3d else None
+            same_key_pair_blocks(frame_key, frame_key, PAIR_BLOCK) if features.lidar_3d else None
         )
         X = feature_matrix(
             lidar,

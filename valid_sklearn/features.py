@@ -12,7 +12,7 @@ from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
 from sklearn.utils._param_validation import Interval
 from sklearn.utils.validation import check_is_fitted
 
-from ._pairs import codes, table_pair_blocks
+from ._pairs import PAIR_BLOCK, codes, table_pair_blocks
 from .geometry import iou_2d
 from .image_sizes import image_size_table
 from .tables import (
@@ -30,8 +30,6 @@ _BOX_FEATURES = ("cx", "cy", "w", "h")
 _LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
 #: Warn when a camera covers less than this share of the LiDAR frames.
 MIN_CAMERA_COVERAGE = 0.5
-#: Box pairs formed at once when matching (about 100 MB of temporaries).
-_PAIR_BLOCK = 1_000_000
 
 
 def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
@@ -386,7 +384,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         self_pairs = None
         if self.lidar_3d:
             lidar.update({c: X[c].to_numpy() for c in ("x", "z", "ry", "h", "w", "l")})
-            self_pairs = table_pair_blocks(X, X, False, _PAIR_BLOCK)
+            self_pairs = table_pair_blocks(X, X, False, PAIR_BLOCK)
         thresholds = self._thresholds()
         cameras = []
         for name in self.camera_names_:
@@ -395,7 +393,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
                 (
                     cam[list(BOX_2D)].to_numpy(),
                     cam["score"].to_numpy(),
-                    table_pair_blocks(X, cam, True, _PAIR_BLOCK),
+                    table_pair_blocks(X, cam, True, PAIR_BLOCK),
                     thresholds[name],
                 )
             )
