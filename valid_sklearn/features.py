@@ -8,11 +8,11 @@ from numbers import Real
 
 import numpy as np
 import pandas as pd
-from sklearn.base import BaseEstimator, TransformerMixin, _fit_context
-from sklearn.utils._param_validation import Interval
+from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted
 
 from ._pairs import PAIR_BLOCK, codes, table_pair_blocks
+from ._sklearn_compat import Interval, _fit_context
 from .geometry import iou_2d
 from .image_sizes import image_size_table
 from .tables import (

@@ -15,12 +15,13 @@ from numbers import Integral, Real
 import numpy as np
 import pandas as pd
 import torch
-from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
+from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.model_selection import GroupShuffleSplit
 from sklearn.utils import check_random_state
-from sklearn.utils.validation import _check_sample_weight, check_is_fitted
+from sklearn.utils.validation import check_is_fitted
 from skorch.callbacks import LRScheduler
 
+from .._sklearn_compat import _check_sample_weight, _fit_context
 from ..tables import validate_table
 from ..verifiers._constraints import Number
 from ..verifiers._nn import (

@@ -38,7 +38,9 @@ def _expected(binning) -> bool:
 
 
 def _edges(own):
-    from sklearn.ensemble._hist_gradient_boosting import binning
+    from .._sklearn_compat import hgb_binning
+
+    binning = hgb_binning()
 
     eps = np.finfo(np.float64).eps
 
@@ -80,7 +82,9 @@ def _edges(own):
 def one_call_bin_edges() -> Iterator[None]:
     """Inside the block, weighted bin edges come from one ``_weighted_percentile`` call per
     feature (the same edges as scikit-learn's loop)."""
-    from sklearn.ensemble._hist_gradient_boosting import binning
+    from .._sklearn_compat import hgb_binning
+
+    binning = hgb_binning()
 
     with _LOCK:
         swap = _ACTIVE[0] == 0 and _expected(binning)

@@ -4,7 +4,8 @@ a number here (``b=True`` or ``ensemble_size=True`` is a mistake, not 1)."""
 from __future__ import annotations
 
 import numpy as np
-from sklearn.utils._param_validation import Interval
+
+from .._sklearn_compat import Interval
 
 __all__ = ["Number"]
 

@@ -7,7 +7,7 @@ import weakref
 from numbers import Integral, Real
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
+from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.ensemble import HistGradientBoostingClassifier
 
 from .. import _schema
@@ -19,6 +19,7 @@ from .._defaults import (
     DEFAULT_METRICS,
     DEFAULT_REJECTED,
 )
+from .._sklearn_compat import _fit_context
 from .._threads import native_threads
 from ._binning import one_call_bin_edges
 from ._constraints import Number

@@ -5,8 +5,7 @@ from __future__ import annotations
 from numbers import Integral, Real
 
 import numpy as np
-from sklearn.base import BaseEstimator, ClassifierMixin, _fit_context
-from sklearn.utils._param_validation import StrOptions
+from sklearn.base import BaseEstimator, ClassifierMixin
 
 from .._defaults import (
     DEFAULT_ADMISSION,
@@ -17,6 +16,7 @@ from .._defaults import (
     DEFAULT_REJECTED,
     PAPER_RECIPE,
 )
+from .._sklearn_compat import StrOptions, _fit_context
 from .._threads import native_threads
 from ._constraints import Number
 from ._mlp_files import MLPFiles

@@ -25,11 +25,13 @@ def check_tree_model(
     model, n_features: int, n_trees: int, where: str, part: str = "model"
 ) -> None:
     """Refuse, naming the field, a fitted ensemble VaLID could not have written."""
-    from sklearn._loss.loss import HalfBinomialLoss
     from sklearn.ensemble import HistGradientBoostingClassifier
-    from sklearn.ensemble._hist_gradient_boosting.binning import _BinMapper
-    from sklearn.ensemble._hist_gradient_boosting.common import PREDICTOR_RECORD_DTYPE
-    from sklearn.ensemble._hist_gradient_boosting.predictor import TreePredictor
+
+    from .._sklearn_compat import hgb_parts
+
+    parts = hgb_parts()
+    HalfBinomialLoss, _BinMapper = parts.HalfBinomialLoss, parts.BinMapper
+    PREDICTOR_RECORD_DTYPE, TreePredictor = parts.PREDICTOR_RECORD_DTYPE, parts.TreePredictor
 
     at = f"{where}, field '{part}'"
 

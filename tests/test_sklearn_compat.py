@@ -1,0 +1,75 @@
+"""scikit-learn's private names, one test each: a release that moves or changes one fails
+here, by name; and no module but valid_sklearn._sklearn_compat imports a private module or
+name of another package."""
+
+import re
+from numbers import Real
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sklearn.base import BaseEstimator
+from sklearn.ensemble import HistGradientBoostingClassifier
+from sklearn.utils._param_validation import InvalidParameterError
+
+from valid_sklearn import _sklearn_compat as compat
+
+PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
+
+
+def test_fit_context_validates_the_parameters_table():
+    class Tiny(BaseEstimator):
+        _parameter_constraints = {"b": [compat.Interval(Real, 0, 1, closed="both")],
+                                  "mode": [compat.StrOptions({"blend"})]}  # fmt: skip
+
+        def __init__(self, b=0.5, mode="blend"):
+            self.b, self.mode = b, mode
+
+        @compat._fit_context(prefer_skip_nested_validation=True)
+        def fit(self, X=None, y=None):
+            return self
+
+    assert Tiny().fit() is not None
+    with pytest.raises(InvalidParameterError, match="'b' parameter"):
+        Tiny(b=2.0).fit()
+    with pytest.raises(InvalidParameterError, match="'mode' parameter"):
+        Tiny(mode="product").fit()
+
+
+def test_check_sample_weight_gives_ones_or_the_weights():
+    X = np.zeros((3, 2))
+    np.testing.assert_array_equal(compat._check_sample_weight(None, X, dtype=np.float64), 1.0)
+    w = compat._check_sample_weight([1, 10, 1], X, dtype=np.float64)
+    assert w.dtype == np.float64 and w.tolist() == [1.0, 10.0, 1.0]
+    with pytest.raises(ValueError):
+        compat._check_sample_weight([1.0, 2.0], X)
+
+
+def test_the_tree_ensembles_parts_are_what_a_fitted_ensemble_holds():
+    rng = np.random.default_rng(0)
+    X = rng.random((200, 3))
+    model = HistGradientBoostingClassifier(max_iter=3).fit(X, X[:, 0] > 0.5)
+    parts = compat.hgb_parts()
+    assert type(model._loss) is parts.HalfBinomialLoss
+    assert type(model._bin_mapper) is parts.BinMapper
+    predictor = model._predictors[0][0]
+    assert type(predictor) is parts.TreePredictor
+    assert predictor.nodes.dtype == parts.PREDICTOR_RECORD_DTYPE
+    binning = compat.hgb_binning()
+    assert callable(binning._find_binning_thresholds) and np.isfinite(binning.ALMOST_INF)
+
+
+def test_no_other_module_imports_another_packages_private_names():
+    private = re.compile(
+        r"^\s*(from\s+(sklearn|skorch|torch|pandas|numpy|scipy|onnx|onnxruntime)(\.\w+)*\s+"
+        r"import\s+.*\b_\w+|from\s+(sklearn|skorch|torch|pandas|numpy|scipy)(\.\w+)*\._\w+"
+        r"|import\s+(sklearn|skorch|torch|pandas|numpy|scipy)(\.\w+)*\._\w+)",
+        re.MULTILINE,
+    )
+    found = [
+        f"{path.relative_to(PACKAGE)}: {m.group(0).strip()}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if path.name != "_sklearn_compat.py"
+        for m in private.finditer(path.read_text())
+    ]
+    assert found == []
