@@ -23,6 +23,24 @@ class LabelFreeFrameVerifier(FrameVerifier):
     does not know passes through unchanged (``p_valid`` NaN, accepted; said once per
     class), and a class the guard keeps (its boxes a frame in the reference outside what
     the model was trained on, said once when made) keeps the detector's scores.
+
+    Examples
+    --------
+    >>> from valid_sklearn import FrameVerifier, load_pretrained
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["ted_s"], data.cameras["yolo"]
+    >>> first = data.frames[:300]  # a few hundred frames of the detector's own outputs
+    >>> model = load_pretrained().with_reference(lidar[lidar["frame"].isin(first)],
+    ...                                          {"front": cam[cam["frame"].isin(first)]})
+    >>> verifier = FrameVerifier.from_saved(model, image_sizes=data.image_sizes)
+    >>> type(verifier).__name__, verifier.camera_names
+    ('LabelFreeFrameVerifier', ['front'])
+    >>> frame = data.frames[3000]
+    >>> out = verifier.verify(lidar[lidar["frame"] == frame],
+    ...                       {"front": cam[cam["frame"] == frame]})
+    >>> bool(out["p_valid"].notna().all()), len(out) == int((lidar["frame"] == frame).sum())
+    (True, True)
     """
 
     _reads_quantiles = True
