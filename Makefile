@@ -30,7 +30,9 @@ lint: $(VENV)/.installed-dev
 bench: $(VENV)/.installed-dev
 	$(BIN)/python benchmarks/run_all.py
 
+# the generated API pages are rebuilt each time: a page of a name since moved would fail -W
 docs: $(VENV)/.installed-docs
+	rm -rf docs/generated
 	$(BIN)/sphinx-build -W -b html docs docs/_build/html
 
 clean:
