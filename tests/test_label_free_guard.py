@@ -125,3 +125,25 @@ def test_a_model_file_with_bad_limits_is_refused_by_field(tmp_path, limits):
     path.write_bytes(dumps(payload))
     with pytest.raises(ValueError, match=r"m.skops: field 'features.density_limits'"):
         SavedModel.load(path)
+
+
+def test_no_guard_is_refused_for_a_model_of_the_detectors_own_labels(tmp_path, capsys, kitti_val):
+    from valid_sklearn import label_detections, make_valid_pipeline
+
+    lidar = kitti_val.lidar["pointgnn"]
+    part = lidar[lidar["frame"].isin(kitti_val.frames[:100])]
+    pipe = make_valid_pipeline(
+        {"rgb": kitti_val.cameras["fpointnet"]},
+        kitti_val.image_sizes,
+        max_iter=5,
+        metrics=("3d",),
+        ground_truth=kitti_val.ground_truth,
+    )
+    pipe.fit(part, label_detections(part, kitti_val.ground_truth))
+    SavedModel.from_pipeline(pipe).save(tmp_path / "own.skops")
+    args = ["verify", "--model", str(tmp_path / "own.skops"), "--no-guard",
+            "--lidar", str(tmp_path / "nowhere"), "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "--no-guard: only for a label-free model" in err and "own.skops" in err
+    assert not (tmp_path / "out").exists()

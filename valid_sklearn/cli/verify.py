@@ -48,6 +48,9 @@ def run(args) -> None:
                        "process; leave out --scheduler")  # fmt: skip
     else:
         model = SavedModel.load(args.model)
+    if args.no_guard and model.features.get("scores") != "quantile":
+        raise Fail("--no-guard: only for a label-free model (--model pretrained:kitti); "
+                   f"{args.model} reads the detector's own scores")  # fmt: skip
     lidar = read_lidar(args, frames)
     cameras = parse_cameras(args.camera, frames, parse_class_map(args.class_map), args.image_sizes)
     check_camera_classes(lidar, cameras)
@@ -66,8 +69,6 @@ def run(args) -> None:
             lidar, cameras, sizes, drop_rejected=False, guard=not args.no_guard
         )
     else:
-        if args.no_guard:
-            raise Fail("--no-guard: only for a label-free model (--model pretrained:kitti)")
         rescored = model.rescore(lidar, cameras, sizes, drop_rejected=False)
     accepted = rescored["accepted"].to_numpy()
     demoted = getattr(model.verifier, "rejected", "drop") != "drop"  # kept, below the rest
