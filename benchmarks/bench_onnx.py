@@ -111,6 +111,40 @@ def main() -> None:
                 f"{worst_p:.1e} / {worst_s:.1e} | {flips} |"
             )
             sys.stdout.flush()
+    # the shipped label-free model given a reference of 300 frames of the detector's outputs
+    from valid_sklearn import load_pretrained
+
+    first = list(train_frames)[:300]
+    for name in args.lidars:
+        lidar, cam = data.lidar[name], data.cameras["fpointnet"]
+        reference = {"rgb": cam[cam["frame"].isin(first)]}
+        model = load_pretrained().with_reference(lidar[lidar["frame"].isin(first)], reference)
+        python = FrameVerifier.from_saved(model, image_sizes=data.image_sizes)
+        path = folder / f"{name}_label_free.onnx"
+        graph = python.to_onnx(path)
+        graph_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
+        items = [(b, c, f) for f, b, c in iter_frames(lidar, {"rgb": cam}, frames=frames)]
+        feeds = [graph_verifier.inputs(b, c, frame=f) for b, c, f in items]
+        timed = {}
+        for label, fn, work in (
+            ("run", lambda fd, s=graph_verifier._session: s.run(None, fd), [(fd,) for fd in feeds]),
+            ("graph", lambda b, c, f, v=graph_verifier: v.verify(b, c, frame=f), items),
+            ("numpy", lambda b, c, f, v=python: v.verify(b, c, frame=f), items),
+        ):
+            latencies(fn, work[:WARM_UP], 0)
+            timed[label] = latencies(fn, work, 0)
+        worst = max(
+            (float(np.nanmax(np.abs(python.verify(b, c, frame=f)["score"]
+                                    - graph_verifier.verify(b, c, frame=f)["score"])))
+             for b, c, f in items if len(b["score"])),
+            default=0.0,
+        )  # fmt: skip
+        print(
+            f"| {name}, pretrained:kitti + 300-frame reference (Frustum-PointNets) | "
+            f"{len(graph.graph.node)} | {quantiles(timed['run'])} | {quantiles(timed['graph'])} "
+            f"| {quantiles(timed['numpy'])} | - | - / {worst:.1e} | - |"
+        )
+        sys.stdout.flush()
     control = np.random.default_rng(0).random(50)
     t = time.perf_counter()
     for _ in range(20000):
