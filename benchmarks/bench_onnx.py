@@ -127,7 +127,7 @@ def main() -> None:
         feeds = [graph_verifier.inputs(b, c, frame=f) for b, c, f in items]
         timed = {}
         for label, fn, work in (
-            ("run", lambda fd, s=graph_verifier._session: s.run(None, fd), [(fd,) for fd in feeds]),
+            ("run", lambda fd, s=graph_verifier._session: s.run(None, fd), [(x,) for x in feeds]),
             ("graph", lambda b, c, f, v=graph_verifier: v.verify(b, c, frame=f), items),
             ("numpy", lambda b, c, f, v=python: v.verify(b, c, frame=f), items),
         ):
