@@ -5,13 +5,11 @@ reference of the detector's outputs (:meth:`SavedModel.with_reference
 
 from __future__ import annotations
 
-import warnings
-
 import numpy as np
 
 from .frame_verifier import FrameVerifier
-from .label_free import _guarded, quantiles_against, verified_classes
-from .tables import ValidSklearnWarning, empty_table
+from .label_free import _guarded, quantiles_against, say_passed_once, verified_classes
+from .tables import empty_table
 
 
 class LabelFreeFrameVerifier(FrameVerifier):
@@ -63,7 +61,7 @@ class LabelFreeFrameVerifier(FrameVerifier):
         n = len(types)
         known = np.isin(types, self._known)
         if not known.all():
-            self._say_passed(types[~known])
+            say_passed_once(types[~known], self._known.tolist(), self._warned, stacklevel=4)
         lidar = {c: v[known] for c, v in columns.items()}
         lidar["score"] = quantiles_against(types[known], columns["score"][known],
                                            self._reference["lidar"])  # fmt: skip
@@ -92,14 +90,3 @@ class LabelFreeFrameVerifier(FrameVerifier):
             for key in ("camera", "camera_iou", "camera_score"):
                 out[key][known] = mine[key]
         return out
-
-    def _say_passed(self, other: np.ndarray) -> None:
-        new = sorted(set(other.tolist()) - self._warned)
-        if new:
-            self._warned.update(new)
-            warnings.warn(
-                f"boxes of {', '.join(new)} pass through unchanged: the model and its "
-                f"reference know {', '.join(self._known)}",
-                ValidSklearnWarning,
-                stacklevel=4,
-            )

@@ -26,6 +26,7 @@ __all__ = [
     "verified_classes",
     "with_reference",
     "rescore_label_free",
+    "say_passed_once",
     "score_quantiles",
     "score_reference",
     "with_quantiles",
@@ -56,16 +57,14 @@ def score_quantiles(table: pd.DataFrame) -> np.ndarray:
     >>> score_quantiles(t).tolist()
     [0.5, 0.875, 0.5, 0.125, 0.5]
     """
+    types = table["type"].astype(str).to_numpy()
     score = table["score"].to_numpy(dtype=np.float64)
-    names, row = np.unique(table["type"].astype(str).to_numpy(), return_inverse=True)
-    out = np.empty(len(score))
-    for k in range(len(names)):  # a handful of classes
-        own = np.flatnonzero(row == k)
-        s = np.sort(score[own])
-        below = np.searchsorted(s, score[own], "left")
-        upto = np.searchsorted(s, score[own], "right")
-        out[own] = (below + upto) / (2.0 * len(s))
-    return out
+    return quantiles_against(types, score, _sorted_by_class(types, score))
+
+
+def _sorted_by_class(types: np.ndarray, score: np.ndarray) -> dict[str, np.ndarray]:
+    """Each class's scores, sorted."""
+    return {str(n): np.sort(score[types == n]) for n in np.unique(types)}
 
 
 def with_quantiles(table: pd.DataFrame) -> pd.DataFrame:
@@ -118,9 +117,8 @@ def score_reference(lidar: pd.DataFrame, camera: pd.DataFrame, camera_name: str)
     """
 
     def sorted_scores(table):
-        score = table["score"].to_numpy(dtype=np.float64)
-        names = table["type"].astype(str).to_numpy()
-        return {str(n): np.sort(score[names == n]) for n in np.unique(names)}
+        types = table["type"].astype(str).to_numpy()
+        return _sorted_by_class(types, table["score"].to_numpy(dtype=np.float64))
 
     return {
         "lidar": sorted_scores(lidar),
@@ -189,6 +187,24 @@ def with_reference(model, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFram
         raise ValueError("with_reference: lidar holds no box; expected the detector's outputs")
     reference = score_reference(lidar, camera, name)
     return replace(model, features={**model.features, "reference": reference})
+
+
+def say_passed_once(types: np.ndarray, known, warned: set, stacklevel: int) -> None:
+    """One warning for the classes of ``types`` outside ``known`` not yet in ``warned``
+    (a per-frame verifier's passed-through classes, said once each)."""
+    import warnings
+
+    from .tables import ValidSklearnWarning
+
+    new = sorted(set(types.tolist()) - set(known) - warned)
+    if new:
+        warned.update(new)
+        warnings.warn(
+            f"boxes of {', '.join(new)} pass through unchanged: the model and its reference "
+            f"know {', '.join(known)}",
+            ValidSklearnWarning,
+            stacklevel=stacklevel,
+        )
 
 
 def _frame_counts(table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:

@@ -200,7 +200,9 @@ class OnnxFrameVerifier(FrameVerifier):
 
     def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
         if self._label_free:
-            self._say_passed(types)
+            from ..label_free import say_passed_once
+
+            say_passed_once(types, self._label_free["verified"], self._warned, stacklevel=4)
         feeds = self._graph_inputs(columns, types, cams, frame, image_size)
         p, accepted, fused, evidence = self._session.run(_OUTPUTS, feeds)
         out = {
@@ -212,23 +214,6 @@ class OnnxFrameVerifier(FrameVerifier):
         }
         out.update(match_columns(self._cameras, evidence, len(types)))
         return out
-
-    def _say_passed(self, types: np.ndarray) -> None:
-        """A label-free graph's classes it or its reference lacks, said once each."""
-        verified = self._label_free["verified"]
-        new = sorted(set(types.tolist()) - set(verified) - self._warned)
-        if new:
-            import warnings
-
-            from ..tables import ValidSklearnWarning
-
-            self._warned.update(new)
-            warnings.warn(
-                f"boxes of {', '.join(new)} pass through unchanged: the model and its "
-                f"reference know {', '.join(verified)}",
-                ValidSklearnWarning,
-                stacklevel=5,
-            )
 
 
 def _say_guarded(path, label_free: dict) -> None:
