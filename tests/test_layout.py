@@ -26,7 +26,7 @@ FLOORS = [
     ("scorer", ["metrics._scorer", "metrics"]),
     ("models, scale, reports", ["label_free", "persistence", "training", "pretrained", "scale",
                                 "report"]),
-    ("the deployed end", ["frame_columns", "frame_verifier", "frame_label_free", "deploy"]),
+    ("the deployed end", ["frame_columns", "frame_reader", "deploy", "frame_verifier"]),
     ("experiment", ["experiment"]),
     ("command line", ["cli", "__main__"]),
 ]  # fmt: skip
@@ -92,11 +92,13 @@ def test_every_import_stays_on_its_floor_or_below():
     assert not bad, "imports running back up the data flow:\n" + "\n".join(bad)
 
 
-def test_no_import_circle_at_module_level():
+@pytest.mark.parametrize("lazy", [False, True], ids=["module level", "lazy imports too"])
+def test_no_import_circle(lazy):
     mods = dict(_modules())
     known = set(mods)
     graph = {
-        name: {_resolve(t, known) for t, _, top in _imports(name, path) if top} - {None, name}
+        name: {_resolve(t, known) for t, _, top in _imports(name, path) if top or lazy}
+        - {None, name}
         for name, path in mods.items()
     }
     state: dict[str, int] = {}

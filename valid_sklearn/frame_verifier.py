@@ -5,37 +5,32 @@ stack.
 pipeline or a model file once (:class:`~valid_sklearn._prepared.PreparedModel`), then
 rescores one frame's LiDAR boxes against that frame's camera boxes per call, on plain numpy
 arrays. Its results are :func:`~valid_sklearn.rescore_detections`'s, bit for bit.
+
+:class:`LabelFreeFrameVerifier` is the label-free model's: a frame's scores ranked among a
+stored reference of the detector's outputs (:meth:`SavedModel.with_reference
+<valid_sklearn.persistence.SavedModel.with_reference>`), then verified as any frame.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import numpy as np
-import pandas as pd
 
 from ._prepared import PreparedModel
-from .frame_columns import attach_columns, box_arrays, frame_columns, frame_id
-from .image_sizes import bad_sides, image_size_table, side_rule
-from .rescoring import check_threshold, match_columns, rejected_rule, rescored_columns
-from .tables import KittiFormatError
-
-__all__ = ["FrameVerifier"]
-
-
-#: The most LiDAR boxes one frame may hold here: the crowding feature compares every box with
-#: every other of its frame, a cost that grows with the square (4096 boxes: about 2 s).
-MAX_FRAME_BOXES = 4096
-
-_LABEL_FREE = (
-    "a label-free model (pretrained) ranks a detector's scores within its outputs over many "
-    "frames, not one frame's; expected it given a reference of the detector's outputs "
-    "(model.with_reference(lidar, {camera: table})), a model trained on the detector's own "
-    "labels ('valid-sklearn fit'), or SavedModel.rescore on a result set"
+from .frame_columns import box_arrays
+from .frame_reader import (
+    MAX_FRAME_BOXES,
+    NEEDS_REFERENCE,
+    FrameReader,
+    saved_pipeline,
+    saved_reference,
 )
+from .label_free import quantiles_against, say_passed_once
+from .rescoring import check_threshold, match_columns, rejected_rule, rescored_columns
+
+__all__ = ["FrameVerifier", "LabelFreeFrameVerifier", "MAX_FRAME_BOXES"]
 
 
-class FrameVerifier:
+class FrameVerifier(FrameReader):
     """Verify one frame's LiDAR boxes with that frame's camera boxes, in about a millisecond.
 
     Made once from a fitted pipeline (:func:`~valid_sklearn.make_valid_pipeline`, any
@@ -126,7 +121,7 @@ class FrameVerifier:
         self, estimator, *, image_sizes=None, threshold=None, drop_rejected=None, calibration=None
     ):
         if getattr(estimator, "_label_free", False) and not self._reads_quantiles:
-            raise ValueError(_LABEL_FREE)
+            raise ValueError(NEEDS_REFERENCE)
         if drop_rejected is not None and not isinstance(drop_rejected, bool | np.bool_):
             raise TypeError(
                 f"FrameVerifier: drop_rejected={drop_rejected!r}; expected True, False or None "
@@ -138,24 +133,11 @@ class FrameVerifier:
         self.drop_rejected = (
             rejected_rule(estimator) == "drop" if drop_rejected is None else bool(drop_rejected)
         )
-        self._sizes = None
-        if self._model.normalised or image_sizes is not None:  # projections clip to them too
-            table = (
-                image_size_table(image_sizes)
-                if image_sizes is not None
-                else self._model.features._sizes_
-            )
-            self._sizes = dict(zip(table.index, table.to_numpy(dtype=np.float64)))
+        self._normalised = self._model.normalised
+        # the pipeline's own sizes where it normalises by them (projections clip to them too)
+        known = self._model.features._sizes_ if self._normalised else None
+        self._read_sizes(image_sizes, calibration, known)
         self._cameras = list(self._model.camera_names)
-        self._calibration = None
-        if calibration is not None:
-            from .io._calib import CalibrationLookup
-
-            self._calibration = CalibrationLookup(calibration)
-
-    @property
-    def camera_names(self) -> list[str]:
-        return list(self._cameras)
 
     @property
     def classes(self) -> list[str] | None:
@@ -210,71 +192,16 @@ class FrameVerifier:
     @classmethod
     def from_saved(cls, model, *, image_sizes=None, **params) -> FrameVerifier:
         """A FrameVerifier of a loaded :class:`~valid_sklearn.persistence.SavedModel`."""
-        from .tables import empty_table
-
         if model.features.get("scores") == "quantile":
-            if "reference" not in model.features:
-                raise ValueError(_LABEL_FREE)
-            from .frame_label_free import LabelFreeFrameVerifier
+            return LabelFreeFrameVerifier(model, image_sizes=image_sizes, **params)
+        pipeline, sizes = saved_pipeline(model, image_sizes)
+        return cls(pipeline, image_sizes=sizes, **params)
 
-            sizes = image_sizes if image_sizes is not None else {}
-            return LabelFreeFrameVerifier(model, image_sizes=sizes, **params)
-        no_boxes = empty_table()
-        cameras = {name: no_boxes for name in model.camera_names}
-        sizes = image_sizes
-        if sizes is None and model.features.get("normalised"):
-            sizes = {}  # no table: every call names its frame's size
-        return cls(model.pipeline(no_boxes, cameras, sizes), image_sizes=sizes, **params)
+    verify = FrameReader.verify
 
-    # ------------------------------------------------------------------ per frame
-    def verify(self, lidar, cameras=None, *, frame=None, image_size=None):
-        """Rescore one frame's LiDAR boxes.
-
-        Parameters
-        ----------
-        lidar : DataFrame or mapping of str to array-like
-            The frame's LiDAR boxes: the detection table's columns ``type, x1, y1, x2, y2,
-            score`` and, for a model with LiDAR-side features, ``h, w, l, x, y, z, ry``
-            (missing numeric columns count as unknown, as in a detection table); other
-            columns pass through.
-        cameras : mapping of str to DataFrame or mapping, default=None
-            Every camera of :attr:`camera_names` -> its boxes in the frame (``type, x1, y1,
-            x2, y2, score``); a camera with no box gives empty columns. ``None`` only for a
-            model without cameras.
-        frame : str or int, default=None
-            The frame id (for its image size and for errors); ``None``: the ``frame``
-            column of ``lidar`` if it has one.
-        image_size : (width, height), default=None
-            The frame's image size in pixels; ``None``: looked up by frame id.
-
-        Returns
-        -------
-        rescored : DataFrame or dict of ndarray
-            The same kind as ``lidar``: its rows (all of them, unless ``drop_rejected``)
-            with ``score_lidar``, ``p_valid``, ``accepted``, ``score`` (the final score),
-            ``distance`` and, for a FeatureBuilder pipeline, ``camera``, ``camera_iou`` and
-            ``camera_score``, as :func:`~valid_sklearn.rescore_detections` gives them.
-
-        Raises
-        ------
-        KittiFormatError
-            One line naming the frame, the table (``lidar`` or the camera), the row and the
-            field, and what was expected.
-        """
-        frame = self._frame(lidar, frame)
-        if self._calibration is not None:
-            lidar = self._placed(lidar, frame, image_size)
-        columns, types = frame_columns(lidar, frame, "lidar")
-        n = len(types)
-        if n > MAX_FRAME_BOXES:
-            raise KittiFormatError(
-                f"frame {frame}, lidar: {n} boxes; expected at most {MAX_FRAME_BOXES} a frame "
-                "(every box is compared with every other of its frame; rescore_detections "
-                "takes larger tables)"
-            )
-        cams = self._camera_columns(cameras, frame)
-        out = self._rescore(columns, types, cams, frame, image_size)
-        return attach_columns(lidar, out, self.drop_rejected)
+    def _export_parts(self):
+        """The prepared model, threshold and (label-free) reference of its graph."""
+        return self._model, self.threshold, None
 
     def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
         """The rescored columns of one frame's checked columns (see :meth:`verify`)."""
@@ -293,94 +220,84 @@ class FrameVerifier:
             out.update(match_columns(self._cameras, evidence, n))
         return out
 
-    def _placed(self, lidar, frame: str, image_size):
-        """``lidar`` with the 2D boxes it lacks (columns absent or NaN) projected from its 3D
-        boxes through the frame's ``P2`` (:func:`~valid_sklearn.io._projection.fill_image_boxes`);
-        the boxes it has are used as given."""
-        from .io._calib import calibration_matrices
-        from .io._projection import _BOX_3D, fill_image_boxes
-        from .tables import BOX_2D
 
-        get = lidar.__getitem__
-        has = lidar.columns.__contains__ if isinstance(lidar, pd.DataFrame) else lidar.__contains__
-        n = len(get("type")) if has("type") else 0
-        given = np.column_stack(
-            [np.asarray(get(c), dtype=np.float64) if has(c) else np.full(n, np.nan)
-             for c in BOX_2D]
-        ) if n else np.zeros((0, 4))  # fmt: skip
-        if all(has(c) for c in BOX_2D) and not np.isnan(given).any():
-            return lidar  # given: used as given
-        absent = [c for c in _BOX_3D if not has(c)]
-        if absent:
-            raise KittiFormatError(
-                f"frame {frame}, lidar: no 2D box and no column {absent[0]!r}; expected the 3D "
-                "box (h, w, l, x, y, z, ry) to project through the calibration"
-            )
-        width, height = self._image_size(frame, image_size)
-        P2 = calibration_matrices(self._calibration, [frame])["P2"][0]
-        boxes = fill_image_boxes(given, {c: get(c) for c in _BOX_3D}, P2, width, height,
-                                 where=lambda pos: f"frame {frame}, lidar row {pos}")  # fmt: skip
-        placed = {c: boxes[:, i] for i, c in enumerate(BOX_2D)}
-        if isinstance(lidar, pd.DataFrame):
-            return lidar.assign(**placed)
-        return {**lidar, **placed}
+class LabelFreeFrameVerifier(FrameVerifier):
+    """:class:`~valid_sklearn.FrameVerifier` of a label-free model with a reference.
 
-    def _frame(self, lidar, frame) -> str:
-        if frame is not None:
-            return frame_id(frame)
-        column = lidar.get("frame") if isinstance(lidar, Mapping) else None
-        if isinstance(lidar, pd.DataFrame):
-            column = lidar["frame"] if "frame" in lidar.columns else None
-        if column is None or not len(column):
-            return "?"
-        values = np.asarray(column)
-        first = values[0]
-        if not (values == first).all():
-            pos = int(np.flatnonzero(values != first)[0])
-            raise KittiFormatError(
-                f"lidar row {pos}, field 'frame': got {str(values[pos])!r}; expected one "
-                f"frame per call ({str(first)!r})"
-            )
-        return frame_id(first)
+    Made by :meth:`FrameVerifier.from_saved <valid_sklearn.FrameVerifier.from_saved>` (or
+    :meth:`~valid_sklearn.FrameVerifier.load`) of such a model. ``verify`` takes the one
+    camera under the reference's camera name; a box of a class the model or its reference
+    does not know passes through unchanged (``p_valid`` NaN, accepted; said once per
+    class), and a class the guard keeps (its boxes a frame in the reference outside what
+    the model was trained on, said once when made) keeps the detector's scores.
 
-    def _camera_columns(self, cameras, frame: str) -> list:
-        cameras = {} if cameras is None else cameras
-        if not isinstance(cameras, Mapping):
-            raise KittiFormatError(
-                f"frame {frame}: cameras is a {type(cameras).__name__}; expected a dict of "
-                f"camera name -> boxes ({', '.join(self._cameras) or 'no cameras'})"
-            )
-        missing = [c for c in self._cameras if c not in cameras]
-        extra = [c for c in cameras if c not in self._cameras]
-        if missing or extra:
-            raise KittiFormatError(
-                f"frame {frame}: cameras {sorted(map(str, cameras))}; expected exactly "
-                f"{self._cameras} (a camera without boxes gives empty columns)"
-            )
-        return [frame_columns(cameras[c], frame, f"camera {c!r}") for c in self._cameras]
+    Examples
+    --------
+    >>> from valid_sklearn import FrameVerifier, load_pretrained
+    >>> from valid_sklearn.datasets import load_kitti_val
+    >>> data = load_kitti_val()
+    >>> lidar, cam = data.lidar["ted_s"], data.cameras["yolo"]
+    >>> first = data.frames[:300]  # a few hundred frames of the detector's own outputs
+    >>> model = load_pretrained().with_reference(lidar[lidar["frame"].isin(first)],
+    ...                                          {"front": cam[cam["frame"].isin(first)]})
+    >>> verifier = FrameVerifier.from_saved(model, image_sizes=data.image_sizes)
+    >>> type(verifier).__name__, verifier.camera_names
+    ('LabelFreeFrameVerifier', ['front'])
+    >>> frame = data.frames[3000]
+    >>> out = verifier.verify(lidar[lidar["frame"] == frame],
+    ...                       {"front": cam[cam["frame"] == frame]})
+    >>> bool(out["p_valid"].notna().all()), len(out) == int((lidar["frame"] == frame).sum())
+    (True, True)
+    """
 
-    def _frame_size(self, frame: str, image_size, n: int) -> np.ndarray:
-        if not self._model.normalised:
-            return np.ones((n, 2))
-        return np.broadcast_to(self._image_size(frame, image_size), (n, 2))
+    _reads_quantiles = True
 
-    def _image_size(self, frame: str, image_size) -> np.ndarray:
-        """The frame's ``(width, height)``: the call's, else looked up by frame id."""
-        if image_size is not None:
-            try:
-                size = np.asarray(image_size, dtype=np.float64).reshape(-1)
-            except (TypeError, ValueError, OverflowError):
-                size = np.zeros(0)
-            if size.shape != (2,) or bad_sides(size).any():
-                raise KittiFormatError(
-                    f"frame {frame}: image_size {image_size!r}; expected (width, height), "
-                    f"each side {side_rule()}"
-                )
-            return size
-        size = None if self._sizes is None else self._sizes.get(frame)
-        if size is None:
-            raise KittiFormatError(
-                f"frame {frame}: no image size known for it; expected image_size=(width, "
-                "height) or the frame in image_sizes"
-            )
-        return size
+    def __init__(self, model, *, image_sizes=None, guard: bool = True, **params):
+        parts = saved_reference(model, guard)
+        pipeline, sizes = saved_pipeline(model, image_sizes)
+        super().__init__(pipeline, image_sizes=sizes, **params)
+        self._parts = parts
+        self._reference, self._known, self._guarded = (
+            parts["reference"],
+            parts["known"],
+            parts["guarded"],
+        )
+        self._cameras = [self._reference["camera_name"]]
+        self._warned: set = set()
+
+    def _export_parts(self):
+        return self._model, self.threshold, self._parts
+
+    def _rescore(self, columns: dict, types: np.ndarray, cams: list, frame: str, image_size):
+        n = len(types)
+        known = np.isin(types, self._known)
+        if not known.all():
+            say_passed_once(types[~known], self._known.tolist(), self._warned, stacklevel=4)
+        lidar = {c: v[known] for c, v in columns.items()}
+        lidar["score"] = quantiles_against(types[known], columns["score"][known],
+                                           self._reference["lidar"])  # fmt: skip
+        ranked = []
+        for cols, cam_types in cams:
+            q = quantiles_against(cam_types, cols["score"], self._reference["camera"])
+            use = ~np.isnan(q)  # a class the reference's camera never wrote: not used
+            ranked.append(({**{c: v[use] for c, v in cols.items()}, "score": q[use]},
+                           cam_types[use]))  # fmt: skip
+        mine = super()._rescore(lidar, types[known], ranked, frame, image_size)
+        own = columns["score"]
+        out = {
+            "score_lidar": own,
+            "p_valid": np.full(n, np.nan),
+            "accepted": np.ones(n, dtype=bool),
+            "score": own.copy(),
+        }
+        for key in ("p_valid", "accepted", "score"):
+            out[key][known] = mine[key]
+        kept = np.isin(types, self._guarded)
+        out["score"][kept], out["accepted"][kept] = own[kept], True
+        out["distance"] = np.hypot(columns["x"], columns["z"])
+        if "camera" in mine:
+            out["camera"] = np.full(n, "none", dtype=object)
+            out["camera_iou"], out["camera_score"] = np.zeros(n), np.zeros(n)
+            for key in ("camera", "camera_iou", "camera_score"):
+                out[key][known] = mine[key]
+        return out

@@ -12,10 +12,8 @@ The graph's inputs, outputs and metadata are in the user guide ("Deploying VaLID
 
 from __future__ import annotations
 
-import json
-
 from ._graph import ML_OPSET, OPSET, exportable, graph_inputs
-from ._runtime import FORMAT, OnnxFrameVerifier
+from ._runtime import FORMAT, OnnxFrameVerifier, read_metadata
 
 __all__ = ["FORMAT", "ML_OPSET", "OPSET", "OnnxFrameVerifier", "read_metadata", "to_onnx"]
 
@@ -27,22 +25,27 @@ def _prepared(model):
     """The :class:`~valid_sklearn._prepared.PreparedModel`, summary, threshold and (for a
     label-free model with its reference) lookups of a FrameVerifier, a SavedModel or a
     fitted pipeline."""
-    from ..frame_verifier import FrameVerifier
+    from .._prepared import PreparedModel
+    from ..frame_reader import NEEDS_REFERENCE, FrameReader, saved_pipeline, saved_reference
     from ..persistence import SavedModel
     from ._label_free import tables
 
-    summary, threshold = {}, None
+    summary, threshold, reference = {}, None, None
     if isinstance(model, SavedModel):
         kept = {k: v for k, v in model.features.items() if k != "reference"}  # arrays: below
         summary = {"versions": model.versions, "features": kept}
-        model = FrameVerifier.from_saved(model)
-    if not isinstance(model, FrameVerifier):
-        model = FrameVerifier(model)
-    prepared, threshold = model._model, model.threshold
+        reference = saved_reference(model)
+        prepared = PreparedModel(saved_pipeline(model)[0])
+    elif isinstance(model, FrameReader):
+        prepared, threshold, reference = model._export_parts()
+    elif getattr(model, "_label_free", False):
+        raise ValueError(NEEDS_REFERENCE)
+    else:
+        prepared = PreparedModel(model)
     lookups = None
-    if model._reads_quantiles:
-        summary["label_free"] = _label_free_summary(model)
-        lookups = tables(model, [str(c) for c in prepared.features.classes_])
+    if reference is not None:
+        summary["label_free"] = _label_free_summary(reference)
+        lookups = tables(reference, [str(c) for c in prepared.features.classes_])
     if prepared.pair_fusion:
         raise TypeError(
             "to_onnx: a PairFusion (the CLOCs-style peer); expected a VaLID pipeline "
@@ -57,15 +60,15 @@ def _prepared(model):
     return prepared, summary, threshold, lookups
 
 
-def _label_free_summary(model) -> dict:
+def _label_free_summary(parts: dict) -> dict:
     """What a C++ caller of a label-free model's graph needs to know of its reference."""
-    reference = model._reference
+    reference = parts["reference"]
     return {
         "camera_name": reference["camera_name"],
         "lidar_classes": sorted(reference["lidar"]),
         "camera_classes": sorted(reference["camera"]),
-        "verified": [str(c) for c in model._known],
-        "guarded": [str(c) for c in model._guarded],
+        "verified": [str(c) for c in parts["known"]],
+        "guarded": [str(c) for c in parts["guarded"]],
         "boxes_per_frame": dict(reference["boxes_per_frame"]),
     }
 
@@ -174,35 +177,3 @@ def to_onnx(model, path=None):
         with atomic_file(path, "wb") as f:
             f.write(graph.SerializeToString())
     return graph
-
-
-def read_metadata(graph) -> dict:
-    """The metadata of a graph :func:`to_onnx` wrote, decoded (JSON values as Python).
-
-    Parameters
-    ----------
-    graph : onnx.ModelProto
-        E.g. ``onnx.load("model.onnx")``.
-
-    Returns
-    -------
-    metadata : dict
-        See the user guide, "Deploying VaLID".
-
-    Examples
-    --------
-    >>> import onnx
-    >>> from valid_sklearn.deploy import read_metadata
-    >>> graph = onnx.helper.make_model(onnx.helper.make_graph([], "g", [], []))
-    >>> onnx.helper.set_model_props(graph, {"format": "valid_sklearn.frame/1",
-    ...                                     "classes": '["Car", "Pedestrian"]'})
-    >>> read_metadata(graph)
-    {'format': 'valid_sklearn.frame/1', 'classes': ['Car', 'Pedestrian']}
-    """
-    out = {}
-    for prop in graph.metadata_props:
-        try:
-            out[prop.key] = json.loads(prop.value)
-        except ValueError:
-            out[prop.key] = prop.value
-    return out

@@ -54,14 +54,15 @@ def camera(g, k: int, tables: dict, per_class, no_class: int) -> dict:
     }
 
 
-def tables(verifier, vocabulary: list[str]) -> dict:
-    """What the graph of a :class:`~valid_sklearn.frame_label_free.LabelFreeFrameVerifier`
-    needs: the LiDAR and camera lookups, and which codes keep their own score."""
-    reference = verifier._reference
+def tables(parts: dict, vocabulary: list[str]) -> dict:
+    """What the graph of a label-free model needs of its reference (the parts of
+    :func:`~valid_sklearn.frame_reader.saved_reference`): the LiDAR and camera lookups, and
+    which codes keep their own score."""
+    reference = parts["reference"]
     lidar, camera = lookup(reference["lidar"], vocabulary), lookup(reference["camera"],
                                                                    vocabulary)  # fmt: skip
-    verified = np.array([c in set(verifier._known) for c in vocabulary] + [False])
-    guarded = np.array([c in set(verifier._guarded) for c in vocabulary] + [False])
+    verified = np.array([c in set(parts["known"]) for c in vocabulary] + [False])
+    guarded = np.array([c in set(parts["guarded"]) for c in vocabulary] + [False])
     return {
         "lidar": lidar,
         "camera": camera,

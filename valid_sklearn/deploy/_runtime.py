@@ -3,26 +3,26 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
 from ..frame_columns import frame_columns
-from ..frame_verifier import FrameVerifier
-from ..image_sizes import image_size_table
+from ..frame_reader import FrameReader
 from ..rescoring import match_columns
 from ..tables import BOX_2D, KittiFormatError, format_problem
 
-__all__ = ["FORMAT", "OnnxFrameVerifier"]
+__all__ = ["FORMAT", "OnnxFrameVerifier", "read_metadata"]
 
 #: The ``format`` metadata of the graphs :func:`~valid_sklearn.deploy.to_onnx` writes.
 FORMAT = "valid_sklearn.frame/1"
 _LIDAR_3D = ("h", "w", "l", "x", "y", "z", "ry")
 _OUTPUTS = ["p_valid", "accepted", "score", "evidence"]
+_ALREADY_A_GRAPH = "OnnxFrameVerifier: already a graph; copy its file"
 
 
-class OnnxFrameVerifier(FrameVerifier):
+class OnnxFrameVerifier(FrameReader):
     """:class:`~valid_sklearn.FrameVerifier` over a graph of
     :func:`~valid_sklearn.deploy.to_onnx`, computed by onnxruntime.
 
@@ -78,8 +78,6 @@ class OnnxFrameVerifier(FrameVerifier):
         import onnx
         import onnxruntime
 
-        from . import read_metadata
-
         path = Path(path)
         try:
             graph = onnx.load_model(path, load_external_data=False)
@@ -105,8 +103,8 @@ class OnnxFrameVerifier(FrameVerifier):
         label_free = meta.get("training", {}).get("label_free")
         self._label_free = label_free
         classes = np.asarray(self._vocabulary, dtype=str)
-        classes = classes if meta["class_feature"] and not label_free else None
-        self._model = SimpleNamespace(normalised=meta["normalised"], classes=classes)
+        self._classes = classes if meta["class_feature"] and not label_free else None
+        self._normalised = meta["normalised"]
         self._cameras = list(meta["cameras"])
         # a label-free model's final score reads ranks, never the detector's own scale
         self._nonnegative = not label_free and (
@@ -115,25 +113,26 @@ class OnnxFrameVerifier(FrameVerifier):
         self._warned: set = set()
         if label_free and label_free["guarded"]:
             _say_guarded(path, label_free)
-        self._sizes = None
-        if image_sizes is not None:
-            table = image_size_table(image_sizes)
-            self._sizes = dict(zip(table.index, table.to_numpy(dtype=np.float64)))
-        elif meta["normalised"]:
-            self._sizes = {}
-        self._calibration = None
-        if calibration is not None:
-            from ..io._calib import CalibrationLookup
-
-            self._calibration = CalibrationLookup(calibration)
+        if image_sizes is None and self._normalised:
+            image_sizes = {}  # no table: every call names its frame's size
+        self._read_sizes(image_sizes, calibration)
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads, options.inter_op_num_threads = int(threads), 1
         self._session = onnxruntime.InferenceSession(
             graph.SerializeToString(), options, providers=["CPUExecutionProvider"]
         )
 
+    @property
+    def classes(self) -> list[str] | None:
+        return None if self._classes is None else [str(c) for c in self._classes]
+
+    verify = FrameReader.verify
+
     def to_onnx(self, path=None):
-        raise TypeError("OnnxFrameVerifier: already a graph; copy its file")
+        raise TypeError(_ALREADY_A_GRAPH)
+
+    def _export_parts(self):
+        raise TypeError(_ALREADY_A_GRAPH)
 
     def _codes(self, types: np.ndarray, cams: list, frame: str) -> list[np.ndarray]:
         """Every LiDAR and camera box's class code: its position in the graph's classes, a
@@ -142,7 +141,7 @@ class OnnxFrameVerifier(FrameVerifier):
         names, row = np.unique(np.concatenate(parts), return_inverse=True)
         code = np.array([self._code.get(c, -1) for c in names], dtype=np.int64)
         other = code < 0
-        if other.any() and self._model.classes is not None:
+        if other.any() and self._classes is not None:
             lidar_other = other[row[: len(types)]]
             if lidar_other.any():
                 pos = int(np.flatnonzero(lidar_other)[0])
@@ -184,7 +183,7 @@ class OnnxFrameVerifier(FrameVerifier):
                 "final score needs non-negative LiDAR scores"
             )
         codes = self._codes(types, cams, frame)
-        size = self._image_size(frame, image_size) if self._model.normalised else np.ones(2)
+        size = self._image_size(frame, image_size) if self._normalised else np.ones(2)
         feeds = {
             "lidar_boxes": _stack(columns, BOX_2D, n),
             "lidar_scores": np.ascontiguousarray(score, dtype=np.float64),
@@ -214,6 +213,38 @@ class OnnxFrameVerifier(FrameVerifier):
         }
         out.update(match_columns(self._cameras, evidence, len(types)))
         return out
+
+
+def read_metadata(graph) -> dict:
+    """The metadata of a graph :func:`to_onnx` wrote, decoded (JSON values as Python).
+
+    Parameters
+    ----------
+    graph : onnx.ModelProto
+        E.g. ``onnx.load("model.onnx")``.
+
+    Returns
+    -------
+    metadata : dict
+        See the user guide, "Deploying VaLID".
+
+    Examples
+    --------
+    >>> import onnx
+    >>> from valid_sklearn.deploy import read_metadata
+    >>> graph = onnx.helper.make_model(onnx.helper.make_graph([], "g", [], []))
+    >>> onnx.helper.set_model_props(graph, {"format": "valid_sklearn.frame/1",
+    ...                                     "classes": '["Car", "Pedestrian"]'})
+    >>> read_metadata(graph)
+    {'format': 'valid_sklearn.frame/1', 'classes': ['Car', 'Pedestrian']}
+    """
+    out = {}
+    for prop in graph.metadata_props:
+        try:
+            out[prop.key] = json.loads(prop.value)
+        except ValueError:
+            out[prop.key] = prop.value
+    return out
 
 
 def _say_guarded(path, label_free: dict) -> None:
