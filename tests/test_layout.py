@@ -19,7 +19,7 @@ FLOORS = [
     ("files", ["io", "projection", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",
                          "metrics._matching", "metrics._plan", "metrics._kitti"]),
-    ("labels and features", ["labels", "features"]),
+    ("labels and features", ["labels", "_feature_arrays", "features"]),
     ("final scores", ["fusion"]),
     ("verifiers and peers", ["verifiers", "peers"]),
     ("pipeline and rescoring", ["pipeline", "_prepared", "rescoring"]),

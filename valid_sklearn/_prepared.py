@@ -11,22 +11,15 @@ the same bits.
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
 
-from ._pairs import PAIR_BLOCK, codes, same_key_pair_blocks
-from .tables import BOX_2D, KittiFormatError, format_problem
+from ._pairs import codes
+from .tables import BOX_2D
 
 __all__ = ["PreparedModel", "supports"]
-
-
-def _pair_fusion_class():
-    """PairFusion if its module is loaded (an estimator can only be one if it is)."""
-    module = sys.modules.get("valid_sklearn.peers._clocs")
-    return None if module is None else module.PairFusion
 
 
 def supports(estimator) -> bool:
@@ -35,8 +28,7 @@ def supports(estimator) -> bool:
     :class:`~valid_sklearn.peers.PairFusion`."""
     from .features import FeatureBuilder
 
-    pair_fusion = _pair_fusion_class()
-    if pair_fusion is not None and isinstance(estimator, pair_fusion):
+    if callable(getattr(estimator, "_array_scores", None)):  # PairFusion's per-frame path
         return hasattr(estimator, "net_")
     steps = getattr(estimator, "steps", None)
     return bool(
@@ -84,9 +76,8 @@ class PreparedModel:
         self.features = features
         self.camera_names = list(features.camera_names_)
         thresholds = features._thresholds()
-        self.thresholds = [thresholds[c] for c in self.camera_names]
+        self.thresholds = [thresholds[c] for c in self.camera_names]  # the exported graph's
         self.classes = np.asarray(features.classes_, dtype=str) if features.class_feature else None
-        self._class_code = {c: i for i, c in enumerate(map(str, features.classes_))}
         self.normalised = features._sizes_ is not None
         self.evidence = True
         self._evidence_cols = features.evidence_columns()
@@ -141,53 +132,16 @@ class PreparedModel:
             k * len(names) + type_code[a:b]
             for k, a, b in zip(camera_frame_keys, ends[:-1], ends[1:])
         ]
-        if self.pair_fusion:
-            return self._pair_fusion_proba(lidar, types, cameras, key, camera_keys, where), None
-        from .features import feature_matrix
-
-        features = self.features
-        code = self._codes(types, where) if features.class_feature else None  # the one-hot's
-        blocks = [
-            (
-                cols["box"],
-                cols["score"],
-                same_key_pair_blocks(key, ckey, PAIR_BLOCK),
-                threshold,
-            )
-            for (cols, _), ckey, threshold in zip(cameras, camera_keys, self.thresholds)
+        cams = [
+            (cols["box"], cols["score"], ckey) for (cols, _), ckey in zip(cameras, camera_keys)
         ]
-        self_pairs = (
-            same_key_pair_blocks(frame_key, frame_key, PAIR_BLOCK) if features.lidar_3d else None
-        )
-        X = feature_matrix(
-            lidar,
-            sizes,
-            blocks,
-            self_pairs,
-            code,
-            len(features.classes_),
-            features.matched_flag,
-        )
+        if self.pair_fusion:
+            return self.estimator._array_scores(lidar, types, cams, key, where), None
+        features = self.features
+        code = features._class_codes(types, where) if features.class_feature else None
+        X = features._array_rows(lidar, sizes, code, frame_key, key, cams)
         evidence = X[:, self._evidence_cols].reshape(n, len(self.camera_names), 2)
         return self._predict(X), evidence
-
-    def _codes(self, types: np.ndarray, where) -> np.ndarray:
-        """Every box's position among the FeatureBuilder's one-hot classes, or an error
-        naming the first box of another class."""
-        distinct, row = np.unique(types, return_inverse=True)
-        code = np.array([self._class_code.get(c, -1) for c in distinct], dtype=np.intp)
-        code = code[row.reshape(-1)] if len(distinct) else np.zeros(0, dtype=np.intp)
-        if (code < 0).any():
-            pos = int(np.flatnonzero(code < 0)[0])
-            raise KittiFormatError(
-                format_problem(
-                    where(pos),
-                    "type",
-                    types[pos],
-                    f"a class seen in fit ({', '.join(map(str, self.features.classes_))})",
-                )
-            )
-        return code
 
     def _predict(self, X: np.ndarray) -> np.ndarray:
         """The verifier's ``p``: its own predict function on the array, or, for other
@@ -207,22 +161,6 @@ class PreparedModel:
         if names is None or isinstance(X, pd.DataFrame) or len(names) != X.shape[1]:
             return X
         return pd.DataFrame(X, columns=names)
-
-    def _pair_fusion_proba(self, lidar, types, cameras, key, camera_keys, where) -> np.ndarray:
-        fusion = self.estimator
-        known = np.isin(types, self.classes)
-        if not known.all():
-            fusion._check_classes(
-                np.unique(types), f"{where(int(np.argmin(known)))}, field 'type'"
-            )
-        if not len(types):
-            return np.zeros(0)
-        blocks = []
-        for (cols, _), ckey in zip(cameras, camera_keys):
-            pairs = list(same_key_pair_blocks(key, ckey, None))
-            i, j = pairs[0] if pairs else (np.zeros(0, np.int64), np.zeros(0, np.int64))
-            blocks.append((cols["box"], cols["score"], i, j))
-        return fusion._array_scores(lidar, types, blocks)
 
     # ------------------------------------------------------------------ detection tables
     def table_proba(self, table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray | None]:

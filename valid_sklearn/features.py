@@ -11,14 +11,15 @@ import pandas as pd
 from sklearn.base import BaseEstimator, TransformerMixin
 from sklearn.utils.validation import check_is_fitted
 
-from ._pairs import PAIR_BLOCK, codes, table_pair_blocks
+from ._feature_arrays import best_matches, feature_matrix
+from ._pairs import PAIR_BLOCK, codes, same_key_pair_blocks
 from ._sklearn_compat import Interval, _fit_context
-from .geometry import iou_2d
 from .image_sizes import image_size_table
 from .tables import (
     BOX_2D,
     KittiFormatError,
     ValidSklearnWarning,
+    format_problem,
     known_frames,
     validate_table,
 )
@@ -30,111 +31,6 @@ _BOX_FEATURES = ("cx", "cy", "w", "h")
 _LIDAR_3D_FEATURES = ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
 #: Warn when a camera covers less than this share of the LiDAR frames.
 MIN_CAMERA_COVERAGE = 0.5
-
-
-def _normalised_boxes(box: np.ndarray, size: np.ndarray) -> np.ndarray:
-    """(x1, y1, x2, y2) px -> (cx, cy, w, h) as fractions of image width / height."""
-    wh = size[:, [0, 1]]
-    centre = 0.5 * (box[:, :2] + box[:, 2:])
-    extent = box[:, 2:] - box[:, :2]
-    return np.hstack([centre / wh, extent / wh])
-
-
-def best_matches(box: np.ndarray, box_c: np.ndarray, pair_blocks, threshold: float):
-    """Best camera box of every LiDAR box among its candidate pairs: (position or -1, IoU).
-
-    ``pair_blocks`` yields ``(i, j)`` blocks of LiDAR and camera positions (same frame and
-    class), LiDAR-major; only pairs with IoU ``>= threshold`` count, and of equal IoUs the
-    first pair wins.
-    """
-    kept = [(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0))]
-    for i, j in pair_blocks:  # only matches kept: a frame with millions of boxes stays small
-        iou = iou_2d(box[i], box_c[j])
-        ok = iou >= threshold
-        kept.append((i[ok], j[ok], iou[ok]))
-    i, j, iou = (np.concatenate(v) for v in zip(*kept))
-    order = np.lexsort((np.arange(len(i)), -iou, i))
-    i, j, iou = i[order], j[order], iou[order]
-    first = np.r_[True, i[1:] != i[:-1]] if len(i) else np.zeros(0, bool)
-    match = np.full(len(box), -1)
-    best = np.zeros(len(box))
-    match[i[first]], best[i[first]] = j[first], iou[first]
-    return match, best
-
-
-def feature_matrix(
-    lidar: Mapping[str, np.ndarray],
-    sizes: np.ndarray,
-    cameras: list,
-    self_pairs=None,
-    code: np.ndarray | None = None,
-    n_classes: int = 0,
-    matched_flag: bool = False,
-) -> np.ndarray:
-    """VaLID's feature vectors from plain arrays: what :meth:`FeatureBuilder.transform` and
-    :class:`~valid_sklearn.FrameVerifier` both compute, so their rows agree to the last bit.
-
-    Parameters
-    ----------
-    lidar : mapping of str to ndarray
-        ``box`` (n, 4) pixels and ``score`` (n,); with ``self_pairs`` also ``x, z, ry, h, w,
-        l`` (n,) each.
-    sizes : ndarray of shape (n, 2)
-        Image width and height of every row's frame (ones: boxes stay in pixels).
-    cameras : list of (box, score, pair_blocks, threshold)
-        Per camera, in block order: its boxes (m, 4), scores (m,), the candidate ``(i, j)``
-        pairs (see :func:`best_matches`) and its IoU threshold.
-    self_pairs : iterable of (i, j) blocks, default=None
-        The LiDAR box pairs of the same frame, for the LiDAR-side block (crowding); ``None``
-        leaves that block out.
-    code : ndarray of int of shape (n,), default=None
-        Every row's class index for the one-hot block of ``n_classes`` columns; ``None``
-        leaves it out.
-    matched_flag : bool, default=False
-        A 0/1 column per camera.
-
-    Returns
-    -------
-    features : ndarray of shape (n, n_features)
-    """
-    box = lidar["box"]
-    blocks = [_normalised_boxes(box, sizes), lidar["score"][:, None]]
-    if self_pairs is not None:
-        blocks.append(_lidar_3d_block(lidar, self_pairs))
-    for box_c, score_c, pair_blocks, threshold in cameras:
-        match, iou = best_matches(box, box_c, pair_blocks, threshold)
-        hit = match >= 0
-        block = np.zeros((len(box), 7 if matched_flag else 6))
-        block[hit, :4] = _normalised_boxes(box_c[match[hit]], sizes[hit])
-        block[hit, 4] = score_c[match[hit]]
-        block[hit, 5] = iou[hit]
-        if matched_flag:
-            block[hit, 6] = 1.0
-        blocks.append(block)
-    if code is not None:
-        blocks.append((code[:, None] == np.arange(n_classes)).astype(float))
-    return np.hstack(blocks)
-
-
-def _lidar_3d_block(lidar: Mapping[str, np.ndarray], self_pairs) -> np.ndarray:
-    """Range, 3D size, yaw and crowding of every LiDAR box (NaN-free: 0 where unknown)."""
-    box, ry = lidar["box"], lidar["ry"]
-    crowd = np.zeros(len(box))
-    for i, j in self_pairs:
-        other = i != j
-        np.maximum.at(crowd, i[other], iou_2d(box[i[other]], box[j[other]]))
-    block = np.column_stack(
-        [
-            np.hypot(lidar["x"], lidar["z"]),
-            lidar["h"],
-            lidar["w"],
-            lidar["l"],
-            np.sin(ry),
-            np.cos(ry),
-            crowd,
-        ]
-    )
-    return np.nan_to_num(block.astype(float), nan=0.0)
 
 
 class FeatureBuilder(TransformerMixin, BaseEstimator):
@@ -370,42 +266,94 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         """
         check_is_fitted(self)
         X = validate_table(X, require_score=True, name="X")
-        classes = X["type"].astype(str)
-        code = pd.Index(self.classes_).get_indexer(classes)
-        if self.class_feature and (code < 0).any():
-            pos = int(np.flatnonzero(code < 0)[0])
-            raise KittiFormatError(
-                f"X row {pos} (index {X.index[pos]!r}), field 'type': got "
-                f"{classes.iloc[pos]!r}; expected a class seen in fit "
-                f"({', '.join(map(str, self.classes_))})"
-            )
+        code = None
+        if self.class_feature:
+            code = codes(X["type"], pd.Index(self.classes_))
+            self._refuse_other_classes(code, X["type"], lambda pos: _table_row(X, pos))
         sizes = self._frame_sizes(X)
         lidar = {"box": X[list(BOX_2D)].to_numpy(), "score": X["score"].to_numpy()}
-        self_pairs = None
         if self.lidar_3d:
             lidar.update({c: X[c].to_numpy() for c in ("x", "z", "ry", "h", "w", "l")})
-            self_pairs = table_pair_blocks(X, X, False, PAIR_BLOCK)
-        thresholds = self._thresholds()
-        cameras = []
-        for name in self.camera_names_:
-            cam = self._cameras_[name].iloc[self._camera_rows(X, name)]
-            cameras.append(
-                (
-                    cam[list(BOX_2D)].to_numpy(),
-                    cam["score"].to_numpy(),
-                    table_pair_blocks(X, cam, True, PAIR_BLOCK),
-                    thresholds[name],
-                )
+        tables = [self._cameras_[n].iloc[self._camera_rows(X, n)] for n in self.camera_names_]
+        # one integer per (frame, class): a box pairs with the camera boxes of its key
+        frames = pd.Index(known_frames(X, with_rows=True))
+        types = pd.Index(sorted(set(X["type"]).union(*(set(t["type"]) for t in tables))))
+        frame_key = codes(X["frame"], frames)
+        key = frame_key * len(types) + codes(X["type"], types)
+        cameras = [
+            (
+                t[list(BOX_2D)].to_numpy(),
+                t["score"].to_numpy(),
+                codes(t["frame"], frames) * len(types) + codes(t["type"], types),
             )
-        return feature_matrix(
-            lidar,
-            sizes,
-            cameras,
-            self_pairs,
-            code if self.class_feature else None,
-            len(self.classes_),
-            self.matched_flag,
+            for t in tables
+        ]
+        return self._array_rows(lidar, sizes, code, frame_key, key, cameras)
+
+    def _array_rows(self, lidar, sizes, code, frame_key, key, cameras) -> np.ndarray:
+        """The feature rows of boxes given as plain arrays: what :meth:`transform` and the
+        per-frame path (:class:`~valid_sklearn._prepared.PreparedModel`) both run.
+
+        Parameters
+        ----------
+        lidar : mapping of str to ndarray
+            ``box`` (n, 4) pixels and ``score`` (n,); with ``lidar_3d`` also ``x, z, ry, h,
+            w, l``.
+        sizes : ndarray of shape (n, 2)
+            Image width and height of every box's frame (ones: the boxes stay in pixels).
+        code : ndarray of int of shape (n,) or None
+            Every box's position in ``classes_`` (``_class_codes``), with
+            ``class_feature``.
+        frame_key, key : ndarray of int of shape (n,)
+            Every box's frame, and its (frame, class), as integers.
+        cameras : list of (box, score, key)
+            Per camera of ``camera_names_``: its boxes (m, 4), scores (m,) and (frame,
+            class) integers of the same coding as ``key``.
+
+        Returns
+        -------
+        features : ndarray of shape (n, n_features_out_)
+        """
+        thresholds = self._thresholds()
+        blocks = [
+            (box, score, same_key_pair_blocks(key, camera_key, PAIR_BLOCK), thresholds[name])
+            for name, (box, score, camera_key) in zip(self.camera_names_, cameras)
+        ]
+        self_pairs = (
+            same_key_pair_blocks(frame_key, frame_key, PAIR_BLOCK) if self.lidar_3d else None
         )
+        return feature_matrix(
+            lidar, sizes, blocks, self_pairs, code, len(self.classes_), self.matched_flag
+        )
+
+    def _class_codes(self, types: np.ndarray, where) -> np.ndarray:
+        """Every box's position in ``classes_``, refusing a box of another class.
+
+        Parameters
+        ----------
+        types : ndarray of str
+            The boxes' classes.
+        where : callable
+            Row position -> how the error names that row.
+
+        Returns
+        -------
+        code : ndarray of int
+        """
+        distinct, row = np.unique(types, return_inverse=True)
+        known = {c: i for i, c in enumerate(map(str, self.classes_))}
+        code = np.array([known.get(c, -1) for c in distinct], dtype=np.intp)
+        code = code[row.reshape(-1)] if len(distinct) else np.zeros(0, dtype=np.intp)
+        self._refuse_other_classes(code, types, where)
+        return code
+
+    def _refuse_other_classes(self, code: np.ndarray, types, where) -> None:
+        if (code < 0).any():
+            pos = int(np.flatnonzero(code < 0)[0])
+            got = types.iloc[pos] if isinstance(types, pd.Series) else types[pos]
+            raise KittiFormatError(format_problem(
+                where(pos), "type", str(got),
+                f"a class seen in fit ({', '.join(map(str, self.classes_))})"))  # fmt: skip
 
     def get_feature_names_out(self, input_features=None) -> np.ndarray:
         """Names of the output columns: ``lidar_cx, ..., <camera>_iou[, <camera>_matched]``."""
@@ -440,3 +388,7 @@ class FeatureBuilder(TransformerMixin, BaseEstimator):
         tags.input_tags.categorical = True
         tags.requires_fit = True
         return tags
+
+
+def _table_row(X: pd.DataFrame, pos: int) -> str:
+    return f"X row {pos} (index {X.index[pos]!r})"

@@ -84,7 +84,7 @@ class _Builder:
 
 
 def _normalised(g: _Builder, box: str, wh: str) -> str:
-    """``features._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H)."""
+    """``_feature_arrays._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H)."""
     low, high = g.cols(box, 0, 2), g.cols(box, 2, 4)
     centre = g.op("Mul", g.const(0.5), g.op("Add", low, high))
     return g.op("Concat", g.op("Div", centre, wh), g.op("Div", g.op("Sub", high, low), wh),
@@ -126,7 +126,7 @@ def _zero_row(g: _Builder, x: str) -> str:
 
 
 def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> str:
-    """``features._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding
+    """``_feature_arrays._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding
     (among the boxes not ``absent``: a label-free model's passed-through boxes are not in
     its table)."""
     h, w, l_, x, _, z, ry = g.split(box_3d, 7, axis=1)  # (n, 1) each
@@ -144,7 +144,7 @@ def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> 
 
 def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bool,
                   cscore: str | None = None, ccode: str | None = None):  # fmt: skip
-    """One camera's features (``features.best_matches`` and its zero-filled block) and its
+    """One camera's features (``_feature_arrays.best_matches`` and its zero-filled block) and its
     evidence (matched IoU, score); ``cscore`` / ``ccode`` in place of the camera's inputs
     (a label-free model's ranked scores)."""
     cbox, cscore, ccode = f"{cam}_boxes", cscore or f"{cam}_scores", ccode or f"{cam}_classes"

@@ -21,6 +21,7 @@ from sklearn.utils import check_random_state
 from sklearn.utils.validation import check_is_fitted
 from skorch.callbacks import LRScheduler
 
+from .._pairs import same_key_pair_blocks
 from .._sklearn_compat import _check_sample_weight, _fit_context
 from ..tables import validate_table
 from ..verifiers._constraints import Number
@@ -295,12 +296,23 @@ class PairFusion(ClassifierMixin, BaseEstimator):
         with torch_threads(self.n_threads):
             return self.net_.module_.predict_logits(rows, owner, len(types))
 
-    def _array_scores(self, lidar: dict, types: np.ndarray, cameras: list) -> np.ndarray:
+    def _array_scores(self, lidar: dict, types: np.ndarray, cameras: list, key, where):
         """The new score of every box from plain arrays (the per-frame path): ``lidar``'s
-        ``box``, ``score``, ``x`` and ``z``; per camera ``(box, score, i, j)`` with the
-        candidate pairs (see :func:`pair_matrix`)."""
+        ``box``, ``score``, ``x`` and ``z``, every box's class and (frame, class) integer
+        ``key``; per camera ``(box, score, key)`` in the same coding; ``where``: row
+        position -> how an error names that row."""
+        known = np.isin(types, self.class_names_)
+        if not known.all():
+            self._check_classes(np.unique(types), f"{where(int(np.argmin(known)))}, field 'type'")
+        if not len(types):
+            return np.zeros(0)
+        blocks = []
+        for box, score, camera_key in cameras:
+            pairs = list(same_key_pair_blocks(key, camera_key, None))
+            i, j = pairs[0] if pairs else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+            blocks.append((box, score, i, j))
         dist = box_distance(lidar["x"], lidar["z"])
-        pairs, owner = pair_matrix(lidar["box"], lidar["score"], dist, cameras)
+        pairs, owner = pair_matrix(lidar["box"], lidar["score"], dist, blocks)
         return self.new_score(self._pooled_logits(pairs, owner, types))
 
     @staticmethod
