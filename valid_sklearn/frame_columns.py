@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from numbers import Integral
 
 import numpy as np
 import pandas as pd
@@ -17,6 +16,7 @@ from .tables import (
     KittiFormatError,
     canonical_names,
     check_numbers,
+    frame_id,
 )
 
 __all__ = [
@@ -92,21 +92,6 @@ def _by_frame(table: pd.DataFrame, frames: list[str]):
     cols = {c: table[c].to_numpy()[order] for c in FRAME_COLUMNS}
     cols["type"] = cols["type"].astype(str)
     return lambda k: {c: v[starts[k] : ends[k]] for c, v in cols.items()}
-
-
-def frame_id(value) -> str:
-    """A KITTI frame id in its six-digit spelling (``7``, ``'7'`` and ``'000007'`` alike).
-
-    Examples
-    --------
-    >>> from valid_sklearn.frame_columns import frame_id
-    >>> frame_id(7), frame_id("000123"), frame_id("left_0001")
-    ('000007', '000123', 'left_0001')
-    """
-    if isinstance(value, Integral) and not isinstance(value, bool) and value >= 0:
-        return f"{int(value):06d}"
-    text = str(value)
-    return text.zfill(6) if text.isdigit() and len(text) < 6 else text
 
 
 def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:

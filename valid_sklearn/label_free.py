@@ -16,6 +16,8 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from .tables import frame_id
+
 __all__ = [
     "FRAME_OFFSET",
     "GUARD_PERCENTILES",
@@ -287,7 +289,7 @@ def _guarded(model, lidar: pd.DataFrame, camera: str) -> list[str]:
 
 def _shifted(table: pd.DataFrame, k: int) -> pd.DataFrame:
     frame = table["frame"].astype(str).astype(np.int64) + k * FRAME_OFFSET
-    return table.assign(frame=frame.map("{:06d}".format))
+    return table.assign(frame=frame.map(frame_id))
 
 
 def pool_pairs(

@@ -6,6 +6,7 @@ Every reader returns this schema and every estimator accepts it, so the checks l
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping
+from numbers import Integral
 
 import numpy as np
 import pandas as pd
@@ -22,6 +23,8 @@ __all__ = [
     "canonical_types",
     "check_numbers",
     "empty_table",
+    "frame_id",
+    "is_frame_id",
     "known_frames",
     "validate_table",
 ]
@@ -136,6 +139,36 @@ def format_problem(where: str, field: str, got: object, expected: str) -> str:
     if isinstance(got, np.generic):
         got = got.item()
     return f"{where}, field '{field}': got {got!r}; expected {expected}"
+
+
+def frame_id(value) -> str:
+    """A KITTI frame id in its six-digit spelling (``7``, ``'7'`` and ``'000007'`` alike).
+
+    Examples
+    --------
+    >>> from valid_sklearn.tables import frame_id
+    >>> frame_id(7), frame_id("000123"), frame_id("left_0001")
+    ('000007', '000123', 'left_0001')
+    """
+    if isinstance(value, Integral) and not isinstance(value, bool) and value >= 0:
+        return f"{int(value):06d}"
+    text = str(value)
+    return text.zfill(6) if text.isdigit() and len(text) < 6 else text
+
+
+def is_frame_id(frames) -> np.ndarray:
+    """Whether each id is spelled as KITTI spells a frame in its files: six digits.
+
+    Examples
+    --------
+    >>> from valid_sklearn.tables import is_frame_id
+    >>> is_frame_id(["000007", "7", "left_0001"]).tolist()
+    [True, False, False]
+    """
+    if isinstance(frames, str):  # a stray huge token is never copied
+        return np.bool_(len(frames) == 6 and frames.isdigit())
+    frames = np.asarray(frames, dtype=str)
+    return np.char.isdigit(frames) & (np.char.str_len(frames) == 6)
 
 
 def empty_table(frames: Iterable[str] = ()) -> pd.DataFrame:
@@ -370,7 +403,7 @@ def check_rows(
         values = col.astype(str).to_numpy(dtype=str)
         cats = np.unique(values)
         frame = pd.Categorical(values, categories=cats)
-    ok = np.char.isdigit(cats) & (np.char.str_len(cats) == 6)
+    ok = is_frame_id(cats)
     if not ok.all():
         bad_id = str(cats[~ok][0])
         rows = np.flatnonzero(np.asarray(frame.astype(str)) == bad_id)

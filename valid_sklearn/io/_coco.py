@@ -15,7 +15,15 @@ import numpy as np
 import pandas as pd
 
 from .._atomic import atomic_file
-from ..tables import COLUMNS, KittiFormatError, check_rows, empty_table, validate_table
+from ..tables import (
+    COLUMNS,
+    KittiFormatError,
+    check_rows,
+    empty_table,
+    frame_id,
+    is_frame_id,
+    validate_table,
+)
 from ._archive import read_regular
 
 __all__ = ["read_coco_detections", "write_coco_detections"]
@@ -175,8 +183,8 @@ def read_coco_detections(
         image = rec["image_id"]
         frame = to_frame.get(image)
         if frame is None:
-            frame = f"{image:06d}" if isinstance(image, int) and 0 <= image < 10**6 else None
-        if frame is None or not (len(frame) == 6 and frame.isdigit()):
+            frame = frame_id(int(image)) if isinstance(image, int) and 0 <= image < 10**6 else None
+        if frame is None or not is_frame_id(frame):
             raise KittiFormatError(
                 f"{where}, field 'image_id': got {image!r}; expected an id with a six-digit "
                 "frame (an images list or mapping, or integer frame numbers)"

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from ..image_sizes import bad_sides, side_rule
-from ..tables import KittiFormatError
+from ..tables import KittiFormatError, frame_id
 
 __all__ = ["image_header_size", "read_image_folder_sizes"]
 
@@ -113,5 +113,5 @@ def read_image_folder_sizes(folder) -> pd.DataFrame:
         )
     sizes = np.array([image_header_size(p) for p in images], dtype=np.int64).reshape(-1, 2)
     return pd.DataFrame(
-        {"frame": [p.stem.zfill(6) for p in images], "width": sizes[:, 0], "height": sizes[:, 1]}
+        {"frame": [frame_id(p.stem) for p in images], "width": sizes[:, 0], "height": sizes[:, 1]}
     )

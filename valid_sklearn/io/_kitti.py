@@ -21,6 +21,7 @@ from ..tables import (
     KittiFormatError,
     empty_table,
     format_problem,
+    is_frame_id,
     known_frames,
     validate_table,
 )
@@ -199,7 +200,7 @@ def read_frame_list_detections(
     raw = buffer.parse(names, names[1:])
     image = raw.pop("image").to_numpy(dtype=str)
     frame = np.char.rpartition(np.char.rpartition(image, "/")[:, 2], ".")[:, 0]
-    bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
+    bad = ~is_frame_id(frame)
     if bad.any():
         pos = int(np.flatnonzero(bad)[0])
         raise KittiFormatError(
@@ -267,7 +268,7 @@ def read_image_sizes(path: PathLike) -> pd.DataFrame:
     buffer.check_fields([3], names)
     table = buffer.parse(names, names[1:])
     frame = table["frame"].to_numpy(dtype=str)
-    bad = ~(np.char.isdigit(frame) & (np.char.str_len(frame) == 6))
+    bad = ~is_frame_id(frame)
     if bad.any():
         pos = int(np.flatnonzero(bad)[0])
         raise KittiFormatError(

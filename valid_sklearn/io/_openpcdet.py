@@ -19,6 +19,8 @@ from ..tables import (
     KittiFormatError,
     check_rows,
     empty_table,
+    frame_id,
+    is_frame_id,
     known_frames,
     validate_table,
 )
@@ -62,8 +64,8 @@ def _frame_id(entry: dict, where: str) -> str | None:
                     f"{where}, field '{key}': got a {type(value).__name__}; expected a "
                     "six-digit frame id"
                 )
-            frame = f"{value:06d}" if isinstance(value, int) and value >= 0 else str(value)
-            if len(frame) == 6 and frame.isdigit():
+            frame = frame_id(value) if isinstance(value, int) else str(value)
+            if is_frame_id(frame):
                 return frame
             raise KittiFormatError(
                 f"{where}, field '{key}': got {frame[:20]!r}; expected a six-digit frame id"

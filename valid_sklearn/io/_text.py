@@ -19,6 +19,7 @@ from ..tables import (
     KittiFormatError,
     check_rows,
     format_problem,
+    is_frame_id,
 )
 from ._archive import decompress, read_members, read_regular
 
@@ -268,7 +269,7 @@ def read_frame_list(path: PathLike) -> list[str]:
     if not frames:  # a run on no frame would report nothing, not fail
         raise KittiFormatError(f"{path}: no frame id; expected one six-digit frame id a line")
     for i, f in enumerate(frames):
-        if not (len(f) == 6 and f.isdigit()):
+        if not is_frame_id(f):
             raise KittiFormatError(
                 format_problem(f"{path} entry {i + 1}", "frame", f, "a six-digit frame id")
             )
@@ -277,7 +278,7 @@ def read_frame_list(path: PathLike) -> list[str]:
 
 def _check_frame_ids(frames: Iterable[str], name: str) -> list[str]:
     frames = sorted({str(f) for f in frames})
-    bad = [f for f in frames if not (len(f) == 6 and f.isdigit())]
+    bad = [f for f in frames if not is_frame_id(f)]
     if bad:
         raise KittiFormatError(
             f"{name}: got frame id {bad[0]!r}; expected six-digit frame ids (they name the "
