@@ -15,8 +15,8 @@ from valid_sklearn.fusion import (
     race_choice,
 )
 from valid_sklearn.metrics import kitti_evaluate_scorings
-from valid_sklearn.metrics._kitti import _evaluate
 from valid_sklearn.metrics._matching import resampled_ap
+from valid_sklearn.metrics.stages import evaluate_tables
 from valid_sklearn.persistence import SavedModel
 from valid_sklearn.pipeline import make_valid_pipeline
 from valid_sklearn.tables import ValidSklearnWarning
@@ -72,7 +72,7 @@ def test_per_frame_counts_add_up_and_resample(kitti_val):
     det, gt = kitti_val.lidar["pointrcnn"], kitti_val.ground_truth
     frames = sorted(kitti_val.frames)[:900]
     for max_boxes in (500_000, 2_000):
-        ((table, counts),) = _evaluate(
+        ((table, counts),) = evaluate_tables(
             det, gt, frames, None, ["3d", "bev", "2d", "aos"], False, max_boxes, by_frame=True
         )
         assert len(counts) == 36  # 3 classes x 4 metrics x 3 difficulties
@@ -95,8 +95,10 @@ def test_per_frame_counts_add_up_and_resample(kitti_val):
     gt_copy = gt[gt["frame"].isin(frames[:50])].assign(frame=lambda t: "9" + t["frame"].str[1:])
     dup = pd.concat([det.assign(frame=det["frame"].astype(str)), copy])
     gt_dup = pd.concat([gt.assign(frame=gt["frame"].astype(str)), gt_copy])
-    ((_, counts),) = _evaluate(det, gt, frames, ["Car"], ["3d"], False, None, by_frame=True)
-    ((table, _),) = _evaluate(dup, gt_dup, twice, ["Car"], ["3d"], False, None, by_frame=True)
+    ((_, counts),) = evaluate_tables(det, gt, frames, ["Car"], ["3d"], False, None, by_frame=True)
+    ((table, _),) = evaluate_tables(
+        dup, gt_dup, twice, ["Car"], ["3d"], False, None, by_frame=True
+    )
     weights = np.r_[np.full(50, 2.0), np.ones(len(frames) - 50)]
     # the doubled table's own thresholds differ a little: the same counts, not the same AP
     c = counts[("Car", "3d", "moderate")]

@@ -13,10 +13,22 @@ from collections.abc import Iterable
 
 import pandas as pd
 
-from .metrics._devkit import METRICS, check_frames, check_gt_columns, check_request
-from .metrics._frames import _in_scope, _prepare
-from .metrics._kitti import _add, _pass1, _pass2, _results, _thresholds_of
-from .metrics._plan import _detection_flags, _merge_flags, _plan
+from .metrics._devkit import METRICS
+from .metrics.stages import (
+    add_counts,
+    check_frames,
+    check_gt_columns,
+    check_request,
+    count_pass,
+    detection_flags,
+    in_scope,
+    make_plan,
+    merge_flags,
+    prepare,
+    results_table,
+    score_pass,
+    thresholds_of,
+)
 from .rescoring import rescore_detections
 from .tables import known_frames, validate_table
 
@@ -197,7 +209,7 @@ def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):
     gt = validate_table(gt, name="ground_truth")
     if frames is not None:
         scope = pd.Index(sorted(frames))
-        det, gt = _in_scope(det, scope), _in_scope(gt, scope)
+        det, gt = in_scope(det, scope), in_scope(gt, scope)
     here = sorted(set(known_frames(det, True)) | set(known_frames(gt, True)))
     return det, gt, here
 
@@ -205,7 +217,7 @@ def _scoped(det: pd.DataFrame, gt: pd.DataFrame, frames: frozenset[str] | None):
 def _prepare_part(det, gt, frames, classes, geometric, max_pairs):
     """A partition's detection flags and its box pairs, kept on the worker for both passes."""
     det, gt, here = _scoped(det, gt, frames)
-    return _detection_flags(det, classes), _prepare(det, gt, here, geometric, classes, max_pairs)
+    return detection_flags(det, classes), prepare(det, gt, here, geometric, classes, max_pairs)
 
 
 def _flags_part(part):
@@ -215,11 +227,11 @@ def _flags_part(part):
 def _pass1_part(part, plan):
     # pass 1 leaves its candidate sets in the partition's cache (a memo of derived arrays):
     # pass 2 on the same worker reuses them
-    return _pass1(part[1], plan)
+    return score_pass(part[1], plan)
 
 
 def _pass2_part(part, plan, thresholds):
-    return _pass2(part[1], plan, thresholds)
+    return count_pass(part[1], plan, thresholds)
 
 
 def _known_frames_part(gt: pd.DataFrame) -> list[str]:
@@ -293,16 +305,16 @@ def kitti_evaluate_dask(
         ]
     )
     flags = dask.compute(*[dask.delayed(_flags_part)(p) for p in prepared])
-    plan = _plan(_merge_flags(flags), classes, metrics)
+    plan = make_plan(merge_flags(flags), classes, metrics)
     plan_d = dask.delayed(plan, pure=True)
     parts = dask.compute(*[dask.delayed(_pass1_part)(p, plan_d) for p in prepared])
-    thresholds = _thresholds_of(parts)
+    thresholds = thresholds_of(parts)
     t_d = dask.delayed(thresholds, pure=True)
     counts = [dask.delayed(_pass2_part)(p, plan_d, t_d) for p in prepared]
     while len(counts) > 1:  # a tree of sums: no worker holds more than two partial counts
         counts = [
-            dask.delayed(_add)(a, b) if b is not None else a
+            dask.delayed(add_counts)(a, b) if b is not None else a
             for a, b in zip(counts[::2], [*counts[1::2], None])
         ]
     (totals,) = dask.compute(counts[0])
-    return _results(plan, thresholds, totals)
+    return results_table(plan, thresholds, totals)

@@ -67,8 +67,8 @@ def race_blends(
     """
     import pandas as pd
 
-    from ..metrics._kitti import _evaluate
     from ..metrics._matching import resampled_ap
+    from ..metrics.stages import evaluate_tables
     from ..tables import known_frames, validate_table
 
     p = np.asarray(p, dtype=np.float64)
@@ -95,7 +95,7 @@ def race_blends(
     metrics = [metric] if metrics is None else list(dict.fromkeys([metric, *metrics]))
 
     def evaluate(table, scorings):
-        return _evaluate(
+        return evaluate_tables(
             table, ground_truth, frames, None, metrics, False, 500_000, scorings, by_frame=True
         )
 

@@ -67,7 +67,7 @@ def _type_codes(*columns: pd.Series) -> tuple[list[np.ndarray], dict[str, int]]:
     return out, names
 
 
-def _in_scope(table: pd.DataFrame, frames: pd.Index) -> pd.DataFrame:
+def in_scope(table: pd.DataFrame, frames: pd.Index) -> pd.DataFrame:
     """The rows of the given frames (the table itself when that is all of them)."""
     inside = codes(table["frame"], frames) >= 0
     return table if inside.all() else table[inside]
@@ -78,7 +78,7 @@ def _rows(table: pd.DataFrame, rows: np.ndarray, cols: Sequence[str]) -> np.ndar
     return np.column_stack([table[c].to_numpy(dtype=np.float64)[rows] for c in cols])
 
 
-def _prepare(
+def prepare(
     det: pd.DataFrame,
     gt: pd.DataFrame,
     frames: Sequence[str],
@@ -86,6 +86,9 @@ def _prepare(
     classes: Sequence[str] = CLASSES,
     max_pairs: int | None = None,
 ) -> _Frames:
+    """A chunk of frames ready for both passes: its detections and ground truth in frame
+    order, their class codes and, for the ``geometric`` metrics, their box pairs (formed in
+    blocks of at most ``max_pairs``)."""
     index = pd.Index(frames)
     gt_code, det_code = codes(gt["frame"], index), codes(det["frame"], index)
     gt_order = np.argsort(gt_code, kind="stable")
@@ -185,6 +188,4 @@ def _frame_chunks(det, gt, frames: Sequence[str], max_boxes: int | None) -> list
 def _chunk_data(det, gt, chunk: Sequence[str], geometric, classes, max_pairs) -> _Frames:
     """The arrays of one chunk of frames."""
     keep = pd.Index(chunk)
-    return _prepare(
-        _in_scope(det, keep), _in_scope(gt, keep), chunk, geometric, classes, max_pairs
-    )
+    return prepare(in_scope(det, keep), in_scope(gt, keep), chunk, geometric, classes, max_pairs)

@@ -32,31 +32,33 @@ from ._frames import (
     _chunk_data,
     _frame_chunks,
     _Frames,
-    _in_scope,
-    _prepare,
     _rescored,
+    in_scope,
+    prepare,
 )
 from ._matching import _curves, _threshold_counts, _thresholds, _tp_scores
-from ._plan import _detection_flags, _Plan, _plan
+from ._plan import _Plan, detection_flags, make_plan
 from ._strata import strata
 
 __all__ = ["kitti_evaluate", "kitti_evaluate_scorings", "METRICS", "CLASSES", "DIFFICULTIES"]
 
 
-def _pass1(data: _Frames, plan: _Plan) -> list[tuple[np.ndarray, int]]:
+def score_pass(data: _Frames, plan: _Plan) -> list[tuple[np.ndarray, int]]:
+    """Pass 1 on a chunk: every unit's true-positive scores and ground-truth count."""
     return [_tp_scores(data, cls, m, d, s) for cls, m, d, _, s in plan.units]
 
 
-def _pass2(
+def count_pass(
     data: _Frames, plan: _Plan, thresholds: Sequence[np.ndarray], n_frames: int | None = None
 ) -> list[dict]:
+    """Pass 2 on a chunk: every unit's counts at its thresholds (:func:`thresholds_of`)."""
     return [
         _threshold_counts(data, cls, m, d, t, aos, n_frames, s)
         for (cls, m, d, aos, s), t in zip(plan.units, thresholds)
     ]
 
 
-def _add(a: list[dict], b: list[dict]) -> list[dict]:
+def add_counts(a: list[dict], b: list[dict]) -> list[dict]:
     """Counts of two chunks: sums, and per-frame counts side by side (chunks are disjoint)."""
     return [
         {k: np.hstack([x[k], y[k]]) if k.endswith("_frame") else x[k] + y[k] for k in x}
@@ -80,7 +82,7 @@ def _frame_counts(plan: _Plan, thresholds, totals, frames: Sequence[str]) -> dic
     return out
 
 
-def _thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.ndarray]:
+def thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.ndarray]:
     """The 41 thresholds of every unit from the TP scores of all chunks (order-free)."""
     out = []
     for unit in zip(*parts):
@@ -89,7 +91,8 @@ def _thresholds_of(parts: Sequence[list[tuple[np.ndarray, int]]]) -> list[np.nda
     return out
 
 
-def _results(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dict]):
+def results_table(plan: _Plan, thresholds: Sequence[np.ndarray], totals: Sequence[dict]):
+    """:func:`kitti_evaluate`'s table from the plan, the thresholds and the summed counts."""
     done = {}
     for (cls, m, d, _, s), t, tot in zip(plan.units, thresholds, totals):
         res = _curves(tot, m, len(t))
@@ -228,7 +231,7 @@ def kitti_evaluate(
     4  20-40 m   82.71  3822  3346
     5    40+ m   35.15  1177   625
     """
-    return _evaluate(
+    return evaluate_tables(
         detections, ground_truth, frames, classes, metrics, progress, max_boxes, by=by, bands=bands
     )[0][0]
 
@@ -282,13 +285,13 @@ def kitti_evaluate_scorings(
                 f"shape {s.shape}" + ("" if s.shape != (len(det),) else " with non-finite values")
             )
         arrays.append(s)
-    results = _evaluate(
+    results = evaluate_tables(
         det, ground_truth, frames, classes, metrics, False, max_boxes, arrays, validated=True
     )
     return [table for table, _ in results]
 
 
-def _evaluate(
+def evaluate_tables(
     detections,
     ground_truth,
     frames,
@@ -317,7 +320,7 @@ def _evaluate(
     classes, metrics = check_request(classes, metrics)
     scope = pd.Index(frames)
     inside = np.flatnonzero(codes(det["frame"], scope) >= 0)
-    det, gt = _in_scope(det, scope), _in_scope(gt, scope)
+    det, gt = in_scope(det, scope), in_scope(gt, scope)
     if scorings is not None:
         scorings = [s[inside] for s in scorings]
     names = None
@@ -326,25 +329,25 @@ def _evaluate(
             raise ValueError("per-frame counts are not kept for a stratified evaluation")
         cut = strata(by, det, gt, bands)
         det, gt, names = det.assign(_stratum=cut.det), gt.assign(_stratum=cut.gt), cut.names
-    plan = _plan(_detection_flags(det, classes), classes, metrics, names)
+    plan = make_plan(detection_flags(det, classes), classes, metrics, names)
     chunks = _frame_chunks(det, gt, frames, max_boxes)
 
     def done(thresholds, totals):
         counts = _frame_counts(plan, thresholds, totals, frames) if by_frame else None
-        return _results(plan, thresholds, totals), counts
+        return results_table(plan, thresholds, totals), counts
 
     if len(chunks) == 1:  # the whole table at once: prepare the pairs once for every pass
-        data = _prepare(det, gt, frames, plan.geometric, classes, max_boxes)
+        data = prepare(det, gt, frames, plan.geometric, classes, max_boxes)
         out = []
         for scores in [None] if scorings is None else scorings:
             ranked = data if scores is None else _rescored(data, scores)
-            thresholds = _thresholds_of([_pass1(ranked, plan)])
+            thresholds = thresholds_of([score_pass(ranked, plan)])
             n = len(frames) if by_frame else None
-            out.append(done(thresholds, _pass2(ranked, plan, thresholds, n)))
+            out.append(done(thresholds, count_pass(ranked, plan, thresholds, n)))
         return out
     if scorings is not None:  # bounded memory: one scoring at a time
         return [
-            _evaluate(
+            evaluate_tables(
                 det.assign(score=s),
                 gt,
                 frames,
@@ -362,14 +365,16 @@ def _evaluate(
     bar = progress_bar(total=2 * len(chunks), show=progress, desc="KITTI evaluation")
     parts = []
     for chunk in chunks:
-        parts.append(_pass1(_chunk_data(det, gt, chunk, plan.geometric, classes, max_boxes), plan))
+        parts.append(
+            score_pass(_chunk_data(det, gt, chunk, plan.geometric, classes, max_boxes), plan)
+        )
         bar.update()
-    thresholds = _thresholds_of(parts)
+    thresholds = thresholds_of(parts)
     totals = None
     for chunk in chunks:
         data = _chunk_data(det, gt, chunk, plan.geometric, classes, max_boxes)
-        counts = _pass2(data, plan, thresholds, len(chunk) if by_frame else None)
-        totals = counts if totals is None else _add(totals, counts)
+        counts = count_pass(data, plan, thresholds, len(chunk) if by_frame else None)
+        totals = counts if totals is None else add_counts(totals, counts)
         bar.update()
     bar.close()
     return [done(thresholds, totals)]

@@ -30,7 +30,7 @@ class _Plan:
     strata: list[str] | None = None
 
 
-def _detection_flags(det: pd.DataFrame, classes: Sequence[str]) -> dict:
+def detection_flags(det: pd.DataFrame, classes: Sequence[str]) -> dict:
     """What the detections allow: per class and metric, and whether AOS is defined."""
     return {
         "wanted": _evaluated_classes(det, classes),
@@ -39,7 +39,7 @@ def _detection_flags(det: pd.DataFrame, classes: Sequence[str]) -> dict:
     }
 
 
-def _merge_flags(parts: Sequence[dict]) -> dict:
+def merge_flags(parts: Sequence[dict]) -> dict:
     """Flags of a whole table from those of its chunks."""
     first = parts[0]["wanted"]
     wanted = {
@@ -52,9 +52,12 @@ def _merge_flags(parts: Sequence[dict]) -> dict:
     }
 
 
-def _plan(
+def make_plan(
     flags: dict, classes: Sequence[str], metrics: Sequence[str], strata: list[str] | None = None
 ) -> _Plan:
+    """What is computed: the (class, metric, difficulty, stratum) rows the detections allow
+    (``flags``: :func:`detection_flags`, merged over chunks), and the units that compute them
+    (2D and AOS share one)."""
     compute_aos = flags["alpha_finite"] and flags["n_det"] > 0
     levels = [None] if strata is None else list(range(len(strata)))
     jobs = []
