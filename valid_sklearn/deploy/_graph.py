@@ -83,30 +83,38 @@ class _Builder:
         return self.op("Where", cond, a, b, out=out)
 
 
+#: (x1, y1, x2, y2) @ _CORNERS_TO_CENTRE = (cx, cy, w, h) in pixels, to the last bit of
+#: ``0.5 * (x1 + x2)`` and ``x2 - x1``: halving is exact, and the terms of 0 add nothing, so
+#: each column is one rounding of the same exact sum in any order of summation.
+_CORNERS_TO_CENTRE = np.array(
+    [[0.5, 0.0, -1.0, 0.0], [0.0, 0.5, 0.0, -1.0], [0.5, 0.0, 1.0, 0.0], [0.0, 0.5, 0.0, 1.0]]
+)
+
+
 def _normalised(g: _Builder, box: str, wh: str) -> str:
-    """``_feature_arrays._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H)."""
-    low, high = g.cols(box, 0, 2), g.cols(box, 2, 4)
-    centre = g.op("Mul", g.const(0.5), g.op("Add", low, high))
-    return g.op("Concat", g.op("Div", centre, wh), g.op("Div", g.op("Sub", high, low), wh),
-                axis=1)  # fmt: skip
+    """``_feature_arrays._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H),
+    ``wh`` the (1, 4) row ``W, H, W, H``."""
+    corners = g.once(("corners",), lambda: g.const(_CORNERS_TO_CENTRE))
+    return g.op("Div", g.op("MatMul", box, corners), wh)
 
 
 def _iou(g: _Builder, a: str, b: str) -> str:
     """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m)."""
     a = g.split(a, 4, axis=1)  # (n, 1) each
     b = g.once(("rows", b), lambda: g.split(g.op("Transpose", b, perm=[1, 0]), 4, axis=0))
-    zero = g.const(0.0)
+    zero = g.once(("zero",), lambda: g.const(0.0))
     w = g.op("Sub", g.op("Min", a[2], b[2]), g.op("Max", a[0], b[0]))
     h = g.op("Sub", g.op("Min", a[3], b[3]), g.op("Max", a[1], b[1]))
-    both = g.op("And", g.op("Greater", w, zero), g.op("Greater", h, zero))
-    inter = g.where(both, g.op("Mul", w, h), zero)
+    # max(w, 0) * max(h, 0): w * h where both are positive, else 0 (inputs hold no NaN)
+    inter = g.op("Mul", g.op("Max", w, zero), g.op("Max", h, zero))
     area = lambda c: g.op("Mul", g.op("Sub", c[2], c[0]), g.op("Sub", c[3], c[1]))  # noqa: E731
     area_a = g.once(("area", a[0]), lambda: area(a))
     area_b = g.once(("area", b[0]), lambda: area(b))
     denom = g.op("Sub", g.op("Add", area_a, area_b), inter)
-    positive = g.op("Greater", denom, zero)
-    safe = g.where(positive, denom, g.const(1.0))  # no 0 / 0 where the answer is 0 anyway
-    return g.where(positive, g.op("Div", inter, safe), zero)
+    # a positive denominator is at least the least double, so it divides as it is; where
+    # it is not positive the boxes do not overlap and 0 / tiny is the 0 iou_2d gives
+    tiny = g.once(("tiny",), lambda: g.const(np.nextafter(0.0, 1.0)))
+    return g.op("Div", inter, g.op("Max", denom, tiny))
 
 
 def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
@@ -114,15 +122,6 @@ def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
     n = g.op("Slice", g.op("Shape", x), g.const([0], np.int64), g.const([1], np.int64))
     shape = g.op("Concat", n, g.const([width], np.int64), axis=0)
     return g.op("Expand", g.const([[value]]), shape)
-
-
-def _zero_row(g: _Builder, x: str) -> str:
-    """One row of zeros as wide as the 2D tensor ``x``."""
-    from onnx import numpy_helper
-
-    width = g.op("Slice", g.op("Shape", x), g.const([1], np.int64), g.const([2], np.int64))
-    shape = g.op("Concat", g.const([1], np.int64), width, axis=0)
-    return g.op("ConstantOfShape", shape, value=numpy_helper.from_array(np.zeros(1)))
 
 
 def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> str:
@@ -166,7 +165,7 @@ def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bo
     if matched_flag:
         parts.append(_rows_of(g, box, 1.0, 1))
     block = g.where(hit, g.op("Concat", *parts, axis=1), g.const(0.0))
-    evidence = g.where(hit, g.op("Concat", best_iou, score, axis=1), g.const(0.0))
+    evidence = g.op("Gather", block, g.const([5, 4], np.int64), axis=1)  # its IoU, score
     return block, evidence
 
 
@@ -226,7 +225,9 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
     split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
     # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
     # reference evaluator) run frames without LiDAR boxes too
-    padded = g.op("Concat", X, _zero_row(g, X), axis=0)
+    width = len(slack[0])
+    padded = g.once(("padded", X), lambda: g.op("Concat", X, g.const(np.zeros((1, width))),
+                                                axis=0))  # fmt: skip
     raw = g.op(
         "TreeEnsemble",
         padded,
@@ -310,9 +311,13 @@ def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, n
 def _per_class(g: _Builder, code: str, values: np.ndarray) -> str:
     """``values[code]`` for codes of the vocabulary, the last value for any other code."""
     k = len(values) - 1
-    known = g.op("And", g.op("GreaterOrEqual", code, g.const(0, np.int64)),
-                 g.op("Less", code, g.const(k, np.int64)))  # fmt: skip
-    index = g.where(known, code, g.const(k, np.int64))
+
+    def position():
+        known = g.op("And", g.op("GreaterOrEqual", code, g.const(0, np.int64)),
+                     g.op("Less", code, g.const(k, np.int64)))  # fmt: skip
+        return g.where(known, code, g.const(k, np.int64))
+
+    index = g.once(("class position", code, k), position)
     return g.op("Gather", g.const(values, np.asarray(values).dtype), index, axis=0)
 
 
@@ -367,7 +372,8 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     vocabulary = [str(c) for c in features.classes_]
     g = _Builder()
     box, code = "lidar_boxes", "lidar_classes"
-    wh = g.unsqueeze("image_size", 0) if prepared.normalised else g.const([[1.0, 1.0]])
+    wh = (g.unsqueeze(g.op("Concat", "image_size", "image_size", axis=0), 0)
+          if prepared.normalised else g.const([[1.0, 1.0, 1.0, 1.0]]))  # fmt: skip
     score, unknown = "lidar_scores", None
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
