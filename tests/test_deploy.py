@@ -173,7 +173,8 @@ def test_the_graphs_logistic_is_scipys_to_the_last_place():
     from onnxruntime import InferenceSession
     from scipy.special import expit
 
-    from valid_sklearn.deploy._graph import _Builder, _sigmoid
+    from valid_sklearn.deploy._builder import _Builder
+    from valid_sklearn.deploy._models import _sigmoid
 
     g = _Builder()
     out = _sigmoid(g, "z")

@@ -1,0 +1,65 @@
+"""The one helper every part of the graph is written with: nodes and constants, each output
+named once, the cuts and sums a box tensor needs computed once."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["_Builder"]
+
+
+class _Builder:
+    """Nodes and constants of one graph, each output named once (``t0``, ``t1``, ...)."""
+
+    def __init__(self):
+        self.nodes, self.constants, self._n, self._memo = [], [], 0, {}
+
+    def _name(self, stem: str = "t") -> str:
+        self._n += 1
+        return f"{stem}{self._n}"
+
+    def const(self, value, dtype=np.float64) -> str:
+        from onnx import numpy_helper
+
+        name = self._name("c")
+        self.constants.append(numpy_helper.from_array(np.asarray(value, dtype=dtype), name))
+        return name
+
+    def op(self, kind: str, *inputs: str, out: str | None = None, domain: str = "", **attrs):
+        from onnx import helper
+
+        name = out or self._name()
+        self.nodes.append(helper.make_node(kind, list(inputs), [name], domain=domain, **attrs))
+        return name
+
+    def split(self, x: str, parts: int, axis: int) -> list[str]:
+        """``x`` cut into ``parts`` slices of one along ``axis``, each cut made once."""
+        key = ("split", x, parts, axis)
+        if key not in self._memo:
+            from onnx import helper
+
+            names = [self._name() for _ in range(parts)]
+            self.nodes.append(helper.make_node("Split", [x], names, axis=axis, num_outputs=parts))
+            self._memo[key] = names
+        return self._memo[key]
+
+    def once(self, key, make) -> str:
+        """``make()``, computed once per ``key`` (a box tensor's columns, areas)."""
+        if key not in self._memo:
+            self._memo[key] = make()
+        return self._memo[key]
+
+    def cols(self, x: str, start: int, stop: int) -> str:
+        """Columns ``start:stop`` of a 2D tensor."""
+        return self.op("Slice", x, self.const([start], np.int64), self.const([stop], np.int64),
+                       self.const([1], np.int64))  # fmt: skip
+
+    def col(self, x: str, j: int) -> str:
+        """Column ``j`` of a 2D tensor as a vector."""
+        return self.op("Squeeze", self.cols(x, j, j + 1), self.const([1], np.int64))
+
+    def unsqueeze(self, x: str, axis: int) -> str:
+        return self.op("Unsqueeze", x, self.const([axis], np.int64))
+
+    def where(self, cond: str, a: str, b: str, out: str | None = None) -> str:
+        return self.op("Where", cond, a, b, out=out)

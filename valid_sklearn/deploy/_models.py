@@ -1,0 +1,129 @@
+"""The verifier's part of the graph: the trees (``ai.onnx.ml``'s ``TreeEnsemble``) or the
+paper's MLP, each to the bits of its Python ``_predict_p`` (see :mod:`._graph`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._builder import _Builder
+
+#: How far the runtime's value of a feature may lie from numpy's: onnxruntime's ``sin`` and
+#: ``cos`` are within 7e-16 of the C library's for angles within 50 rad, its
+#: ``sqrt(x*x + z*z)`` within one unit in the last place of ``hypot``; (absolute, relative).
+_FEATURE_SLACK = {"lidar_range": (0.0, 4 * np.finfo(float).eps), "lidar_sin_ry": (2e-15, 0.0),
+                  "lidar_cos_ry": (2e-15, 0.0)}  # fmt: skip
+
+
+def _split_slack(feature_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """Per feature, the (absolute, relative) room a split threshold is widened by."""
+    slack = np.array([_FEATURE_SLACK.get(n, (0.0, 0.0)) for n in feature_names])
+    return slack[:, 0], slack[:, 1]
+
+
+def _trees(g: _Builder, X: str, model, slack) -> str:
+    """A HistGradientBoostingClassifier's ``p`` (its trees as one ``TreeEnsemble``).
+
+    A bin edge is often a training value itself (a weighted quantile), so a box whose
+    feature equals it goes left in Python; where the runtime computes the feature a few
+    units in the last place off (``slack``), the edge is raised by that much, so the box
+    goes left here too. A box goes the other way only if its value lies within the slack
+    above an edge.
+    """
+    from onnx import numpy_helper
+
+    feature, split, true_id, true_leaf, false_id, false_leaf, missing, roots, leaves = (
+        [] for _ in range(9)
+    )
+    for (tree,) in model._predictors:
+        nodes = tree.nodes
+        is_leaf = nodes["is_leaf"].astype(bool)
+        inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
+        # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
+        number = np.empty(len(nodes), dtype=np.int64)
+        number[inner] = len(feature) + np.arange(len(inner))
+        number[leaf] = len(leaves) + np.arange(len(leaf))
+        if not len(inner):  # a lone leaf: a split whose both sides reach it
+            roots.append(len(feature))
+            feature.append(0), split.append(0.0), missing.append(1)
+            true_id.append(int(number[0])), true_leaf.append(1)
+            false_id.append(int(number[0])), false_leaf.append(1)
+        else:
+            roots.append(int(number[0]))
+            left, right = nodes["left"][inner], nodes["right"][inner]
+            feature += nodes["feature_idx"][inner].astype(int).tolist()
+            split += nodes["num_threshold"][inner].astype(float).tolist()
+            missing += nodes["missing_go_to_left"][inner].astype(int).tolist()
+            true_id += number[left].tolist()
+            true_leaf += is_leaf[left].astype(int).tolist()
+            false_id += number[right].tolist()
+            false_leaf += is_leaf[right].astype(int).tolist()
+        leaves += nodes["value"][leaf].astype(float).tolist()
+    feature_at = np.asarray(feature, dtype=np.intp)
+    split = np.asarray(split, dtype=np.float64)
+    split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
+    # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
+    # reference evaluator) run frames without LiDAR boxes too
+    width = len(slack[0])
+    padded = g.once(("padded", X), lambda: g.op("Concat", X, g.const(np.zeros((1, width))),
+                                                axis=0))  # fmt: skip
+    raw = g.op(
+        "TreeEnsemble",
+        padded,
+        domain="ai.onnx.ml",
+        nodes_featureids=feature,
+        nodes_splits=numpy_helper.from_array(split),
+        nodes_modes=numpy_helper.from_array(np.zeros(len(feature), dtype=np.uint8)),  # x <= t
+        nodes_truenodeids=true_id,
+        nodes_trueleafs=true_leaf,
+        nodes_falsenodeids=false_id,
+        nodes_falseleafs=false_leaf,
+        nodes_missing_value_tracks_true=missing,
+        tree_roots=roots,
+        leaf_targetids=[0] * len(leaves),
+        leaf_weights=numpy_helper.from_array(np.asarray(leaves, dtype=np.float64)),
+        n_targets=1,
+        aggregate_function=1,  # sum
+        post_transform=0,
+    )
+    raw = g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64))
+    baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
+    logit = g.op("Add", g.const([baseline]), g.col(raw, 0))
+    return _sigmoid(g, logit)
+
+
+def _sigmoid(g: _Builder, z: str) -> str:
+    """``exp(min(z, 0)) / (1 + exp(-|z|))``: the logistic to a unit in the last place
+    everywhere, as scipy's ``expit``. onnxruntime's double ``Sigmoid`` loses relative
+    precision below ``z = -20`` (8.7e-7 at -23) and gives 0 below about -37, which a final
+    score ``p**b`` magnifies."""
+    top = g.op("Exp", g.op("Min", z, g.const(0.0)))
+    return g.op("Div", top, g.op("Add", g.const(1.0), g.op("Exp", g.op("Neg", g.op("Abs", z)))))
+
+
+def _network(g: _Builder, X: str, verifier) -> str:
+    """The paper's MLP (a Linear/ReLU stack behind a standardisation) and its sigmoid."""
+    from ..verifiers._nn import plain_layers
+
+    h = g.op("Div", g.op("Sub", X, g.const(verifier.mean_)), g.const(verifier.scale_))
+    layers = plain_layers(verifier.net_.module_)
+    for k, (weight_t, bias) in enumerate(layers):
+        h = g.op("Add", g.op("MatMul", h, g.const(weight_t)), g.const(bias))
+        if k < len(layers) - 1:
+            h = g.op("Relu", h)
+    return _sigmoid(g, g.col(h, 0))
+
+
+def exportable(verifier) -> str | None:
+    """Why a pipeline's final step cannot be exported, or ``None``."""
+    from ..verifiers import HGBVerifier, VaLIDVerifier
+    from ..verifiers._nn import plain_layers
+
+    if isinstance(verifier, HGBVerifier):
+        return None
+    if isinstance(verifier, VaLIDVerifier):
+        if getattr(verifier, "quantiles_", None) is not None:
+            return "an MLP with quantiles (its rank transform)"
+        if plain_layers(verifier.net_.module_) is None:
+            return f"module {verifier.module!r} (only the paper's Linear/ReLU network)"
+        return None
+    return f"a {type(verifier).__name__} (expected HGBVerifier or VaLIDVerifier)"
