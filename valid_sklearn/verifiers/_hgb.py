@@ -165,7 +165,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.random_state = random_state
         self.n_threads = n_threads
 
-    def _fit_one(self, X, y, sw, weighted, groups, seed) -> HistGradientBoostingClassifier:
+    def _fit_one(self, rows, seed: int) -> HistGradientBoostingClassifier:
+        y = rows.y
         model = HistGradientBoostingClassifier(
             max_iter=self.max_iter,
             learning_rate=self.learning_rate,
@@ -176,7 +177,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             random_state=seed,
         )
         with one_call_bin_edges():  # the same bins, found in one call per feature
-            return model.fit(X, y, sample_weight=sw * np.where(y == 1, self.pos_weight, 1.0))
+            weights = rows.sw * np.where(y == 1, self.pos_weight, 1.0)
+            return model.fit(rows.X, y, sample_weight=weights)
 
     @staticmethod
     def _proba_one(model, X) -> np.ndarray:
@@ -205,16 +207,11 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         -------
         self : HGBVerifier
         """
-        X, y_index, sw, groups, classes, scores, heights, seed = self._fit_inputs(
-            X, y, sample_weight, groups, classes, scores, heights
-        )
-        weighted = sample_weight is not None
+        rows, seed = self._fit_inputs(X, y, sample_weight, groups, classes, scores, heights)
         with native_threads(self.n_threads):
-            self.model_ = self._fit_one(X, y_index, sw, weighted, groups, seed)
+            self.model_ = self._fit_one(rows, seed)
             self.n_iter_ = int(self.model_.n_iter_)
-            self._fit_operating_point(
-                X, y_index, sw, weighted, groups, classes, scores, heights, seed, detections
-            )
+            self._fit_operating_point(rows, seed, detections)
         return self
 
     _KIND = "hgb"

@@ -314,8 +314,8 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         """Whether the network is the tabular options' module rather than the paper's."""
         return self.embedding is not None or self.ensemble_size is not None
 
-    def _fit_one(self, X, y, sw, weighted, groups, seed) -> _Net:
-        return self._train(X, y, sw, weighted, groups, seed)[0]
+    def _fit_one(self, rows, seed: int) -> _Net:
+        return self._train(rows, seed)[0]
 
     @_fit_context(prefer_skip_nested_validation=True)
     def fit(
@@ -358,9 +358,8 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         -------
         self : VaLIDVerifier
         """
-        X, y_index, sw, groups, classes, scores, heights, seed = self._fit_inputs(
-            X, y, sample_weight, groups, classes, scores, heights
-        )
+        rows, seed = self._fit_inputs(X, y, sample_weight, groups, classes, scores, heights)
+        X, sw = rows.X, rows.sw
         self._check_hidden_sizes()
         self.quantiles_ = (
             None
@@ -377,14 +376,9 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
         self.bins_ = (
             feature_bins(self._scaled(X).numpy()) if self.embedding == "piecewise" else None
         )
-        weighted = sample_weight is not None
         with torch_threads(self.n_threads), native_threads(self.n_threads):
-            self.net_, self.n_epochs_, self.best_epoch_ = self._train(
-                X, y_index, sw, weighted, groups, seed
-            )
-            self._fit_operating_point(
-                X, y_index, sw, weighted, groups, classes, scores, heights, seed, detections
-            )
+            self.net_, self.n_epochs_, self.best_epoch_ = self._train(rows, seed)
+            self._fit_operating_point(rows, seed, detections)
         return self
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:

@@ -85,8 +85,10 @@ class MLPTraining:
     def _inputs(X: torch.Tensor, w: np.ndarray | None) -> dict:
         return {"X": X} if w is None else {"X": X, "sample_weight": torch.as_tensor(w)}
 
-    def _train(self, X, y, sw, weighted, groups, seed) -> tuple[_Net, int, int]:
-        """One network on rows ``X``; early stopping holds out a share of the groups."""
+    def _train(self, rows, seed: int) -> tuple[_Net, int, int]:
+        """One network on ``rows`` (a :class:`~valid_sklearn.verifiers._fit_rows.FitRows`);
+        early stopping holds out a share of the groups."""
+        X, y, sw, weighted, groups = rows.X, rows.y, rows.sw, rows.weighted, rows.groups
         Xs = self._scaled(X)
         yt = torch.as_tensor(y, dtype=_DTYPE)
         valid = None

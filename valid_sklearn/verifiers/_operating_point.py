@@ -14,11 +14,9 @@ from numbers import Integral, Real
 import numpy as np
 import pandas as pd
 from sklearn.model_selection import GroupKFold, check_cv
-from sklearn.utils import check_random_state
-from sklearn.utils.multiclass import check_classification_targets, type_of_target
 from sklearn.utils.validation import check_is_fitted, validate_data
 
-from .._sklearn_compat import StrOptions, _check_sample_weight
+from .._sklearn_compat import StrOptions
 from ..fusion import (
     ADMISSIONS,
     FUSIONS,
@@ -36,6 +34,7 @@ from ..fusion import (
 from ..tables import ValidSklearnWarning
 from ._constraints import Number
 from ._files import MAX_GAMMA, VerifierFiles
+from ._fit_rows import FitRows, fit_rows
 
 #: the KITTI metrics that may choose the blend, or guard it
 RACE_METRICS = ("3d", "bev", "2d", "aos")
@@ -108,7 +107,7 @@ def class_tp_loss_thresholds(
 class OperatingPointMixin(VerifierFiles):
     """Thresholds and fusion exponent from out-of-fold predictions (see the module).
 
-    Subclasses define ``_fit_one(X, y, sw, weighted, groups, seed) -> model``,
+    Subclasses define ``_fit_one(rows, seed) -> model`` (``rows``: a :class:`FitRows`),
     ``_proba_one(model, X) -> p`` and ``_predict_p(X)`` (the fitted model's ``p``) and call
     :meth:`_fit_operating_point` at the end of ``fit``; the parameters below are theirs.
     """
@@ -135,58 +134,10 @@ class OperatingPointMixin(VerifierFiles):
         if self._IMAGE_MODEL:
             self.model_2d_ = model
 
-    #: Rows are cut into this many contiguous blocks when no frame groups are given.
-    _FALLBACK_BLOCKS = 20
-
     def _fit_inputs(self, X, y, sample_weight, groups, classes, scores, heights):
-        """``fit``'s arguments checked once for every verifier: the matrix, two classes
-        (``y`` as indices into ``classes_``), one value per row of everything else, and the
-        seed of this fit."""
-        X, y = validate_data(self, X, y, dtype=np.float64)
-        check_classification_targets(y)
-        y_type = type_of_target(y, input_name="y", raise_unknown=True)
-        name = type(self).__name__
-        if y_type != "binary":
-            raise ValueError(
-                "Only binary classification is supported. The type of the target is "
-                f"{y_type}. {name} tells real boxes (the larger label) from false ones."
-            )
-        self.classes_, y_index = np.unique(y, return_inverse=True)
-        if len(self.classes_) != 2:
-            raise ValueError(
-                f"{name} needs both classes in y to train; got only one class: "
-                f"{self.classes_.tolist()}"
-            )
-        n = len(y)
-        return (
-            X,
-            y_index,
-            _check_sample_weight(sample_weight, X, dtype=np.float64),
-            self._row_groups(groups, n),
-            self._row_values(classes, n, "classes", dtype=str),
-            self._row_values(scores, n, "scores", dtype=np.float64),
-            self._row_values(heights, n, "heights", dtype=np.float64),
-            int(check_random_state(self.random_state).randint(np.iinfo(np.int32).max - 64)),
-        )
-
-    def _row_values(self, values, n: int, name: str, dtype=None) -> np.ndarray | None:
-        """One value per row of X (``None`` passes through), or a ValueError naming it."""
-        if values is None:
-            return None
-        values = np.asarray(values, dtype=dtype)
-        if values.shape != (n,):
-            raise ValueError(
-                f"{type(self).__name__}.fit: '{name}' has shape {values.shape}; expected one "
-                f"value per row of X ({n},)"
-            )
-        return values
-
-    def _row_groups(self, groups, n: int) -> np.ndarray:
-        """The frame of every row; without frames, contiguous blocks (a frame-sorted table
-        keeps its frames together)."""
-        if groups is None:
-            return np.arange(n) * self._FALLBACK_BLOCKS // max(n, 1)
-        return self._row_values(groups, n, "groups")
+        """``fit``'s arguments checked once for every verifier (:func:`fit_rows`): its rows
+        and the seed of this fit."""
+        return fit_rows(self, X, y, sample_weight, groups, classes, scores, heights)
 
     def _folds(self, X, y, groups):
         if isinstance(self.cv, Integral):
@@ -199,11 +150,10 @@ class OperatingPointMixin(VerifierFiles):
             return GroupKFold(n_splits=self.cv).split(X, y, groups)
         return check_cv(self.cv).split(X, y, groups)
 
-    def _fit_operating_point(
-        self, X, y, sw, weighted, groups, classes, scores, heights, seed, detections=None
-    ) -> None:
+    def _fit_operating_point(self, rows: FitRows, seed: int, detections=None) -> None:
         """Set ``threshold_``, ``class_thresholds_``, the final-score rule (``fusion_``,
         ``fusion_b_``, ``fusion_gamma_``) and ``oof_proba_``."""
+        X, y, groups, classes = rows.X, rows.y, rows.groups, rows.classes
         self.class_thresholds_ = {}
         self.threshold_ = float(self.threshold)
         self.fusion_ = self.fusion
@@ -228,12 +178,12 @@ class OperatingPointMixin(VerifierFiles):
             return
         oof = np.zeros(len(y))
         for k, (tr, te) in enumerate(self._folds(X, y, groups)):
-            model = self._fit_one(X[tr], y[tr], sw[tr], weighted, groups[tr], seed + 1 + k)
+            model = self._fit_one(rows.take(tr), seed + 1 + k)
             oof[te] = self._proba_one(model, X[te])
         self.oof_proba_ = oof
         if auto_gamma:
             self._set_thresholds(oof, y, classes)
-            if scores is None:
+            if rows.scores is None:
                 raise ValueError(
                     f"{type(self).__name__} with fusion='power', gamma='auto' needs the LiDAR "
                     "score of every row to choose gamma ('scores' in fit; VaLIDPipeline passes "
@@ -241,10 +191,10 @@ class OperatingPointMixin(VerifierFiles):
                 )
             accepted = oof >= self.row_thresholds(classes)
             self.fusion_gamma_ = choose_gamma(
-                scores, oof, y, accepted, heights, classes, rejected=self.rejected
+                rows.scores, oof, y, accepted, rows.heights, classes, rejected=self.rejected
             )
         elif race:
-            self._race(X, y, sw, weighted, groups, classes, seed, detections, oof)
+            self._race(rows, seed, detections, oof)
         else:
             self._set_thresholds(oof, y, classes)
 
@@ -266,16 +216,17 @@ class OperatingPointMixin(VerifierFiles):
             )
         return list(dict.fromkeys([self.metric, *metrics]))
 
-    def _race(self, X, y, sw, weighted, groups, classes, seed, detections, oof) -> None:
+    def _race(self, rows: FitRows, seed: int, detections, oof) -> None:
         """Choose the final score per class by KITTI AP of the out-of-fold rescored frames:
         the blend ``b``, and, where 2D or orientation AP is guarded and the verifier has an
         image model, the weight ``a`` of its ``p_2d`` (the box is right in the image)."""
-        if not isinstance(detections, pd.DataFrame) or len(detections) != len(y):
+        if not isinstance(detections, pd.DataFrame) or len(detections) != len(rows.y):
             raise ValueError(
                 f"{type(self).__name__}.fit: 'detections' must be the detection table of "
-                f"the {len(y)} rows of X (VaLIDPipeline passes it); got "
+                f"the {len(rows.y)} rows of X (VaLIDPipeline passes it); got "
                 f"{type(detections).__name__} of length {len(detections)}"
             )
+        X, y, groups, classes = rows.X, rows.y, rows.groups, rows.classes
         metrics = self._race_metrics()
         y_2d, oof_2d = None, None
         if self._IMAGE_MODEL and {"2d", "aos"} & set(metrics):
@@ -285,8 +236,7 @@ class OperatingPointMixin(VerifierFiles):
             if len(np.unique(y_2d)) == 2:
                 oof_2d = np.zeros(len(y))
                 for k, (tr, te) in enumerate(self._folds(X, y_2d, groups)):
-                    model = self._fit_one(X[tr], y_2d[tr], sw[tr], weighted, groups[tr],
-                                          seed + 101 + k)  # fmt: skip
+                    model = self._fit_one(rows.take(tr, y_2d), seed + 101 + k)
                     oof_2d[te] = self._proba_one(model, X[te])
         weights = WEIGHTS_2D if oof_2d is not None else (0.0,)
         candidates = []  # per weight: p, its thresholds and verdicts
@@ -321,9 +271,7 @@ class OperatingPointMixin(VerifierFiles):
         self.weight_2d_ = float(a)
         self.class_thresholds_ = dict(thresholds)
         self._set_blends(choice)
-        self._set_model_2d(
-            self._fit_one(X, y_2d, sw, weighted, groups, seed + 100) if a > 0 else None
-        )
+        self._set_model_2d(self._fit_one(rows.take(None, y_2d), seed + 100) if a > 0 else None)
 
     def _set_blends(self, choice) -> None:
         """``fusion_b_`` from a :func:`~valid_sklearn.fusion.race_choice`; a class where no
