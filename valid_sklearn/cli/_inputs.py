@@ -1,7 +1,7 @@
-"""The input grammar every command shares: ``PATH``, ``kitti:``, ``list:``, ``coco:``,
-``yolo:`` and ``openpcdet:`` detections (``--det``, ``--lidar``, ``--camera``), KITTI labels
-(``--gt``), ``--class-map``, and the checks of inputs and outputs (one-line errors through
-:class:`Fail`)."""
+"""The inputs every command shares: detections by :func:`valid_sklearn.io.read_detections`'s
+grammar (``PATH``, ``kitti:``, ``list:``, ``coco:``, ``yolo:``, ``openpcdet:``; ``--det``,
+``--lidar``, ``--camera``), KITTI labels (``--gt``), ``--class-map``, ``--image-sizes``, and
+the checks of inputs and outputs (one-line errors through :class:`Fail`)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import pandas as pd
+
+from ..io import FORMATS, detection_format, split_format
 
 __all__ = [
     "FORMATS",
@@ -49,43 +51,23 @@ def parse_class_map(spec: str | None) -> dict[int, str] | None:
     return out
 
 
-#: The format prefixes of every detection input (``FORMAT:PATH``); without one, a single
-#: .txt / .txt.gz file is a one-list file and anything else KITTI per-frame files.
-FORMATS = ("kitti", "list", "coco", "yolo", "openpcdet")
-
-
-def split_format(spec: str) -> tuple[str, str]:
-    """``'coco:results.json'`` -> ``('coco', 'results.json')``; no known prefix: ``'auto'``."""
-    fmt, colon, rest = spec.partition(":")
-    return (fmt, rest) if colon and fmt in FORMATS else ("auto", spec)
-
-
 def read_detections(spec: str, frames, class_map=None, image_sizes=None, default="auto"):
-    """Any detection input, as every command reads it: ``PATH`` or ``FORMAT:PATH``.
+    """Any detection input, as every command reads it: ``PATH`` or ``FORMAT:PATH``
+    (:func:`valid_sklearn.io.read_detections`), ``image_sizes`` the ``--image-sizes`` spec.
 
     ``default`` is the format of a ``PATH`` without prefix (``'auto'``: by its name).
     """
-    from ..io import (
-        read_coco_detections,
-        read_frame_list_detections,
-        read_kitti_detections,
-        read_yolo_detections,
-    )
+    from ..io import read_detections as read
 
     fmt, path = split_format(spec)
     if fmt == "auto":
         fmt = detection_format(path) if default == "auto" else default
-    if fmt == "openpcdet":
-        return _read_result_pickle(path, frames)
-    if fmt == "list":
-        return read_frame_list_detections(path, class_map=class_map, frames=frames)
-    if fmt == "coco":  # category ids through --class-map, image ids are frame numbers
-        return read_coco_detections(path, categories=class_map, frames=frames)
+    sizes = None
     if fmt == "yolo":
         if class_map is None:
             raise Fail(f"{path}: YOLO results need --class-map ID=NAME,...")
-        return read_yolo_detections(path, read_sizes(image_sizes, frames), class_map, frames)
-    return read_kitti_detections(path, frames=frames)
+        sizes = read_sizes(image_sizes, frames)
+    return read(f"{fmt}:{path}", frames, class_map=class_map, image_sizes=sizes)
 
 
 def one_size(spec: str | None) -> tuple[int, int] | None:
@@ -155,40 +137,13 @@ def read_lidar(args, frames, spec=None, flag="--lidar", default="auto"):
     fmt = (detection_format(path) if default == "auto" else default) if fmt == "auto" else fmt
     if calib is None or fmt != "openpcdet":  # other formats hold their 2D boxes
         return read_detections(spec, frames, class_map, args.image_sizes, default)
+    from ..io import read_detections as read_detections_of
     from ..io import read_kitti_calibration
 
     calibration = read_kitti_calibration(calib)  # every frame: the pickle may hold more
     sizes = read_sizes(args.image_sizes, frames)
-    return _read_result_pickle(path, frames, calibration, sizes, args.lidar_origin)
-
-
-def _read_result_pickle(path: str, frames, calibration=None, sizes=None, origin="centre"):
-    """An OpenPCDet / mmdetection3d result pickle, restricted to ``frames``."""
-    from ..io import read_openpcdet_results
-
-    table = read_openpcdet_results(path, calibration, sizes, lidar_origin=origin)
-    if frames is not None:
-        known = set(table["frame"].cat.categories)
-        missing = sorted(set(frames) - known)
-        if len(missing) > table.attrs.get("unnamed_empty_frames", 0):
-            # as for KITTI folders: a frame the pickle does not hold is an error, not empty
-            raise Fail(
-                f"{path}: {len(missing)} of the requested frames are not in the pickle "
-                f"({', '.join(missing[:5])}{', ...' if len(missing) > 5 else ''}); expected "
-                "an entry for every frame of --frames"
-            )
-        table = table[table["frame"].astype(str).isin(set(frames)).to_numpy()]
-        table["frame"] = table["frame"].cat.set_categories(sorted(frames))
-    return table
-
-
-def detection_format(path: str) -> str:
-    """A one-list file is a single .txt / .txt.gz, a result pickle (OpenPCDet,
-    mmdetection3d) a .pkl / .pkl.gz; anything else is per-frame KITTI files."""
-    p = Path(path)
-    if p.is_file() and p.name.endswith((".pkl", ".pkl.gz")):
-        return "openpcdet"
-    return "list" if p.is_file() and p.name.endswith((".txt", ".txt.gz")) else "kitti"
+    return read_detections_of(f"openpcdet:{path}", frames, calibration=calibration,
+                              image_sizes=sizes, lidar_origin=args.lidar_origin)  # fmt: skip
 
 
 def parse_cameras(

@@ -17,11 +17,15 @@
   read with a restricted unpickler (:mod:`valid_sklearn.io._unpickle`) that admits only
   numpy arrays and plain containers.
 
+:func:`read_detections` reads any of them by one name (``PATH`` or ``FORMAT:PATH``, as the
+command line names its inputs).
+
 Every reader returns the schema of :mod:`valid_sklearn.tables` and names the file, line or
 record, and field of the first problem in a :class:`~valid_sklearn.tables.KittiFormatError`.
 """
 
 from ..tables import KittiFormatError
+from ._any import FORMATS, detection_format, read_detections, split_format
 from ._calib import read_kitti_calibration
 from ._coco import read_coco_detections, write_coco_detections
 from ._images import read_image_folder_sizes
@@ -40,9 +44,12 @@ from ._yolo import read_yolo_detections
 
 __all__ = [
     "DEFAULT_CLASS_MAP",
+    "FORMATS",
     "KittiFormatError",
     "PLACEHOLDERS",
+    "detection_format",
     "read_coco_detections",
+    "read_detections",
     "read_frame_list",
     "read_frame_list_detections",
     "read_image_folder_sizes",
@@ -52,6 +59,7 @@ __all__ = [
     "read_kitti_labels",
     "read_openpcdet_results",
     "read_yolo_detections",
+    "split_format",
     "write_coco_detections",
     "write_kitti_detections",
     "write_openpcdet_results",
