@@ -21,7 +21,8 @@ from _common import machine
 from joblib import Parallel, delayed
 
 from valid_sklearn.datasets import load_kitti_val
-from valid_sklearn.experiment import LIDARS, SETTINGS, _Split
+from valid_sklearn.experiment import LIDARS, SETTINGS
+from valid_sklearn.experiment._protocol import _Split  # one split at a time
 from valid_sklearn.fusion import fuse_scores
 from valid_sklearn.metrics import kitti_evaluate
 

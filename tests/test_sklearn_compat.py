@@ -73,3 +73,31 @@ def test_no_other_module_imports_another_packages_private_names():
         for m in private.finditer(path.read_text())
     ]
     assert found == []
+
+
+def test_deprecate_positional_args_warns_and_passes_them_on():
+    @compat._deprecate_positional_args(version="0.7")
+    def f(a, *, b=1, c=2):
+        return a, b, c
+
+    assert f(0, b=5) == (0, 5, 2)
+    with pytest.warns(FutureWarning, match=r"Pass b=5, c=6 as keyword args\. From version 0\.7"):
+        assert f(0, 5, 6) == (0, 5, 6)
+
+
+def test_options_after_the_data_are_keyword_only(kitti_val):
+    from valid_sklearn import make_valid_pipeline, rescore_detections
+
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    with pytest.warns(FutureWarning, match="Pass iou_threshold=0.6 as keyword args"):
+        pipe = make_valid_pipeline(cams, kitti_val.image_sizes, 0.6)
+    assert pipe.named_steps["features"].iou_threshold == 0.6
+
+    class Half:
+        def predict_proba(self, X):
+            return np.full((len(X), 2), 0.5)
+
+    det = kitti_val.lidar["pointgnn"].head(5)
+    with pytest.warns(FutureWarning, match="Pass drop_rejected=True as keyword args"):
+        out = rescore_detections(Half(), det, True)
+    assert out["score"].tolist() == (det["score"] * 0.5).tolist()

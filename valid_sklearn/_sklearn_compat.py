@@ -1,8 +1,9 @@
 """The private names of scikit-learn that VaLID uses, in one place (as imbalanced-learn keeps
-its own): the fit-time parameter validation, the sample-weight check, and the histogram
-gradient boosting internals the tree verifier reads and checks in model files. Each is
-tested by name (``tests/test_sklearn_compat.py``), so a scikit-learn release that moves one
-fails one test that says which."""
+its own): the fit-time parameter validation, the sample-weight check, the warning for
+options passed by position that became keyword-only, and the histogram gradient boosting
+internals the tree verifier reads and checks in model files. Each is tested by name
+(``tests/test_sklearn_compat.py``), so a scikit-learn release that moves one fails one test
+that says which."""
 
 from __future__ import annotations
 
@@ -10,12 +11,13 @@ from types import SimpleNamespace
 
 from sklearn.base import _fit_context
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.validation import _check_sample_weight
+from sklearn.utils.validation import _check_sample_weight, _deprecate_positional_args
 
 __all__ = [
     "Interval",
     "StrOptions",
     "_check_sample_weight",
+    "_deprecate_positional_args",
     "_fit_context",
     "hgb_binning",
     "hgb_parts",

@@ -182,8 +182,8 @@ class SavedModel:
         pipe = make_valid_pipeline(
             cameras,
             image_sizes,
-            f["iou_threshold"],
-            f["matched_flag"],
+            iou_threshold=f["iou_threshold"],
+            matched_flag=f["matched_flag"],
             verifier=self.verifier,
             class_feature=f["class_feature"],
             lidar_3d=f["lidar_3d"],

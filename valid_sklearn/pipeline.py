@@ -10,6 +10,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.utils.validation import has_fit_parameter
 
 from ._defaults import DEFAULT_LIDAR_3D, DEFAULT_MAX_TP_LOSS, DEFAULT_VERIFIER
+from ._sklearn_compat import _deprecate_positional_args
 from .features import FeatureBuilder
 
 __all__ = [
@@ -125,13 +126,14 @@ def build_verifier(name: str, **params):
     return estimator(**params)
 
 
+@_deprecate_positional_args(version="0.7")
 def make_valid_pipeline(
     cameras: Mapping[str, pd.DataFrame],
     image_sizes=None,
+    *,
     iou_threshold=0.5,
     matched_flag: bool = False,
     verifier=None,
-    *,
     class_feature: bool = True,
     lidar_3d: bool = DEFAULT_LIDAR_3D,
     max_tp_loss: float | None = DEFAULT_MAX_TP_LOSS,

@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 
 from ._prepared import PreparedModel, supports
+from ._sklearn_compat import _deprecate_positional_args
 from .tables import validate_table
 
 __all__ = ["rescore_detections", "DEFAULT_THRESHOLD", "FAST_PATH_ROWS"]
@@ -142,9 +143,11 @@ def check_threshold(threshold, name: str = "threshold") -> float:
     return value
 
 
+@_deprecate_positional_args(version="0.7")
 def rescore_detections(
     estimator,
     detections: pd.DataFrame,
+    *,
     drop_rejected: bool | None = None,
     threshold: float | None = None,
     max_boxes: int | None = 500_000,

@@ -56,6 +56,10 @@ def fit_model(
     if method != "valid":
         raise ValueError(f"method must be 'valid' or 'clocs'; got {method!r}")
     pipe = make_valid_pipeline(
-        cameras, image_sizes, iou_threshold, ground_truth=ground_truth, **pipeline_params
+        cameras,
+        image_sizes,
+        iou_threshold=iou_threshold,
+        ground_truth=ground_truth,
+        **pipeline_params,
     )
     return SavedModel.from_pipeline(pipe.fit(lidar, y))

@@ -19,7 +19,6 @@ from ._protocol import (
     run_split,
     split_frames,
 )
-from ._protocol import _Split as _Split  # the benchmarks drive single splits
 
 __all__ = [
     "CAMERAS",

@@ -5,7 +5,6 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from ..rescoring import rejected_rule, rescore_detections
 from ..tables import ValidSklearnWarning
 from ._kitti import CLASSES, DIFFICULTIES, METRICS, kitti_evaluate
 
@@ -139,6 +138,9 @@ class KittiAPScorer:
                 ValidSklearnWarning,
                 stacklevel=2,
             )
+        # imported when scoring: kitti_evaluate alone never loads scikit-learn
+        from ..rescoring import rejected_rule, rescore_detections
+
         scored = rescore_detections(estimator, X, drop_rejected=False, threshold=self.threshold)
         frames = pd.unique(scored["frame"].astype(str))  # every frame of X, kept or not
         self._warn_shared_frames(estimator, np.asarray(frames, dtype=str))
