@@ -45,6 +45,13 @@ class OnnxFrameVerifier(FrameReader):
     threads : int, default=1
         onnxruntime's intra-op threads (one frame's work is too small to share).
 
+    Notes
+    -----
+    The session runs the graph as written (``ORT_DISABLE_ALL``): its nodes are already the
+    Python path's formulas, and onnxruntime's default rewrites made a frame 1.08-1.35x
+    slower here, with the same outputs bit for bit (every val frame of the shipped
+    LiDARs). A C++ caller may keep either setting.
+
     Attributes
     ----------
     metadata : dict
@@ -119,6 +126,9 @@ class OnnxFrameVerifier(FrameReader):
         self._read_sizes(image_sizes, calibration)
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads, options.inter_op_num_threads = int(threads), 1
+        # as written: each node is the Python room's formula already, and the runtime's
+        # rewrites (layout changes, fusions) only cost a frame's few boxes time
+        options.graph_optimization_level = onnxruntime.GraphOptimizationLevel.ORT_DISABLE_ALL
         self._session = onnxruntime.InferenceSession(
             graph.SerializeToString(), options, providers=["CPUExecutionProvider"]
         )
