@@ -2,7 +2,9 @@
 here, by name; and no module but valid_sklearn._sklearn_compat imports a private module or
 name of another package."""
 
+import ast
 import re
+import sys
 from numbers import Real
 from pathlib import Path
 
@@ -73,6 +75,68 @@ def test_no_other_module_imports_another_packages_private_names():
         for m in private.finditer(path.read_text())
     ]
     assert found == []
+
+
+def _another_package(module: str) -> bool:
+    """A third-party package (the standard library's hooks, such as ``warnings.showwarning``
+    inside ``catch_warnings``, are made to be set)."""
+    top = module.split(".")[0]
+    return top != "valid_sklearn" and top not in sys.stdlib_module_names
+
+
+def _foreign_assignments(source: str) -> list[str]:
+    """Assignments to an attribute of another package's module or object: a name imported
+    from another package, or one bound to what the compatibility module hands over."""
+    tree = ast.parse(source)
+    foreign = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            foreign |= {(a.asname or a.name).split(".")[0] for a in node.names
+                        if _another_package(a.name)}  # fmt: skip
+        elif isinstance(node, ast.ImportFrom) and not node.level:
+            if _another_package(node.module or ""):
+                foreign |= {a.asname or a.name for a in node.names}
+        elif isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            func = node.value.func
+            name = getattr(func, "attr", getattr(func, "id", ""))
+            if name in ("hgb_binning", "hgb_parts"):
+                foreign |= {t.id for t in node.targets if isinstance(t, ast.Name)}
+
+    def root(node):
+        while isinstance(node, ast.Attribute | ast.Subscript):
+            node = node.value
+        return node.id if isinstance(node, ast.Name) else None
+
+    found = []
+    for node in ast.walk(tree):
+        targets = []
+        if isinstance(node, ast.Assign):
+            targets = node.targets
+        elif isinstance(node, ast.AugAssign | ast.AnnAssign):
+            targets = [node.target]
+        elif isinstance(node, ast.Call) and getattr(node.func, "id", "") in ("setattr", "delattr"):
+            targets = [ast.Attribute(value=node.args[0], attr="?")] if node.args else []
+        elif isinstance(node, ast.Delete):
+            targets = node.targets
+        found += [f"line {t.lineno if hasattr(t, 'lineno') else node.lineno}: {ast.unparse(t)}"
+                  for t in targets
+                  if isinstance(t, ast.Attribute) and root(t) in foreign]  # fmt: skip
+    return found
+
+
+def test_no_module_assigns_to_another_packages_attributes():
+    found = {
+        str(path.relative_to(PACKAGE)): hits
+        for path in sorted(PACKAGE.rglob("*.py"))
+        if (hits := _foreign_assignments(path.read_text()))
+    }
+    assert found == {}
+    # the check sees a swap of scikit-learn's private function, as 0.5's binning made
+    swap = "binning = hgb_binning()\nbinning._find_binning_thresholds = fast\n"
+    assert _foreign_assignments(swap) == ["line 2: binning._find_binning_thresholds"]
+    assert _foreign_assignments("import sklearn\nsetattr(sklearn, 'x', 1)\n") == [
+        "line 2: sklearn.?"
+    ]
 
 
 def test_deprecate_positional_args_warns_and_passes_them_on():

@@ -261,12 +261,13 @@ def test_pipeline_names_the_verifier_a_parameter_belongs_to():
 
 def test_one_call_bin_edges_are_scikit_learns_bit_for_bit(kitti_val):
     """The verifier's weighted bins come from one call per feature; the edges, and so the
-    trees, are scikit-learn's own."""
+    trees, are scikit-learn's own, in a plain ensemble; scikit-learn's module is untouched."""
     from sklearn.ensemble import HistGradientBoostingClassifier
     from sklearn.ensemble._hist_gradient_boosting import binning
 
     from valid_sklearn import FeatureBuilder, label_detections
-    from valid_sklearn.verifiers._binning import one_call_bin_edges
+    from valid_sklearn._sklearn_compat import hgb_parts
+    from valid_sklearn.verifiers._binning import _one_call_edges, fit_one_call
 
     lidar = kitti_val.lidar["pointrcnn"]
     part = lidar[lidar["frame"].isin(kitti_val.frames[:1200])]
@@ -277,21 +278,22 @@ def test_one_call_bin_edges_are_scikit_learns_bit_for_bit(kitti_val):
     rng = np.random.default_rng(0)
     ties = np.round(rng.normal(size=(5000, 3)), 2)  # ~600 values, ties; a few zero weights
     uneven = rng.uniform(0, 3, 5000) * (rng.random(5000) > 0.05)
-    with one_call_bin_edges():
-        assert binning._find_binning_thresholds is not own
-        for col, weights in [*((X[:, j], w) for j in range(X.shape[1])),
-                             *((ties[:, j], uneven) for j in range(3))]:  # fmt: skip
-            col = np.ascontiguousarray(col)
-            for bins in (255, 63):
-                np.testing.assert_array_equal(
-                    binning._find_binning_thresholds(col, bins, weights),
-                    own(col, bins, weights),
-                )
-    assert binning._find_binning_thresholds is own  # restored
+    for col, weights in [*((X[:, j], w) for j in range(X.shape[1])),
+                         *((ties[:, j], uneven) for j in range(3))]:  # fmt: skip
+        for bins in (255, 63):
+            np.testing.assert_array_equal(
+                _one_call_edges(col, bins, weights, own, binning.ALMOST_INF),
+                own(np.ascontiguousarray(col), bins, weights),
+            )
+    before = dict(vars(binning))
     params = {"max_iter": 20, "early_stopping": False, "random_state": 0}
-    with one_call_bin_edges():
-        fast = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
+    fast = fit_one_call(HistGradientBoostingClassifier(**params), X, y, w)
+    assert vars(binning) == before  # scikit-learn's module as it was
     slow = HistGradientBoostingClassifier(**params).fit(X, y, sample_weight=w)
+    assert type(fast) is HistGradientBoostingClassifier
+    assert type(fast._bin_mapper) is hgb_parts().BinMapper
+    for a, b in zip(fast._bin_mapper.bin_thresholds_, slow._bin_mapper.bin_thresholds_):
+        np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(fast.predict_proba(X), slow.predict_proba(X))
 
 

@@ -21,7 +21,7 @@ from .._defaults import (
 )
 from .._sklearn_compat import _fit_context
 from .._threads import native_threads
-from ._binning import one_call_bin_edges
+from ._binning import fit_one_call
 from ._constraints import Number
 from ._operating_point import OperatingPointMixin, mix_2d
 from ._trees import FlatTrees, check_tree_model
@@ -176,9 +176,8 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
             early_stopping=False,
             random_state=seed,
         )
-        with one_call_bin_edges():  # the same bins, found in one call per feature
-            weights = rows.sw * np.where(y == 1, self.pos_weight, 1.0)
-            return model.fit(rows.X, y, sample_weight=weights)
+        weights = rows.sw * np.where(y == 1, self.pos_weight, 1.0)
+        return fit_one_call(model, rows.X, y, weights)  # the same bins, in one call a feature
 
     @staticmethod
     def _proba_one(model, X) -> np.ndarray:
