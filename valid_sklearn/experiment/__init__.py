@@ -1,10 +1,11 @@
 """The VaLID experiment on the embedded KITTI val data: the protocol (:mod:`._protocol`:
 frame splits, fits, controls, tidy rows) apart from its presentation (:mod:`._presentation`:
-tables, figures, the demo)."""
+tables and the demo; :mod:`._figures`: its pictures)."""
 
 from ..pipeline import make_valid_pipeline
-from ._presentation import CAMERAS, MAIN_SETTINGS, methods_table, run_demo
+from ._presentation import MAIN_SETTINGS, methods_table, run_demo
 from ._protocol import (
+    CAMERAS,
     CLOCS,
     DEFAULT,
     DEFAULT_PIPELINE,

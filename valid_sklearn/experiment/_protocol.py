@@ -35,6 +35,7 @@ SETTINGS: dict[str, tuple[str, ...]] = {
 LIDAR_ONLY = "LiDAR only"
 #: Display names of the embedded LiDAR detectors.
 LIDARS: dict[str, str] = {"pointgnn": "Point-GNN", "pointrcnn": "PointRCNN", "ted_s": "TED-S"}
+CAMERAS: dict[str, str] = {"fpointnet": "Frustum-PointNets", "yolo": "YOLO (saw val)"}
 #: What :func:`~valid_sklearn.pipeline.make_valid_pipeline` gets in the experiment.
 DEFAULT_PIPELINE: dict = {}
 #: The method side by side for each camera setting: the package's default, the paper's

@@ -1,0 +1,69 @@
+"""The pooled table of several (LiDAR, camera) pairs a shipped verifier learns from."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from ..tables import frame_id
+from ._quantiles import with_quantiles
+
+#: Frame ids of the ``k``-th pooled pair are shifted by ``k * FRAME_OFFSET``: KITTI's
+#: frames stay below it, so every pair's frames stay apart and six digits long.
+FRAME_OFFSET = 10_000
+
+
+def _shifted(table: pd.DataFrame, k: int) -> pd.DataFrame:
+    frame = table["frame"].astype(str).astype(np.int64) + k * FRAME_OFFSET
+    return table.assign(frame=frame.map(frame_id))
+
+
+def pool_pairs(
+    lidars: Mapping[str, pd.DataFrame],
+    cameras: Mapping[str, pd.DataFrame],
+    ground_truth: pd.DataFrame,
+    image_sizes: pd.DataFrame,
+    frames: Sequence[str],
+    camera: str = "camera",
+) -> dict:
+    """Every (LiDAR, camera) pair on ``frames`` as one table, scores as quantiles.
+
+    The ``k``-th pair's frames are renamed ``frame + k * FRAME_OFFSET`` (its ground truth
+    and image sizes with them), so that pairs never share a frame; every camera is named
+    ``camera``. Quantiles are computed within each detector's own outputs on ``frames``.
+
+    Returns
+    -------
+    pooled : dict
+        ``lidar``, ``cameras`` (``{camera: table}``), ``ground_truth``, ``image_sizes``
+        and ``detector`` (the LiDAR name of every row of ``lidar``).
+    """
+    if (len(lidars) * len(cameras) + 1) * FRAME_OFFSET >= 1_000_000:
+        raise ValueError(f"pool_pairs: at most {1_000_000 // FRAME_OFFSET - 1} pairs")
+    keep = pd.Index([str(f) for f in frames])
+
+    def on(table):
+        return table[table["frame"].astype(str).isin(keep)].reset_index(drop=True)
+
+    parts: dict[str, list] = {"lidar": [], "camera": [], "gt": [], "sizes": [], "who": []}
+    gt, sizes = on(ground_truth), on(image_sizes)
+    lidar_q = {name: with_quantiles(on(t)) for name, t in lidars.items()}
+    camera_q = {name: with_quantiles(on(t)) for name, t in cameras.items()}
+    k = 0
+    for name, det in lidar_q.items():
+        for cam in camera_q.values():
+            k += 1
+            parts["lidar"].append(_shifted(det, k))
+            parts["camera"].append(_shifted(cam, k))
+            parts["gt"].append(_shifted(gt, k))
+            parts["sizes"].append(_shifted(sizes, k))
+            parts["who"].append(np.full(len(det), name, dtype=object))
+    return {
+        "lidar": pd.concat(parts["lidar"], ignore_index=True),
+        "cameras": {camera: pd.concat(parts["camera"], ignore_index=True)},
+        "ground_truth": pd.concat(parts["gt"], ignore_index=True),
+        "image_sizes": pd.concat(parts["sizes"], ignore_index=True),
+        "detector": np.concatenate(parts["who"]),
+    }
