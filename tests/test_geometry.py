@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from shapely.geometry import Polygon
 
@@ -116,6 +116,7 @@ box = st.tuples(size, size, size, finite, st.floats(-2, 2), finite, st.floats(-4
 
 @settings(max_examples=300, deadline=None)
 @given(box, box, st.floats(-20, 20), st.floats(-20, 20))
+@example((1.0, 1.0, 2.0, 17.0, 0.0, 0.0, 0.0), (1.0, 1.0, 0.5, 16.0, 0.0, 0.0, 1e-12), 0.0, 0.0)
 def test_properties(a, b, tx, tz):
     a, b = np.array(a), np.array(b)
     for fn in (iou_bev, iou_3d):
@@ -127,3 +128,27 @@ def test_properties(a, b, tx, tz):
         assert fn(a, a) == pytest.approx(1.0, abs=1e-12)
     far = b + [0, 0, 0, 200.0, 0, 0, 0]
     assert iou_bev(a, far) == 0
+
+
+def test_edges_along_each_other_close_the_boundary_once():
+    """Boxes on a quarter-metre grid whose edges run along each other's, one turned by
+    1e-16 to 1e-6 rad: the overlap is the same both ways round and the untilted one's to
+    within the turn (0.5's clipping left a gap at such corners: up to 0.27 off)."""
+    rng = np.random.default_rng(0)
+    n = 4000
+
+    def grid():
+        return rng.integers(-8, 9, n) * 0.25
+
+    def sides():
+        return rng.integers(1, 9, n) * 0.25
+
+    a = np.column_stack([np.ones(n), sides(), sides(), grid() + 16, np.zeros(n), grid(),
+                         np.zeros(n)])  # fmt: skip
+    turn = 10.0 ** rng.uniform(-16, -6, n) * rng.choice([-1, 1], n)
+    b = np.column_stack([np.ones(n), sides(), sides(), grid() + 16, np.zeros(n), grid(), turn])
+    untilted = iou_bev(a, b * [1, 1, 1, 1, 1, 1, 0])
+    there, back = iou_bev(a, b), iou_bev(b, a)
+    np.testing.assert_allclose(there, back, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(there, untilted, rtol=0, atol=1e-6)
+    assert (untilted > 0).mean() > 0.15  # the overlaps are there to be measured

@@ -154,44 +154,82 @@ def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
     # corners carry rounding errors of their absolute coordinates: a point closer than
     # this to an edge line lies on it, so edges that meet on one line are seen as such
     tol = 64 * np.finfo(np.float64).eps * np.maximum(np.abs(ca).max(axis=(1, 2)), 1e-300)
+    da = _line_distances(a, a_next, b, b_next, tol)  # a's edges against b's edge lines
+    db = _line_distances(b, b_next, a, a_next, tol)
+    # an edge along the other's edge line is on it whichever of the two says so: the
+    # shorter edge's ends lie closer to the longer one's line than the other way round
+    on_each = (da[0] == 0) & (da[1] == 0) | ((db[0] == 0) & (db[1] == 0)).transpose(0, 2, 1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        twice = _inside_part(a, a_next, b, b_next, tol, shared=True) + _inside_part(
-            b, b_next, a, a_next, tol, shared=False
-        )
+        clip_a = _clip(a, a_next, b, b_next, da, on_each, shared=True)
+        clip_b = _clip(b, b_next, a, a_next, db, on_each.transpose(0, 2, 1), shared=False)
+        # where a's edge line and b's cross: one point for both polygons' pieces, so the
+        # boundary closes there however ill-conditioned the crossing of near-parallel
+        # lines; a corner on the other's line is that point itself
+        cross = a[:, :, None, :] + clip_a[0][..., None] * (a_next - a)[:, :, None, :]
+        for on, corner in ((da[1] == 0, a_next[:, :, None, :]), (da[0] == 0, a[:, :, None, :]),
+                           ((db[1] == 0).transpose(0, 2, 1), b_next[:, None, :, :]),
+                           ((db[0] == 0).transpose(0, 2, 1), b[:, None, :, :])):  # fmt: skip
+            cross = np.where(on[..., None], corner, cross)
+        own_b = b[:, :, None, :] + clip_b[0][..., None] * (b_next - b)[:, :, None, :]
+        cross_b = cross.transpose(0, 2, 1, 3)
+        cross_b = np.where(np.isfinite(cross_b), cross_b, own_b)
+        twice = _swept(a, a_next, cross, clip_a) + _swept(b, b_next, cross_b, clip_b)
     area = np.maximum(0.5 * twice, 0.0)
     undefined = np.isnan(ca).any(axis=(1, 2)) | np.isnan(b).any(axis=(1, 2))
     return np.where(undefined, np.nan, area).reshape(shape)
 
 
-def _inside_part(p0, p1, q0, q1, tol: np.ndarray, shared: bool) -> np.ndarray:
-    """Twice the signed area swept from the origin by the parts of edges ``p0 -> p1``
-    inside the convex polygon with edges ``q0 -> q1`` (inside on their left).
-
-    ``tol``: per pair, the distance below which a point lies on a line. ``shared``: whether
-    an edge on one of the polygon's edge lines, running the same way, counts (one of the
-    two polygons must say yes, the other no).
-    """
+def _line_distances(p0, p1, q0, q1, tol: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Signed distances (times the edge length) of both ends of every edge ``p0 -> p1`` to
+    every edge line ``q0 -> q1``, shape (n, 4, 4); 0 where closer than ``tol`` (per pair)."""
     ex = (q1[..., 0] - q0[..., 0])[:, None, :]
     ey = (q1[..., 1] - q0[..., 1])[:, None, :]
     qx, qy = q0[..., 0][:, None, :], q0[..., 1][:, None, :]
-    # signed distance (times the edge length) of both ends to every edge line: (n, 4, 4)
     d0 = ex * (p0[..., 1][..., None] - qy) - ey * (p0[..., 0][..., None] - qx)
     d1 = ex * (p1[..., 1][..., None] - qy) - ey * (p1[..., 0][..., None] - qx)
     near = tol[:, None, None] * np.hypot(ex, ey)
-    d0 = np.where(np.abs(d0) <= near, 0.0, d0)
-    d1 = np.where(np.abs(d1) <= near, 0.0, d1)
+    return np.where(np.abs(d0) <= near, 0.0, d0), np.where(np.abs(d1) <= near, 0.0, d1)
+
+
+def _clip(p0, p1, q0, q1, d, on_each, shared: bool):
+    """The part of every edge ``p0 -> p1`` inside the convex polygon with edges ``q0 -> q1``
+    (inside on their left): the crossing parameter of every (edge, line) pair, the
+    parameters where each edge enters and leaves and through which lines, and whether any
+    of it is inside.
+
+    ``d``: :func:`_line_distances` of the edges to the polygon's edge lines; ``on_each``:
+    where an edge lies along an edge line (either one on the other). ``shared``: whether
+    an edge on one of the polygon's edge lines, running the same way, counts (one of the
+    two polygons must say yes, the other no).
+    """
+    d0, d1 = np.where(on_each, 0.0, d[0]), np.where(on_each, 0.0, d[1])
     dd = d1 - d0
     t = -d0 / dd  # where the edge crosses the line
-    t_in = np.maximum(np.where(dd > 0, t, 0.0).max(axis=2), 0.0)
-    t_out = np.minimum(np.where(dd < 0, t, 1.0).min(axis=2), 1.0)
+    enter, leave = np.where(dd > 0, t, -np.inf), np.where(dd < 0, t, np.inf)
+    j_in, j_out = enter.argmax(axis=2), leave.argmin(axis=2)
+    t_in = np.take_along_axis(enter, j_in[..., None], axis=2)[..., 0]
+    t_out = np.take_along_axis(leave, j_out[..., None], axis=2)[..., 0]
     vx, vy = p1[..., 0] - p0[..., 0], p1[..., 1] - p0[..., 1]
     on_line = (dd == 0) & (d0 == 0)
     if shared:
+        ex, ey = (q1[..., 0] - q0[..., 0])[:, None, :], (q1[..., 1] - q0[..., 1])[:, None, :]
         on_line &= vx[..., None] * ex + vy[..., None] * ey <= 0
     outside = (((dd == 0) & (d0 < 0)) | on_line).any(axis=2)
-    ax, ay = p0[..., 0] + t_in * vx, p0[..., 1] + t_in * vy
-    bx, by = p0[..., 0] + t_out * vx, p0[..., 1] + t_out * vy
-    return np.where((t_in < t_out) & ~outside, ax * by - ay * bx, 0.0).sum(axis=1)
+    keep = (np.maximum(t_in, 0.0) < np.minimum(t_out, 1.0)) & ~outside
+    return t, t_in, t_out, j_in, j_out, keep
+
+
+def _swept(p0, p1, cross, clip) -> np.ndarray:
+    """Twice the signed area swept from the origin by the clipped edges (:func:`_clip`),
+    each piece from its entry to its exit: an edge's own end, or the crossing ``cross``
+    (edges x lines x 2) of the line it enters or leaves through."""
+    _, t_in, t_out, j_in, j_out, keep = clip
+    start = np.take_along_axis(cross, j_in[..., None, None], axis=2)[:, :, 0, :]
+    end = np.take_along_axis(cross, j_out[..., None, None], axis=2)[:, :, 0, :]
+    start = np.where((t_in > 0)[..., None], start, p0)
+    end = np.where((t_out < 1)[..., None], end, p1)
+    swept = start[..., 0] * end[..., 1] - start[..., 1] * end[..., 0]
+    return np.where(keep, swept, 0.0).sum(axis=1)
 
 
 def iou_bev(a: np.ndarray, b: np.ndarray, criterion: Criterion = "union") -> np.ndarray:
