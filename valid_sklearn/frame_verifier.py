@@ -197,7 +197,7 @@ class FrameVerifier(FrameReader):
         pipeline, sizes = saved_pipeline(model, image_sizes)
         return cls(pipeline, image_sizes=sizes, **params)
 
-    verify = FrameReader.verify
+    verify = FrameReader.verify  # the API pages list a class's own members
 
     def _export_parts(self):
         """The prepared model, threshold and (label-free) reference of its graph."""

@@ -137,7 +137,7 @@ class OnnxFrameVerifier(FrameReader):
     def classes(self) -> list[str] | None:
         return None if self._classes is None else [str(c) for c in self._classes]
 
-    verify = FrameReader.verify
+    verify = FrameReader.verify  # the API pages list a class's own members
 
     def to_onnx(self, path=None):
         raise TypeError(_ALREADY_A_GRAPH)
