@@ -55,8 +55,11 @@ DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
 #: 3D box columns in KITTI's file order, the row layout of :mod:`valid_sklearn.geometry`.
 BOX_3D: tuple[str, ...] = ("h", "w", "l", "x", "y", "z", "ry")
 #: Rows of the box and the dimensions in a stack of the numeric columns but the score.
-_BOX_ROWS = [NUMERIC_COLUMNS.index(c) for c in BOX_2D]
-_DIMENSION_ROWS = [NUMERIC_COLUMNS.index(c) for c in DIMENSIONS]
+# the box and the dimensions stand side by side in the column order: slices, not copies
+_BOX_ROWS = slice(NUMERIC_COLUMNS.index(BOX_2D[0]), NUMERIC_COLUMNS.index(BOX_2D[-1]) + 1)
+_DIMENSION_ROWS = slice(
+    NUMERIC_COLUMNS.index(DIMENSIONS[0]), NUMERIC_COLUMNS.index(DIMENSIONS[-1]) + 1
+)
 
 
 #: KITTI's class names. Names are matched as the devkit matches them (``strcasecmp``): a
