@@ -15,6 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "valid_sklearn"
 #: The data flow, bottom up: a module imports only from its floor or the ones below.
 FLOORS = [
     ("foundations", ["_defaults", "_lazy", "_progress", "_atomic", "_schema", "_zip", "_pairs",
+                     "_pandas_compat",
                      "_threads", "_sklearn_compat", "tables", "image_sizes", "geometry"]),
     ("files", ["io", "projection", "datasets"]),
     ("evaluation core", ["metrics._devkit", "metrics._strata", "metrics._frames",

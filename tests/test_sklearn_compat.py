@@ -9,6 +9,7 @@ from numbers import Real
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 from sklearn.base import BaseEstimator
 from sklearn.ensemble import HistGradientBoostingClassifier
@@ -165,3 +166,18 @@ def test_options_after_the_data_are_keyword_only(kitti_val):
     with pytest.warns(FutureWarning, match="Pass drop_rejected=True as keyword args"):
         out = rescore_detections(Half(), det, True)
     assert out["score"].tolist() == (det["score"] * 0.5).tolist()
+
+
+def test_pandas_hands_a_columns_array_as_the_series_would():
+    from valid_sklearn import _pandas_compat
+
+    frame = pd.DataFrame({"x": [1.0, 2.5], "type": pd.array(["Car", "Van"], dtype="string"),
+                          "n": [1, 2]})  # fmt: skip
+    assert callable(frame._get_column_array)  # the private name, where pandas has it
+    numbers, arrays = _pandas_compat.column_numbers(frame), _pandas_compat.column_arrays(frame)
+    for name in frame.columns:
+        np.testing.assert_array_equal(numbers(name), frame[name].to_numpy())
+        assert numbers(name).dtype == frame[name].to_numpy().dtype
+        assert pd.Series(arrays(name)).dtype == frame[name].dtype
+    twice = pd.DataFrame([[1.0, 2.0]], columns=["x", "x"])  # duplicates: pandas' own answer
+    np.testing.assert_array_equal(_pandas_compat.column_numbers(twice)("x"), [[1.0, 2.0]])

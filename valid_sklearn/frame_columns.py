@@ -10,6 +10,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
+from ._pandas_compat import column_arrays, column_numbers
 from .tables import (
     BOX_2D,
     NUMERIC_COLUMNS,
@@ -98,7 +99,7 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
     """One frame's box table (DataFrame or mapping of columns) as float64 columns, checked
     as a detection table is, and its canonical class names."""
     if isinstance(table, pd.DataFrame):
-        get, has = (lambda c: table[c].to_numpy()), table.columns.__contains__
+        get, has = column_numbers(table), table.columns.__contains__
     elif isinstance(table, Mapping):
         get, has = table.__getitem__, table.__contains__
     else:
@@ -188,7 +189,8 @@ def attach_columns(lidar, out: dict, drop: bool):
     """The input rows with the rescored columns, as the input's kind."""
     keep = out["accepted"] if drop else None
     if isinstance(lidar, pd.DataFrame):
-        data = {c: lidar[c].array for c in lidar.columns if c not in out}  # dtypes kept
+        column = column_arrays(lidar)
+        data = {c: column(c) for c in lidar.columns if c not in out}  # dtypes kept
         table = pd.DataFrame({**data, **out}, index=lidar.index)
         return table[keep] if drop else table
     # copies: a caller that refills its input buffers for the next frame keeps this answer
