@@ -169,11 +169,11 @@ def bev_intersection(ca: np.ndarray, cb: np.ndarray) -> np.ndarray:
         for on, corner in ((da[1] == 0, a_next[:, :, None, :]), (da[0] == 0, a[:, :, None, :]),
                            ((db[1] == 0).transpose(0, 2, 1), b_next[:, None, :, :]),
                            ((db[0] == 0).transpose(0, 2, 1), b[:, None, :, :])):  # fmt: skip
-            cross = np.where(on[..., None], corner, cross)
-        own_b = b[:, :, None, :] + clip_b[0][..., None] * (b_next - b)[:, :, None, :]
-        cross_b = cross.transpose(0, 2, 1, 3)
-        cross_b = np.where(np.isfinite(cross_b), cross_b, own_b)
-        twice = _swept(a, a_next, cross, clip_a) + _swept(b, b_next, cross_b, clip_b)
+            if on.any():  # rare: boxes in general position have no corner on a line
+                cross[on] = np.broadcast_to(corner, cross.shape)[on]
+        twice = _swept(a, a_next, cross, clip_a) + _swept(
+            b, b_next, cross.transpose(0, 2, 1, 3), clip_b
+        )
     area = np.maximum(0.5 * twice, 0.0)
     undefined = np.isnan(ca).any(axis=(1, 2)) | np.isnan(b).any(axis=(1, 2))
     return np.where(undefined, np.nan, area).reshape(shape)
@@ -224,10 +224,14 @@ def _swept(p0, p1, cross, clip) -> np.ndarray:
     each piece from its entry to its exit: an edge's own end, or the crossing ``cross``
     (edges x lines x 2) of the line it enters or leaves through."""
     _, t_in, t_out, j_in, j_out, keep = clip
-    start = np.take_along_axis(cross, j_in[..., None, None], axis=2)[:, :, 0, :]
-    end = np.take_along_axis(cross, j_out[..., None, None], axis=2)[:, :, 0, :]
-    start = np.where((t_in > 0)[..., None], start, p0)
-    end = np.where((t_out < 1)[..., None], end, p1)
+    v = p1 - p0
+
+    def at(j, t):  # the shared crossing; the edge's own where the other saw the lines parallel
+        point = np.take_along_axis(cross, j[..., None, None], axis=2)[:, :, 0, :]
+        return np.where(np.isfinite(point), point, p0 + t[..., None] * v)
+
+    start = np.where((t_in > 0)[..., None], at(j_in, t_in), p0)
+    end = np.where((t_out < 1)[..., None], at(j_out, t_out), p1)
     swept = start[..., 0] * end[..., 1] - start[..., 1] * end[..., 0]
     return np.where(keep, swept, 0.0).sum(axis=1)
 
