@@ -49,6 +49,7 @@ from valid_sklearn.metrics import kitti_evaluate
 from valid_sklearn.pipeline import make_valid_pipeline
 from valid_sklearn.rescoring import rescore_detections
 from valid_sklearn.tables import known_frames
+from valid_sklearn.verifiers._operating_point import FLOORS_2D as DEFAULT_FLOORS
 
 OUT = Path(__file__).resolve().parent / "results"
 ALL = ("2d", "bev", "3d", "aos")
@@ -66,6 +67,7 @@ VARIANTS = {
     "all (0.5.0: strict)": {"metrics": ALL, "admission": "strict"},
     "3d, harm": {"metrics": ("3d",)},
     "all, harm, 1 standard error": {"metrics": ALL, "harm_sigmas": 1.0},
+    "all, harm, no floor (0.6.0.dev)": {"metrics": ALL, "floors_2d": ()},
     "all, harm (default)": {"metrics": ALL},
 }  # fmt: skip
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
@@ -85,6 +87,9 @@ def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> 
     image_model = params.pop("image_model", True)
     # the race's constants, as this variant sets them (workers run several variants)
     _operating_point.WEIGHTS_2D = params.pop("weights_2d", (0.0, 0.5))
+    # the image model's floors: the default's, or none (the variants measured before them)
+    default = "floors_2d" not in params and variant.endswith("(default)")
+    _operating_point.FLOORS_2D = DEFAULT_FLOORS if default else params.pop("floors_2d", ())
     _operating_point.RACE_TOLERANCE = params.pop("tolerance", RACE_TOLERANCE)
     _operating_point.RACE_SIGMAS = params.pop("sigmas", RACE_SIGMAS)
     from valid_sklearn.fusion import _race

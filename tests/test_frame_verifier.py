@@ -59,12 +59,24 @@ def fitted(kind: str, data, lidar: pd.DataFrame):
     with pytest.MonkeyPatch.context() as mp:
         if kind == "hgb" and cameras:  # the image model in every p: both models walked
             mp.setattr(_operating_point, "WEIGHTS_2D", (0.5,))
+            mp.setattr(_operating_point, "FLOORS_2D", ())
+        if kind == "hgb_floor":  # the image model's floor in every p
+            mp.setattr(_operating_point, "WEIGHTS_2D", ())
+            mp.setattr(_operating_point, "FLOORS_2D", (0.5,))
         return pipe.fit(train, y)
 
 
 @pytest.mark.parametrize("kind", ["hgb", "mlp", "pair_fusion", "no_camera"])
 @pytest.mark.parametrize("name", ["pointgnn", "pointrcnn", "ted_s"])
 def test_every_val_frame_equals_the_batch_bit_for_bit(kitti_val, name, kind, tmp_path):
+    every_frame_equals_the_batch(kitti_val, name, kind, tmp_path)
+
+
+def test_the_image_models_floor_frame_by_frame_and_in_the_graph(kitti_val, tmp_path):
+    every_frame_equals_the_batch(kitti_val, "pointrcnn", "hgb_floor", tmp_path)
+
+
+def every_frame_equals_the_batch(kitti_val, name: str, kind: str, tmp_path) -> None:
     data = kitti_val
     lidar = data.lidar[name]
     model = fitted(kind, data, lidar)
@@ -84,7 +96,9 @@ def test_every_val_frame_equals_the_batch_bit_for_bit(kitti_val, name, kind, tmp
         got = np.concatenate([np.asarray(p[column]) for p in parts])
         want = batch[column].to_numpy()[order]
         assert np.array_equal(got, want), (name, kind, column)
-    if kind in ("hgb", "mlp"):  # the exported graph, through onnxruntime, on the same frames
+    if kind == "hgb_floor":
+        assert model.named_steps["verifier"].floor_2d_ == 0.5
+    if kind in ("hgb", "hgb_floor", "mlp"):  # the exported graph, on the same frames
         graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path)
 
 

@@ -65,6 +65,7 @@ def ted(kitti_val):
     )
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(_operating_point, "WEIGHTS_2D", (0.5,))
+        mp.setattr(_operating_point, "FLOORS_2D", ())
         return det, y, pipe.fit(det, y)
 
 
@@ -146,6 +147,70 @@ def test_the_image_model_round_trips_through_files_and_frames(kitti_val, ted, tm
         ValueError, match=r"field 'model_2d'\._predictors\[0\]\[0\]\.nodes: expected split"
     ):
         SavedModel.load(bad)
+
+
+def test_the_image_models_floor_keeps_a_box_right_in_the_image_above_the_wrong(
+    kitti_val, ted, tmp_path
+):
+    """The race's other image variant: ``p = max(p_3d, k * p_2d)``, saved and refused by field."""
+    from valid_sklearn.verifiers import _operating_point
+
+    det, y, _ = ted
+    pipe = make_valid_pipeline(
+        {"fpointnet": kitti_val.cameras["fpointnet"]},
+        kitti_val.image_sizes,
+        ground_truth=kitti_val.ground_truth,
+        max_iter=30,
+        random_state=1,
+    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(_operating_point, "WEIGHTS_2D", ())
+        mp.setattr(_operating_point, "FLOORS_2D", (0.85,))
+        pipe.fit(det, y)
+    v = pipe.named_steps["verifier"]
+    assert (v.weight_2d_, v.floor_2d_) == (0.0, 0.85) and v.model_2d_ is not None
+    assert (v.fusion_race_["floor_2d"] == 0.85).all()
+    X = pipe.named_steps["features"].transform(det)
+    p_3d = v.model_.predict_proba(X)[:, 1]
+    p_2d = v.model_2d_.predict_proba(X)[:, 1]
+    p = pipe.predict_proba(det)[:, 1]
+    np.testing.assert_array_equal(p, np.maximum(p_3d, 0.85 * p_2d))
+    # boxes the image model finds right and the 3D model wrong: lifted to 0.85 * p_2d
+    lifted = 0.85 * p_2d > p_3d
+    assert lifted.sum() > 100 and (p[lifted] > p_3d[lifted]).all()
+    SavedModel.from_pipeline(pipe).save(tmp_path / "m.skops")
+    loaded = SavedModel.load(tmp_path / "m.skops")
+    assert loaded.verifier.floor_2d_ == 0.85
+    cameras = {"fpointnet": kitti_val.cameras["fpointnet"]}
+    again = loaded.pipeline(det, cameras, kitti_val.image_sizes).predict_proba(det)[:, 1]
+    np.testing.assert_array_equal(again, p)
+
+    def drop_image(payload):
+        payload.pop("model_2d")
+
+    bad = tampered_model_file(tmp_path, SavedModel.from_pipeline(pipe), drop_image)
+    with pytest.raises(ValueError, match="expected the image model that floor_2d_=0.85"):
+        SavedModel.load(bad)
+
+    def bad_floor(payload):
+        payload["fitted"]["floor_2d_"] = 1.5
+
+    bad = tampered_model_file(tmp_path, SavedModel.from_pipeline(pipe), bad_floor)
+    with pytest.raises(ValueError, match="field 'floor_2d_'"):
+        SavedModel.load(bad)
+
+
+def test_a_model_without_a_floor_writes_no_floor_field(kitti_val, ted, tmp_path):
+    """Files of models without the floor keep their bytes (the shipped model's among them)."""
+    from skops.io import loads
+
+    _, _, pipe = ted
+    path = tmp_path / "m.skops"
+    SavedModel.from_pipeline(pipe).save(path)
+    trees = ["sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor"]
+    payload = loads(path.read_bytes(), trusted=trees)
+    assert "floor_2d_" not in payload["verifier"]["fitted"]
+    assert SavedModel.load(path).verifier.floor_2d_ == 0.0
 
 
 def test_metrics_are_checked(kitti_val, ted):

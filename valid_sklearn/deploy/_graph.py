@@ -222,9 +222,13 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         slack = _split_slack([str(n) for n in features.get_feature_names_out()])
         p = _trees(g, X, verifier.model_, slack)
         a = float(getattr(verifier, "weight_2d_", 0.0))
-        if a > 0:  # verifiers.mix_2d
+        k = float(getattr(verifier, "floor_2d_", 0.0))
+        if a > 0 or k > 0:  # verifiers.mix_2d
             p2 = _trees(g, X, verifier.model_2d_, slack)
-            p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
+            if a > 0:
+                p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
+            if k > 0:
+                p = g.op("Max", p, g.op("Mul", g.const(k), p2))
     else:
         p = _network(g, X, verifier)
     rules = _class_rules(verifier, vocabulary, threshold)

@@ -39,6 +39,8 @@ class VerifierFiles:
     _OPTIONAL_PARTS: tuple[str, ...] = ()
     #: fitted attributes saved only where they are not None (newer options)
     _SAVED_OPTIONAL: tuple[str, ...] = ()
+    #: ... and those saved only where they are not 0 (a model without them keeps its bytes)
+    _SAVED_NONZERO: tuple[str, ...] = ()
 
     def _to_arrays(self) -> dict:
         """The fitted state as plain types and arrays (what a safe model file holds)."""
@@ -47,6 +49,9 @@ class VerifierFiles:
         fitted["n_features_in_"] = int(fitted["n_features_in_"])
         for name in self._SAVED_OPTIONAL:
             if getattr(self, name, None) is not None:
+                fitted[name] = getattr(self, name)
+        for name in self._SAVED_NONZERO:
+            if getattr(self, name, 0):
                 fitted[name] = getattr(self, name)
         params = self.get_params()
         params["ground_truth"] = None  # a fit-time input, not part of the model
@@ -83,7 +88,7 @@ class VerifierFiles:
         f = _schema.fields(
             arrays["fitted"],
             f"{where} fitted",
-            (*names, *cls._SAVED_OPTIONAL, "feature_names_in_"),
+            (*names, *cls._SAVED_OPTIONAL, *cls._SAVED_NONZERO, "feature_names_in_"),
             required,
         )
         at = f"{where} fitted, field"
@@ -121,7 +126,7 @@ class VerifierFiles:
             ):
                 raise ValueError(f"{at} 'feature_names_in_': expected {n} feature names (str)")
             self.feature_names_in_ = np.asarray(names_in, dtype=object)
-        self.weight_2d_ = 0.0  # no image model, unless the verifier's own parts hold one
+        self.weight_2d_ = self.floor_2d_ = 0.0  # no image model, unless the parts hold one
         self._restore(f, arrays, where, n)
         return self
 

@@ -61,8 +61,9 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         As :class:`~valid_sklearn.VaLIDVerifier`'s. Where ``metrics`` holds ``'2d'`` or
         ``'aos'``, the race also trains an image model on the 2D label (the box's 2D IoU
         with a ground-truth box of its class >= 0.7 for Car, 0.5 otherwise) and tries
-        ``p = p_3d**0.5 * p_2d**0.5`` beside ``p_3d``: a box right in the image but wrong
-        in depth is then not pushed below the boxes it outranked in 2D.
+        ``p = p_3d**0.5 * p_2d**0.5`` and ``p = max(p_3d, k * p_2d)`` (``k`` 0.5, 0.85)
+        beside ``p_3d``: a box right in the image but wrong in depth is then not pushed
+        below the boxes wrong in the image.
     gamma : float or 'auto', default=0.25
         The exponent of ``fusion='power'`` and of the final score without ground truth: the
         largest that lowered no difficulty of any shared pair, class and frame split with
@@ -79,10 +80,14 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     classes_ : ndarray of shape (2,)
     model_ : HistGradientBoostingClassifier
     model_2d_ : HistGradientBoostingClassifier or None
-        The image model, where the race chose to weigh it in (``weight_2d_ > 0``).
+        The image model, where the race chose to weigh it in (``weight_2d_ > 0`` or
+        ``floor_2d_ > 0``).
     weight_2d_ : float
         ``a`` of ``p = p_3d**(1 - a) * p_2d**a`` (0: the 3D model alone);
         :func:`~valid_sklearn.verifiers.mix_2d`.
+    floor_2d_ : float
+        ``k`` of ``p = max(p_3d, k * p_2d)`` (0: no floor): a box the image model finds right
+        keeps at least ``k`` of its probability.
     threshold_ : float
     class_thresholds_ : dict of str to float
     fusion_, fusion_b_, fusion_gamma_, fusion_race_
@@ -217,6 +222,7 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
     _SAVED_PARTS = ("model",)
     _OPTIONAL_PARTS = ("model_2d",)
     _SAVED_OPTIONAL = ("weight_2d_",)
+    _SAVED_NONZERO = ("floor_2d_",)
     _IMAGE_MODEL = True
 
     def _saved_parts(self) -> dict:
@@ -248,16 +254,20 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         self.weight_2d_ = _schema.number(
             fitted.get("weight_2d_", 0.0), f"{where} fitted, field 'weight_2d_'", 0.0, 1.0
         )
-        if self.weight_2d_ > 0 and self.model_2d_ is None:
-            raise ValueError(
-                f"{where}, field 'model_2d': missing; expected the image model that "
-                f"weight_2d_={self.weight_2d_:g} weighs in"
-            )
+        self.floor_2d_ = _schema.number(
+            fitted.get("floor_2d_", 0.0), f"{where} fitted, field 'floor_2d_'", 0.0, 1.0
+        )
+        for name in ("weight_2d_", "floor_2d_"):
+            if getattr(self, name) > 0 and self.model_2d_ is None:
+                raise ValueError(
+                    f"{where}, field 'model_2d': missing; expected the image model that "
+                    f"{name}={getattr(self, name):g} weighs in"
+                )
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
         p = self._model_p(self.model_, X)
-        if self.weight_2d_ > 0:
-            p = mix_2d(p, self._model_p(self.model_2d_, X), self.weight_2d_)
+        if self.weight_2d_ > 0 or self.floor_2d_ > 0:
+            p = mix_2d(p, self._model_p(self.model_2d_, X), self.weight_2d_, self.floor_2d_)
         return p
 
     def _model_p(self, model, X: np.ndarray) -> np.ndarray:

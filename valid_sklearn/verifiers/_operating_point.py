@@ -41,13 +41,19 @@ RACE_METRICS = ("3d", "bev", "2d", "aos")
 #: the weights ``a`` of the image model's probability in ``p = p_3d**(1 - a) * p_2d**a``
 #: that the race tries when it guards 2D or orientation AP
 WEIGHTS_2D = (0.0, 0.5)
+#: ... and the floors ``k`` of ``p = max(p_3d, k * p_2d)`` it tries beside them: a box the
+#: image model finds right keeps at least ``k`` of that probability, so that a box right in
+#: the image but wrong in depth falls below the 3D model's true boxes and not below the
+#: boxes wrong in the image too (2D AP kept where 3D AP gains)
+FLOORS_2D = (0.5, 0.85)
 
 __all__ = ["OperatingPointMixin", "class_tp_loss_thresholds", "mix_2d", "tp_loss_threshold"]
 
 
-def mix_2d(p: np.ndarray, p_2d: np.ndarray, a: float) -> np.ndarray:
-    """``p**(1 - a) * p_2d**a``: the verifier's probability that a box is right in 3D,
-    weighed with its image model's that the box is right in the image.
+def mix_2d(p: np.ndarray, p_2d: np.ndarray, a: float, floor: float = 0.0) -> np.ndarray:
+    """``max(p**(1 - a) * p_2d**a, floor * p_2d)``: the verifier's probability that a box is
+    right in 3D, weighed with its image model's that the box is right in the image (``a``),
+    and kept at least ``floor`` times the latter.
 
     Examples
     --------
@@ -55,10 +61,11 @@ def mix_2d(p: np.ndarray, p_2d: np.ndarray, a: float) -> np.ndarray:
     >>> from valid_sklearn.verifiers import mix_2d
     >>> mix_2d(np.array([0.04, 0.9]), np.array([1.0, 0.9]), 0.5).round(6).tolist()
     [0.2, 0.9]
+    >>> mix_2d(np.array([0.04, 0.9]), np.array([1.0, 0.9]), 0.0, floor=0.5).tolist()
+    [0.5, 0.9]
     """
-    if a == 0:
-        return p
-    return np.power(p, 1.0 - a) * np.power(p_2d, a)
+    mixed = p if a == 0 else np.power(p, 1.0 - a) * np.power(p_2d, a)
+    return mixed if floor == 0 else np.maximum(mixed, floor * p_2d)
 
 
 def tp_loss_threshold(p: np.ndarray, y: np.ndarray, max_tp_loss: float) -> float:
@@ -157,7 +164,7 @@ class OperatingPointMixin(VerifierFiles):
         self.class_thresholds_ = {}
         self.threshold_ = float(self.threshold)
         self.fusion_ = self.fusion
-        self.weight_2d_ = 0.0
+        self.weight_2d_ = self.floor_2d_ = 0.0
         self._set_model_2d(None)
         race = self.fusion == "blend" and self.b == "auto"
         self.fusion_b_ = {"": float(self.b)} if self.fusion == "blend" and not race else {}
@@ -219,7 +226,8 @@ class OperatingPointMixin(VerifierFiles):
     def _race(self, rows: FitRows, seed: int, detections, oof) -> None:
         """Choose the final score per class by KITTI AP of the out-of-fold rescored frames:
         the blend ``b``, and, where 2D or orientation AP is guarded and the verifier has an
-        image model, the weight ``a`` of its ``p_2d`` (the box is right in the image)."""
+        image model, how its ``p_2d`` (the box is right in the image) enters ``p``: the
+        weight ``a`` or the floor ``k`` of :func:`mix_2d`."""
         if not isinstance(detections, pd.DataFrame) or len(detections) != len(rows.y):
             raise ValueError(
                 f"{type(self).__name__}.fit: 'detections' must be the detection table of "
@@ -238,10 +246,13 @@ class OperatingPointMixin(VerifierFiles):
                 for k, (tr, te) in enumerate(self._folds(X, y_2d, groups)):
                     model = self._fit_one(rows.take(tr, y_2d), seed + 101 + k)
                     oof_2d[te] = self._proba_one(model, X[te])
-        weights = WEIGHTS_2D if oof_2d is not None else (0.0,)
-        candidates = []  # per weight: p, its thresholds and verdicts
-        for a in weights:
-            p = oof if a == 0 else mix_2d(oof, oof_2d, a)
+        # the image model's variants: (a, k) of mix_2d, the 3D model alone (0, 0) first
+        variants = [(0.0, 0.0)]
+        if oof_2d is not None:
+            variants = [(a, 0.0) for a in WEIGHTS_2D] + [(0.0, k) for k in FLOORS_2D]
+        candidates = []  # per variant: p, its thresholds and verdicts
+        for a, k in variants:
+            p = mix_2d(oof, oof_2d, a, k) if a > 0 or k > 0 else oof
             self.class_thresholds_, self.threshold_ = {}, float(self.threshold)
             self._set_thresholds(p, y, classes)
             candidates.append((p, dict(self.class_thresholds_), self.threshold_,
@@ -257,21 +268,23 @@ class OperatingPointMixin(VerifierFiles):
             random_state=seed,
         )
         best = None
-        for k, (a, (p, thresholds, overall, _)) in enumerate(zip(weights, candidates)):
-            race = races[races["variant"] == k].drop(columns="variant").reset_index(drop=True)
+        for v, ((a, k), (p, thresholds, overall, _)) in enumerate(zip(variants, candidates)):
+            race = races[races["variant"] == v].drop(columns="variant").reset_index(drop=True)
             choice = race_choice(race, self.metric, RACE_SIGMAS, RACE_TOLERANCE, self.admission)
             value = float(choice["value"].sum())
-            if best is None or value > best[0] + 1e-12:  # ties keep the smaller weight
+            if best is None or value > best[0] + 1e-12:  # ties keep the earlier variant
                 # the thresholds each class raced with: the LiDAR ranking may set them to 0
                 raced = race.assign(
-                    weight_2d=a, threshold=class_values(thresholds, race["class"], overall)
-                )
-                best = (value, a, p, raced, choice, thresholds, overall)
-        _, a, self.oof_proba_, self.fusion_race_, choice, thresholds, self.threshold_ = best
-        self.weight_2d_ = float(a)
+                    weight_2d=a, floor_2d=k,
+                    threshold=class_values(thresholds, race["class"], overall),
+                )  # fmt: skip
+                best = (value, (a, k), p, raced, choice, thresholds, overall)
+        _, (a, k), self.oof_proba_, self.fusion_race_, choice, thresholds, self.threshold_ = best
+        self.weight_2d_, self.floor_2d_ = float(a), float(k)
         self.class_thresholds_ = dict(thresholds)
         self._set_blends(choice)
-        self._set_model_2d(self._fit_one(rows.take(None, y_2d), seed + 100) if a > 0 else None)
+        image = a > 0 or k > 0
+        self._set_model_2d(self._fit_one(rows.take(None, y_2d), seed + 100) if image else None)
 
     def _set_blends(self, choice) -> None:
         """``fusion_b_`` from a :func:`~valid_sklearn.fusion.race_choice`; a class where no
