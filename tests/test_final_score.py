@@ -268,7 +268,14 @@ def test_the_choice_round_trips_and_is_checked_in_model_files(tmp_path, fitted):
     loaded = SavedModel.load(path)
     assert loaded.verifier.fusion_ == "blend" and loaded.verifier.fusion_b_ == v.fusion_b_
     assert loaded.verifier.get_params()["ground_truth"] is None  # not stored
-    assert loaded.fusion.startswith("Car ") and loaded.fusion.endswith("; rejected demoted")
+    assert loaded.fusion.startswith("Car ")
+    image = {
+        (0.0, 0.0): "",
+        (0.5, 0.0): "; p = p_3d**0.5 * p_2d**0.5",
+        (0.0, 0.5): "; p = max(p_3d, 0.5 * p_2d)",
+        (0.0, 0.85): "; p = max(p_3d, 0.85 * p_2d)",
+    }
+    assert loaded.fusion.endswith("; rejected demoted" + image[v.weight_2d_, v.floor_2d_])
     rng = np.random.default_rng(0)
     s, p = rng.uniform(size=50), rng.uniform(size=50)
     names = np.array(["Car", "Pedestrian", "Cyclist", "Van", "Car"] * 10)

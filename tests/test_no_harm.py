@@ -107,6 +107,7 @@ def test_the_image_model_round_trips_through_files_and_frames(kitti_val, ted, tm
     loaded = SavedModel.load(path)
     v = loaded.verifier
     assert v.weight_2d_ == 0.5 and tuple(v.metrics) == ("2d", "bev", "3d", "aos")
+    assert loaded.fusion.endswith("; rejected demoted; p = p_3d**0.5 * p_2d**0.5")
     want = rescore_detections(pipe, det)
     cameras = {"fpointnet": kitti_val.cameras["fpointnet"]}
     got = loaded.rescore(det, cameras, kitti_val.image_sizes)
@@ -181,6 +182,7 @@ def test_the_image_models_floor_keeps_a_box_right_in_the_image_above_the_wrong(
     SavedModel.from_pipeline(pipe).save(tmp_path / "m.skops")
     loaded = SavedModel.load(tmp_path / "m.skops")
     assert loaded.verifier.floor_2d_ == 0.85
+    assert loaded.fusion.endswith("; rejected demoted; p = max(p_3d, 0.85 * p_2d)")
     cameras = {"fpointnet": kitti_val.cameras["fpointnet"]}
     again = loaded.pipeline(det, cameras, kitti_val.image_sizes).predict_proba(det)[:, 1]
     np.testing.assert_array_equal(again, p)

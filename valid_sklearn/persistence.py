@@ -144,7 +144,8 @@ class SavedModel:
     @property
     def fusion(self) -> str:
         """The final-score rule in words, e.g. ``'Car p, Pedestrian score**0.2 * p**0.8;
-        rejected demoted'``."""
+        rejected demoted'``, with how the image model enters ``p`` where it does (``'; p =
+        max(p_3d, 0.85 * p_2d)'``)."""
         v = self.verifier
         if not hasattr(v, "final_scores"):
             return "the pair network's score replaces the LiDAR score"
@@ -156,7 +157,10 @@ class SavedModel:
             f"{c or 'other classes'} {r}" if len(rules) > 1 or c else r for c, r in rules.items()
         )
         done = {"drop": "dropped", "demote": "demoted", "keep": "kept"}[v.rejected]
-        return f"{rule}; rejected {done}"
+        a, k = getattr(v, "weight_2d_", 0.0), getattr(v, "floor_2d_", 0.0)
+        p = f"p_3d**{1 - a:g} * p_2d**{a:g}" if a > 0 else "p_3d"
+        image = f"; p = max({p}, {k:g} * p_2d)" if k > 0 else (f"; p = {p}" if a > 0 else "")
+        return f"{rule}; rejected {done}{image}"
 
     @property
     def class_thresholds(self) -> dict[str, float]:
