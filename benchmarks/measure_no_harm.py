@@ -2,7 +2,8 @@
 and AOS AP (the default) against the race on 3D alone, on every shared LiDAR x camera pair,
 class, difficulty and metric, over frame splits drawn two ways.
 
-    python benchmarks/measure_no_harm.py [--n-jobs 2]
+    python benchmarks/measure_no_harm.py [--n-jobs 2] [--variants ...] [--lidars ...]
+    python benchmarks/measure_no_harm.py --fresh-splits [--settings Frustum-PointNets]
     python benchmarks/measure_no_harm.py --summarise
 
 One default pipeline (with the training half's ground truth) per (LiDAR, camera setting,
@@ -22,10 +23,14 @@ difficulty):
 * ``all, harm (default)`` -- every metric guarded by ``admission='harm'`` (a loss over
   ``max(0.1, a tenth of the 3D gain)``, or one the frames show beyond that tenth, refuses);
   ``3d, harm`` the same admission on 3D alone; ``all, harm, 1 standard error`` the loss
-  taken as the gain less one standard error (a non-inferiority test).
+  taken as the gain less one standard error (a non-inferiority test); the default races the
+  image model's floors (``p = max(p_3d, k * p_2d)``, ``FLOORS_2D``) beside its weight, ``all,
+  harm, no floor (0.6.0.dev)`` without them (every other variant too, as measured before).
 
 Splits: halves drawn by numpy's ``default_rng`` (the experiment's ``split_frames``; seeds
-0-3) and by Python's ``random.Random`` (seeds 1-3), as ``measure_final_score.py``. Rows go
+0-3) and by Python's ``random.Random`` (seeds 1-3), as ``measure_final_score.py``;
+``--fresh-splits``: seeds 4-8 of both (no default was chosen on them), rows and summary to
+``results/no_harm_fresh.*``. Rows go
 to ``benchmarks/results/no_harm.csv``; the summary (per variant: mean gain per metric and
 difficulty over the 15 pairs, worst pair mean, worst split, the mean 3D Moderate gain) to
 ``results/no_harm.txt``.
@@ -71,6 +76,8 @@ VARIANTS = {
     "all, harm (default)": {"metrics": ALL},
 }  # fmt: skip
 M, D = ("2d", "aos", "bev", "3d"), ("easy", "moderate", "hard")
+#: halves drawn by the same two generators with seeds the defaults were never judged on
+FRESH = (("default_rng", (4, 5, 6, 7, 8)), ("random.Random", (4, 5, 6, 7, 8)))
 
 
 def _one(data, lidar: str, setting: str, kind: str, seed: int, variant: str) -> pd.DataFrame:
@@ -193,35 +200,43 @@ def main() -> None:
     parser.add_argument("--n-jobs", type=int, default=2)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--summarise", action="store_true", help="only summarise saved rows")
+    parser.add_argument(
+        "--fresh-splits",
+        action="store_true",
+        help=f"splits no default was judged on ({FRESH}), into results/no_harm_fresh.*",
+    )
+    parser.add_argument("--lidars", nargs="+", default=list(LIDARS), choices=list(LIDARS))
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     args = parser.parse_args()
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
+    name = "no_harm_fresh" if args.fresh_splits else "no_harm"
     if not args.summarise:
         data = load_kitti_val()
         jobs = [
             (lidar, setting, kind, seed, variant)
             for variant in args.variants
-            for kind, seeds in SPLITS
+            for kind, seeds in (FRESH if args.fresh_splits else SPLITS)
             for seed in seeds
-            for lidar in LIDARS
-            for setting in SETTINGS
+            for lidar in args.lidars
+            for setting in args.settings
         ]
         t = time.perf_counter()
         parts = Parallel(n_jobs=args.n_jobs)(delayed(_one)(data, *job) for job in jobs)
         wall = time.perf_counter() - t
         rows = pd.concat(parts, ignore_index=True)
         OUT.mkdir(exist_ok=True)
-        if args.variants != list(VARIANTS) and (OUT / "no_harm.csv").exists():
-            kept = pd.read_csv(OUT / "no_harm.csv")  # the other variants' rows stay
+        if args.variants != list(VARIANTS) and (OUT / f"{name}.csv").exists():
+            kept = pd.read_csv(OUT / f"{name}.csv")  # the other variants' rows stay
             rows = pd.concat([kept[~kept["variant"].isin(args.variants)], rows])
-        rows.to_csv(OUT / "no_harm.csv", index=False)
+        rows.to_csv(OUT / f"{name}.csv", index=False)
         head = f"machine: {machine()}\n{len(jobs)} fits in {wall:.0f} s ({args.n_jobs} jobs)\n"
     else:
-        rows = pd.read_csv(OUT / "no_harm.csv")
+        rows = pd.read_csv(OUT / f"{name}.csv")
         head = ""
     text = "\n".join(
         [head, summary(rows), "frontier:", frontier(rows), "", "per pair:", per_pair(rows)]
     )
-    (OUT / "no_harm.txt").write_text(text + "\n")
+    (OUT / f"{name}.txt").write_text(text + "\n")
     print(text)
 
 
