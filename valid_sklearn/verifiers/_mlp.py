@@ -173,7 +173,8 @@ class VaLIDVerifier(MLPFiles, MLPTraining, OperatingPointMixin, ClassifierMixin,
     fusion_race_ : DataFrame
         With ``b='auto'`` and ground truth: the out-of-fold KITTI AP of every candidate
         (:func:`~valid_sklearn.fusion.race_blends`) on every metric raced, with the
-        ``threshold`` each class raced with and the image model's ``weight_2d``.
+        ``threshold`` each class raced with and the image model's ``weight_2d`` and
+        ``floor_2d``.
     class_thresholds_ : dict of str to float
         Threshold per class when ``max_tp_loss`` was set and ``classes`` were given; 0 for
         a class the race left to the LiDAR ranking (no candidate gained without harm).

@@ -252,7 +252,7 @@ class OperatingPointMixin(VerifierFiles):
             variants = [(a, 0.0) for a in WEIGHTS_2D] + [(0.0, k) for k in FLOORS_2D]
         candidates = []  # per variant: p, its thresholds and verdicts
         for a, k in variants:
-            p = mix_2d(oof, oof_2d, a, k) if a > 0 or k > 0 else oof
+            p = mix_2d(oof, oof_2d, a, k)  # (0, 0): oof itself
             self.class_thresholds_, self.threshold_ = {}, float(self.threshold)
             self._set_thresholds(p, y, classes)
             candidates.append((p, dict(self.class_thresholds_), self.threshold_,
