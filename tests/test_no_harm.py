@@ -46,16 +46,11 @@ def test_a_candidate_that_lowers_any_guarded_metric_is_not_admitted():
         race_choice(race, objective="bev")
 
 
-@pytest.fixture(scope="module")
-def ted(kitti_val):
-    """TED-S with Frustum-PointNets on 900 val frames, the default race (every metric), its
-    only weight of the image model 0.5: the image model in every ``p``."""
+def ted_fitted(kitti_val, det, y, weights, floors):
+    """The default pipeline with Frustum-PointNets fitted on ``det``, the race's image
+    variants set to ``weights`` (of ``p_2d``) and ``floors``."""
     from valid_sklearn.verifiers import _operating_point
 
-    frames = sorted(kitti_val.frames)[::4][:900]
-    det = kitti_val.lidar["ted_s"]
-    det = det[det["frame"].isin(frames)].reset_index(drop=True)
-    y = label_detections(det, kitti_val.ground_truth)
     pipe = make_valid_pipeline(
         {"fpointnet": kitti_val.cameras["fpointnet"]},
         kitti_val.image_sizes,
@@ -64,9 +59,20 @@ def ted(kitti_val):
         random_state=1,
     )
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(_operating_point, "WEIGHTS_2D", (0.5,))
-        mp.setattr(_operating_point, "FLOORS_2D", ())
-        return det, y, pipe.fit(det, y)
+        mp.setattr(_operating_point, "WEIGHTS_2D", weights)
+        mp.setattr(_operating_point, "FLOORS_2D", floors)
+        return pipe.fit(det, y)
+
+
+@pytest.fixture(scope="module")
+def ted(kitti_val):
+    """TED-S with Frustum-PointNets on 900 val frames, the default race (every metric), its
+    only weight of the image model 0.5: the image model in every ``p``."""
+    frames = sorted(kitti_val.frames)[::4][:900]
+    det = kitti_val.lidar["ted_s"]
+    det = det[det["frame"].isin(frames)].reset_index(drop=True)
+    y = label_detections(det, kitti_val.ground_truth)
+    return det, y, ted_fitted(kitti_val, det, y, (0.5,), ())
 
 
 def test_the_image_model_is_trained_on_the_2d_label_and_weighed_as_raced(kitti_val, ted):
@@ -154,20 +160,8 @@ def test_the_image_models_floor_keeps_a_box_right_in_the_image_above_the_wrong(
     kitti_val, ted, tmp_path
 ):
     """The race's other image variant: ``p = max(p_3d, k * p_2d)``, saved and refused by field."""
-    from valid_sklearn.verifiers import _operating_point
-
     det, y, _ = ted
-    pipe = make_valid_pipeline(
-        {"fpointnet": kitti_val.cameras["fpointnet"]},
-        kitti_val.image_sizes,
-        ground_truth=kitti_val.ground_truth,
-        max_iter=30,
-        random_state=1,
-    )
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(_operating_point, "WEIGHTS_2D", ())
-        mp.setattr(_operating_point, "FLOORS_2D", (0.85,))
-        pipe.fit(det, y)
+    pipe = ted_fitted(kitti_val, det, y, (), (0.85,))
     v = pipe.named_steps["verifier"]
     assert (v.weight_2d_, v.floor_2d_) == (0.0, 0.85) and v.model_2d_ is not None
     assert (v.fusion_race_["floor_2d"] == 0.85).all()
