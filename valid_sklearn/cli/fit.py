@@ -260,7 +260,8 @@ def add_parser(sub, common) -> None:
         metavar="METRIC",
         help="the KITTI APs the final score's race may not harm at any difficulty, 3D AP "
         f"being its objective (default: {' '.join(DEFAULT_METRICS)}, every metric evaluate "
-        "prints; 3d alone gains most in 3D, and costs 2D and AOS AP at Easy)",
+        "prints; with 2d or aos the trees also race an image model, weighed into p or as its "
+        "floor; 3d alone gains most in 3D, and costs 2D and AOS AP at Easy)",
     )
     p.add_argument(
         "--admission",
