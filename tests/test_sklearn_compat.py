@@ -172,7 +172,9 @@ def test_pandas_hands_a_columns_array_as_the_series_would():
     from valid_sklearn import _pandas_compat
 
     frame = pd.DataFrame({"x": [1.0, 2.5], "type": pd.array(["Car", "Van"], dtype="string"),
-                          "n": [1, 2]})  # fmt: skip
+                          "n": [1, 2], "name": ["Car", "Van"],  # pandas' default strings
+                          "frame": pd.Categorical(["000001", "000002"]),
+                          "k": pd.array([1, None], dtype="Int64")})  # fmt: skip
     assert callable(frame._get_column_array)  # the private name, where pandas has it
     numbers, arrays = _pandas_compat.column_numbers(frame), _pandas_compat.column_arrays(frame)
     for name in frame.columns:

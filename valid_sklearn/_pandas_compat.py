@@ -32,7 +32,7 @@ def column_numbers(frame: pd.DataFrame) -> Callable[[str], np.ndarray]:
     raw = column_arrays(frame)
 
     def get(name):
-        values = raw(name)
-        return values if isinstance(values, np.ndarray) else frame[name].to_numpy()
+        values = raw(name)  # an extension array converts as its Series would, without one
+        return values if isinstance(values, np.ndarray) else values.to_numpy()
 
     return get
