@@ -98,6 +98,10 @@ def every_frame_equals_the_batch(kitti_val, name: str, kind: str, tmp_path) -> N
         assert np.array_equal(got, want), (name, kind, column)
     if kind == "hgb_floor":
         assert model.named_steps["verifier"].floor_2d_ == 0.5
+        from valid_sklearn.deploy import read_metadata, to_onnx
+
+        meta = read_metadata(to_onnx(model))
+        assert meta["image_model"] == {"weight": 0.0, "floor": 0.5}
     if kind in ("hgb", "hgb_floor", "mlp"):  # the exported graph, on the same frames
         graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path)
 

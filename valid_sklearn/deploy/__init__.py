@@ -94,6 +94,11 @@ def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
         "verifier": type(verifier).__name__,
         "fusion": fusion,
         "final_scores": verifier.final_scores(),
+        # how the image model enters p: p_3d**(1 - a) * p_2d**a, kept >= floor * p_2d
+        "image_model": {
+            "weight": float(getattr(verifier, "weight_2d_", 0.0)),
+            "floor": float(getattr(verifier, "floor_2d_", 0.0)),
+        },
         "class_thresholds": {}
         if threshold is not None
         else {str(k): float(v) for k, v in verifier.class_thresholds_.items()},
