@@ -66,12 +66,14 @@ def thinned(det: pd.DataFrame, keep: float) -> pd.DataFrame:
     return det[(det["score"] >= floor).to_numpy()]
 
 
-def _one(data, target: str, split: str, densities) -> pd.DataFrame:
+def _one(data, target: str, split: str, densities, lidar_3d: bool = True) -> pd.DataFrame:
     warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
     train, test = halves(data, split)
     others = {k: t for k, t in data.lidar.items() if k != target}
     start = time.process_time()
-    model = fit_label_free(others, data.cameras, data.ground_truth, data.image_sizes, train)
+    model = fit_label_free(
+        others, data.cameras, data.ground_truth, data.image_sizes, train, lidar_3d=lidar_3d
+    )
     fit_s = time.process_time() - start
     det = data.lidar[target]
     on_test = det["frame"].astype(str).isin(test).to_numpy()
@@ -145,6 +147,12 @@ def main() -> None:
         help="the target's share of boxes kept (its top scores per class)",
     )
     parser.add_argument("--tag", default="", help="suffix of the results files")
+    parser.add_argument(
+        "--no-lidar-3d",
+        dest="lidar_3d",
+        action="store_false",
+        help="the label-free fit without the LiDAR-side 3D block (fit_label_free(lidar_3d=False))",
+    )
     args = parser.parse_args()
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
     head = ""
@@ -156,7 +164,7 @@ def main() -> None:
         jobs = [(t, s) for s in args.splits for t in LIDARS]
         start = time.perf_counter()
         parts = Parallel(n_jobs=args.n_jobs)(
-            delayed(_one)(data, *job, args.densities) for job in jobs
+            delayed(_one)(data, *job, args.densities, args.lidar_3d) for job in jobs
         )
         rows = pd.concat(parts, ignore_index=True)
         rows.to_csv(OUT / f"pretrained{args.tag}.csv", index=False)

@@ -123,6 +123,21 @@ def test_the_final_score_is_chosen_on_held_out_detectors(kitti_val):
     with pytest.raises(ValueError, match="expected two or more"):
         fit_label_free({"pointgnn": lidars["pointgnn"]}, cameras, kitti_val.ground_truth,
                        kitti_val.image_sizes, frames)  # fmt: skip
+    assert "lidar_range" in model.feature_names
+    # without the LiDAR-side block: the paper's box, score and camera block only
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ValidSklearnWarning)
+        plain = fit_label_free(lidars, cameras, kitti_val.ground_truth, kitti_val.image_sizes,
+                               frames, lidar_3d=False, max_iter=20)  # fmt: skip
+    assert plain.features["lidar_3d"] is False
+    assert not any(n.startswith("lidar_") and n.split("_", 1)[1] in
+                   ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
+                   for n in plain.feature_names)  # fmt: skip
+    det = kitti_val.lidar["pointrcnn"]
+    det = det[det["frame"].isin(frames) & (det["type"] == "Car")]  # the class it knows
+    cam = cameras["fpointnet"]
+    out = plain.rescore(det, {"front": cam[cam["frame"].isin(frames)]}, kitti_val.image_sizes)
+    assert len(out) == len(det) and out["p_valid"].notna().all()
 
 
 def test_verify_pretrained_on_the_command_line(tmp_path, capsys, shared):

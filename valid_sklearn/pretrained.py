@@ -55,6 +55,7 @@ def fit_label_free(
     frames: Sequence[str],
     *,
     metrics: Sequence[str] = UNSEEN_METRICS,
+    lidar_3d: bool = True,
     random_state: int = 0,
     **verifier_params,
 ):
@@ -74,6 +75,10 @@ def fit_label_free(
         The training frames.
     metrics : sequence of str, default=UNSEEN_METRICS
         What the held-out detectors' races may not lower.
+    lidar_3d : bool, default=True
+        The LiDAR-side block (range, 3D size, yaw, crowding) in the features. Without it,
+        Point-GNN and TED-S held out gained more without labels and PointRCNN less
+        (``benchmarks/measure_pretrained.py --no-lidar-3d``).
     random_state : int, default=0
     **verifier_params
         :class:`~valid_sklearn.HGBVerifier` parameters.
@@ -103,7 +108,8 @@ def fit_label_free(
     names = list(lidars)
     detector = pd.Categorical(pooled["detector"], categories=names).codes
     y = label_detections(det, gt)
-    features = FeatureBuilder(pooled["cameras"], pooled["image_sizes"], lidar_3d=True).fit(det)
+    features = FeatureBuilder(pooled["cameras"], pooled["image_sizes"], lidar_3d=lidar_3d)
+    features.fit(det)
     X = features.transform(det)
     classes = det["type"].astype(str).to_numpy()
     # one fold per detector (GroupKFold over as many groups): each predicted by the others
