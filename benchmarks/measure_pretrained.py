@@ -66,13 +66,19 @@ def thinned(det: pd.DataFrame, keep: float) -> pd.DataFrame:
     return det[(det["score"] >= floor).to_numpy()]
 
 
-def _one(data, target: str, split: str, densities, lidar_3d: bool = True) -> pd.DataFrame:
+def _one(data, target, split, densities, lidar_3d=True, scores="quantile") -> pd.DataFrame:
     warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
     train, test = halves(data, split)
     others = {k: t for k, t in data.lidar.items() if k != target}
     start = time.process_time()
     model = fit_label_free(
-        others, data.cameras, data.ground_truth, data.image_sizes, train, lidar_3d=lidar_3d
+        others,
+        data.cameras,
+        data.ground_truth,
+        data.image_sizes,
+        train,
+        lidar_3d=lidar_3d,
+        scores=scores,
     )
     fit_s = time.process_time() - start
     det = data.lidar[target]
@@ -105,7 +111,11 @@ def _one(data, target: str, split: str, densities, lidar_3d: bool = True) -> pd.
             )
         rows += [r.assign(camera=label) for r in per_camera]
     return pd.concat(rows, ignore_index=True).assign(
-        lidar=LIDARS[target], split=split, fit_s=fit_s, chosen=model.fusion
+        lidar=LIDARS[target],
+        split=split,
+        fit_s=fit_s,
+        chosen=model.fusion,
+        share=model.features.get("quantile_share", float("nan")),
     )
 
 
@@ -153,6 +163,12 @@ def main() -> None:
         action="store_false",
         help="the label-free fit without the LiDAR-side 3D block (fit_label_free(lidar_3d=False))",
     )
+    parser.add_argument(
+        "--scores",
+        choices=["quantile", "confirmed"],
+        default="quantile",
+        help="what the label-free fit reads as a LiDAR score (fit_label_free(scores=...))",
+    )
     args = parser.parse_args()
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
     head = ""
@@ -164,7 +180,7 @@ def main() -> None:
         jobs = [(t, s) for s in args.splits for t in LIDARS]
         start = time.perf_counter()
         parts = Parallel(n_jobs=args.n_jobs)(
-            delayed(_one)(data, *job, args.densities, args.lidar_3d) for job in jobs
+            delayed(_one)(data, *job, args.densities, args.lidar_3d, args.scores) for job in jobs
         )
         rows = pd.concat(parts, ignore_index=True)
         rows.to_csv(OUT / f"pretrained{args.tag}.csv", index=False)

@@ -66,11 +66,12 @@ def saved_reference(model, guard: bool = True) -> dict | None:
         "reference": reference,
         "known": np.asarray(verified_classes(model), dtype=str),
         "guarded": np.asarray(guarded, dtype=str),
+        "share": model.features.get("quantile_share"),
     }
 
 
 def _label_free(model) -> bool:
-    return model.features.get("scores") == "quantile"
+    return model.features.get("scores", "own") != "own"
 
 
 class FrameReader:

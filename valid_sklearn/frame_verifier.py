@@ -24,7 +24,7 @@ from .frame_reader import (
     saved_pipeline,
     saved_reference,
 )
-from .label_free import quantiles_against, say_passed_once
+from .label_free import confirmed_scores, quantiles_against, say_passed_once
 from .rescoring import check_threshold, match_columns, rejected_rule, rescored_columns
 
 __all__ = ["FrameVerifier", "LabelFreeFrameVerifier", "MAX_FRAME_BOXES"]
@@ -192,7 +192,7 @@ class FrameVerifier(FrameReader):
     @classmethod
     def from_saved(cls, model, *, image_sizes=None, **params) -> FrameVerifier:
         """A FrameVerifier of a loaded :class:`~valid_sklearn.persistence.SavedModel`."""
-        if model.features.get("scores") == "quantile":
+        if model.label_free:
             return LabelFreeFrameVerifier(model, image_sizes=image_sizes, **params)
         pipeline, sizes = saved_pipeline(model, image_sizes)
         return cls(pipeline, image_sizes=sizes, **params)
@@ -263,6 +263,7 @@ class LabelFreeFrameVerifier(FrameVerifier):
             parts["guarded"],
         )
         self._cameras = [self._reference["camera_name"]]
+        self._share = model.features.get("quantile_share")
         self._warned: set = set()
 
     def _export_parts(self):
@@ -276,6 +277,9 @@ class LabelFreeFrameVerifier(FrameVerifier):
         lidar = {c: v[known] for c, v in columns.items()}
         lidar["score"] = quantiles_against(types[known], columns["score"][known],
                                            self._reference["lidar"])  # fmt: skip
+        if self._share is not None:  # a model of confirmed scores: through the curves
+            curves = self._reference["confirmation"]
+            lidar["score"] = confirmed_scores(lidar["score"], types[known], curves, self._share)
         ranked = []
         for cols, cam_types in cams:
             q = quantiles_against(cam_types, cols["score"], self._reference["camera"])

@@ -35,6 +35,9 @@ _READABLE_VERSIONS = (3, 4)
 _TRUSTED_TYPES = ("sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor",)
 #: Libraries whose versions are recorded and compared on load.
 _CHECKED = ("valid_sklearn", "scikit-learn", "torch", "skorch")
+#: What a model reads as a box's score: the detector's own, or (label-free) its quantile
+#: within the outputs given, or the share of them the camera confirms at that quantile.
+SCORES = ("own", "quantile", "confirmed")
 
 
 class ModelVersionWarning(ValidSklearnWarning):
@@ -137,6 +140,13 @@ class SavedModel:
         return with_reference(self, lidar, cameras)
 
     @property
+    def label_free(self) -> bool:
+        """Whether the model reads scores ranked within the outputs it is given (``features
+        ['scores']`` ``'quantile'`` or ``'confirmed'``, :func:`~valid_sklearn.fit_label_free`)
+        rather than the detector's own."""
+        return self.features.get("scores", "own") != "own"
+
+    @property
     def threshold(self) -> float:
         """The verifier's threshold (the smallest class threshold when there are several)."""
         return float(self.verifier.threshold_)
@@ -194,7 +204,7 @@ class SavedModel:
         )
         pipe.named_steps["features"].set_params(classes=list(f["classes"])).fit(lidar)
         # its verifier reads score quantiles within a result set: FrameVerifier refuses it
-        pipe._label_free = f.get("scores") == "quantile"
+        pipe._label_free = self.label_free
         return pipe
 
     def rescore(
@@ -202,7 +212,7 @@ class SavedModel:
     ) -> pd.DataFrame:
         """:func:`~valid_sklearn.rescore_detections` with this model (a label-free model's
         by :func:`~valid_sklearn.label_free.rescore_label_free`, with its ``guard``)."""
-        if self.features.get("scores") == "quantile":
+        if self.label_free:
             from .label_free import rescore_label_free
 
             return rescore_label_free(self, lidar, cameras, image_sizes, drop_rejected, guard)
@@ -351,11 +361,20 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
     if not isinstance(payload.get("features"), dict):
         raise ValueError(f"{path}: field 'features': expected a dict of feature settings")
     scores = payload["features"].get("scores", "own")
-    if scores not in ("own", "quantile"):
+    if scores not in SCORES:
         raise ValueError(
-            f"{path}: field 'features.scores': got {scores!r}; expected 'own' or 'quantile'"
+            f"{path}: field 'features.scores': got {scores!r}; expected one of "
+            f"{', '.join(map(repr, SCORES))}"
         )
-    _check_reference(path, payload["features"].get("reference"))
+    _check_reference(path, payload["features"].get("reference"), scores)
+    share = payload["features"].get("quantile_share")
+    if (scores == "confirmed") != (share is not None) or not (
+        share is None or (isinstance(share, float) and 0 < share <= 1)
+    ):
+        raise ValueError(
+            f"{path}: field 'features.quantile_share': got {share!r}; expected a number in "
+            "(0, 1] for a model of confirmed scores, none otherwise"
+        )
     limits = payload["features"].get("density_limits", {})
     if not isinstance(limits, dict) or not all(
         isinstance(c, str)
@@ -371,14 +390,14 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
         )
 
 
-def _check_reference(path: Path, reference) -> None:
+def _check_reference(path: Path, reference, scores: str = "quantile") -> None:
     """A label-free model's reference (``SavedModel.with_reference``), typed: each class's
     scores finite and sorted, the camera's name, the boxes a frame."""
     if reference is None:
         return
     at = f"{path}: field 'features.reference'"
     keys = ("lidar", "camera", "camera_name", "boxes_per_frame")
-    _schema.fields(reference, at, keys, keys)
+    _schema.fields(reference, at, (*keys, "confirmation"), keys)
     if not isinstance(reference["camera_name"], str):
         raise ValueError(f"{at}, field 'camera_name': expected a string")
     _schema.number_map(reference["boxes_per_frame"], f"{at}, field 'boxes_per_frame'")
@@ -390,6 +409,31 @@ def _check_reference(path: Path, reference) -> None:
             v = _schema.array(v, where, (len(v),) if hasattr(v, "__len__") else (1,))
             if not len(v) or (np.diff(v) < 0).any():
                 raise ValueError(f"{where}: expected the class's scores, sorted, at least one")
+    if (scores == "confirmed") != ("confirmation" in reference):
+        raise ValueError(
+            f"{at}, field 'confirmation': expected it exactly where the model reads confirmed "
+            f"scores (this one: {scores!r})"
+        )
+    curves = reference.get("confirmation")
+    if curves is None:
+        return
+    for cls, curve in _schema.fields(curves, f"{at}, field 'confirmation'", reference["lidar"],
+                                     reference["lidar"]).items():  # fmt: skip
+        where = f"{at}, field 'confirmation.{cls}'"
+        if not isinstance(curve, list | tuple) or len(curve) != 2:
+            raise ValueError(f"{where}: expected [quantiles, rates]")
+        n = len(curve[0]) if hasattr(curve[0], "__len__") else 0
+        q, rate = (_schema.array(c, where, (n,)) for c in curve)
+        if (
+            not n
+            or (np.diff(q) <= 0).any()
+            or (np.diff(rate) < 0).any()
+            or not ((rate >= 0) & (rate <= 1)).all()
+        ):
+            raise ValueError(
+                f"{where}: expected increasing quantiles and non-decreasing rates in [0, 1], "
+                "at least one knot"
+            )
 
 
 def _check_class_lists(path: Path, payload: dict) -> None:

@@ -15,12 +15,14 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from importlib import resources
 
+import numpy as np
 import pandas as pd
 
 from ._defaults import DEFAULT_MAX_TP_LOSS
 
 __all__ = [
     "PRETRAINED",
+    "QUANTILE_SHARES",
     "UNSEEN_METRICS",
     "UNSEEN_SIGMAS",
     "UNSEEN_TOLERANCE",
@@ -45,6 +47,10 @@ UNSEEN_METRICS = ("3d",)
 #: a pair's own race (two errors, 0) halved what a held-out LiDAR gained
 #: (``benchmarks/measure_pretrained.py``; the figures in ``benchmarks/README.md``).
 UNSEEN_SIGMAS, UNSEEN_TOLERANCE = 1.0, 0.1
+#: The quantile's shares in a confirmed score that ``fit_label_free(scores='confirmed')``
+#: races on its held-out detectors (a grid, from the camera's word almost alone to a third
+#: of the detector's ranking).
+QUANTILE_SHARES = (0.001, 0.01, 0.1, 0.3)
 
 
 def fit_label_free(
@@ -56,6 +62,8 @@ def fit_label_free(
     *,
     metrics: Sequence[str] = UNSEEN_METRICS,
     lidar_3d: bool = True,
+    scores: str = "quantile",
+    quantile_share="auto",
     random_state: int = 0,
     **verifier_params,
 ):
@@ -79,6 +87,21 @@ def fit_label_free(
         The LiDAR-side block (range, 3D size, yaw, crowding) in the features. Without it,
         Point-GNN and TED-S held out gained more without labels and PointRCNN less
         (``benchmarks/measure_pretrained.py --no-lidar-3d``).
+    scores : {'quantile', 'confirmed'}, default='quantile'
+        What the model reads as a LiDAR box's score: its quantile within the detector's
+        outputs, or the share of the detector's boxes the camera confirms at that quantile
+        (:func:`~valid_sklearn.label_free.with_confirmed`: the same for a detector writing
+        4 boxes a frame or 30). Held out, 'confirmed' without the LiDAR-side block lifted
+        PointRCNN from 43-48% of what its own labels give to 62-64%
+        (``benchmarks/measure_pretrained.py --scores confirmed``). A reference
+        (:meth:`SavedModel.with_reference
+        <valid_sklearn.persistence.SavedModel.with_reference>`) stores each class's curve,
+        for one frame at a time and the ONNX graph.
+    quantile_share : float in (0, 1] or 'auto', default='auto'
+        With ``scores='confirmed'``: the quantile's share in the score
+        (:func:`~valid_sklearn.label_free.confirmed_scores`); 'auto' fits every share of
+        :data:`QUANTILE_SHARES` and keeps the one whose held-out detectors' chosen rules
+        gain most in total (``features['quantile_share_race']`` says each total).
     random_state : int, default=0
     **verifier_params
         :class:`~valid_sklearn.HGBVerifier` parameters.
@@ -90,22 +113,59 @@ def fit_label_free(
         <valid_sklearn.persistence.SavedModel.rescore>` ranks the scores of the tables it
         is given before verifying them.
     """
-    from .features import FeatureBuilder
-    from .fusion import race_blends, race_choice_across
     from .label_free import density_limits, pool_pairs
-    from .labels import label_detections
     from .persistence import SavedModel
     from .pipeline import VaLIDPipeline
-    from .verifiers import HGBVerifier
 
+    if scores not in ("quantile", "confirmed"):
+        raise ValueError(f"fit_label_free: scores={scores!r}; expected 'quantile' or 'confirmed'")
+    if quantile_share != "auto" and not (
+        isinstance(quantile_share, (int, float)) and 0 < quantile_share <= 1
+    ):
+        raise ValueError(
+            f"fit_label_free: quantile_share={quantile_share!r}; expected 'auto' or a number "
+            "in (0, 1]"
+        )
     if len(lidars) < 2:
         raise ValueError(
             f"fit_label_free: got {len(lidars)} LiDAR detector(s); expected two or more, "
             "each held out in turn to choose the final score"
         )
-    pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames)
+    shares = (
+        [None]
+        if scores == "quantile"
+        else list(QUANTILE_SHARES if quantile_share == "auto" else [quantile_share])
+    )
+    fits = {}
+    for share in shares:  # each share its own held-out races; the best total gain wins
+        pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames, scores=scores,
+                            quantile_share=share)  # fmt: skip
+        fits[share] = _fit_held_out(
+            pooled, list(lidars), lidar_3d, metrics, random_state, verifier_params
+        )
+    share = max(fits, key=lambda k: fits[k][2])  # the first of equal totals
+    features, verifier, _ = fits[share]
+    pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
+    model = SavedModel.from_pipeline(pipe)
+    model.features["scores"] = scores
+    if share is not None:
+        model.features["quantile_share"] = float(share)
+        model.features["quantile_share_race"] = {f"{k:g}": float(v[2]) for k, v in fits.items()}
+    model.features["density_limits"] = density_limits(
+        {name: t[t["frame"].astype(str).isin(set(map(str, frames)))] for name, t in lidars.items()}
+    )
+    return model
+
+
+def _fit_held_out(pooled, names, lidar_3d, metrics, random_state, verifier_params):
+    """The pooled pairs' features and verifier, its final score chosen by the races of each
+    detector held out in turn, and the chosen rules' total mean gain over the classes."""
+    from .features import FeatureBuilder
+    from .fusion import race_blends, race_choice_across
+    from .labels import label_detections
+    from .verifiers import HGBVerifier
+
     det, gt = pooled["lidar"], pooled["ground_truth"]
-    names = list(lidars)
     detector = pd.Categorical(pooled["detector"], categories=names).codes
     y = label_detections(det, gt)
     features = FeatureBuilder(pooled["cameras"], pooled["image_sizes"], lidar_3d=lidar_3d)
@@ -136,13 +196,8 @@ def fit_label_free(
     verifier.fusion_race_ = pd.concat(
         [r.assign(detector=n) for n, r in races.items()], ignore_index=True
     )
-    pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
-    model = SavedModel.from_pipeline(pipe)
-    model.features["scores"] = "quantile"
-    model.features["density_limits"] = density_limits(
-        {name: t[t["frame"].astype(str).isin(set(map(str, frames)))] for name, t in lidars.items()}
-    )
-    return model
+    total = float(np.nan_to_num(choice["value"].to_numpy(dtype=np.float64)).sum())
+    return features, verifier, total
 
 
 def load_pretrained(name: str = "kitti"):

@@ -48,7 +48,7 @@ def run(args) -> None:
                        "process; leave out --scheduler")  # fmt: skip
     else:
         model = SavedModel.load(args.model)
-    if args.no_guard and model.features.get("scores") != "quantile":
+    if args.no_guard and not model.label_free:
         raise Fail("--no-guard: only for a label-free model (--model pretrained:kitti); "
                    f"{args.model} reads the detector's own scores")  # fmt: skip
     lidar = read_lidar(args, frames)
@@ -64,7 +64,7 @@ def run(args) -> None:
             parts = as_partitions(lidar, n)
             rescored = rescore_detections_dask(pipe, parts, drop_rejected=False).compute()
         rescored = rescored.sort_index().astype({"frame": lidar["frame"].dtype})
-    elif model.features.get("scores") == "quantile":
+    elif model.label_free:
         rescored = model.rescore(
             lidar, cameras, sizes, drop_rejected=False, guard=not args.no_guard
         )

@@ -70,6 +70,7 @@ def _label_free_summary(parts: dict) -> dict:
         "verified": [str(c) for c in parts["known"]],
         "guarded": [str(c) for c in parts["guarded"]],
         "boxes_per_frame": dict(reference["boxes_per_frame"]),
+        **({"quantile_share": float(parts["share"])} if "confirmation" in reference else {}),
     }
 
 
@@ -85,7 +86,12 @@ def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
         "classes": [str(c) for c in features.classes_],
         "class_feature": bool(features.class_feature),
         "cameras": [label_free["camera_name"]] if label_free else list(prepared.camera_names),
-        "scores": "quantile among the reference" if label_free else "own",
+        "scores": (
+            ("confirmed" if "quantile_share" in label_free else "quantile")
+            + " among the reference"
+            if label_free
+            else "own"
+        ),
         "camera_iou_thresholds": [float(t) for t in prepared.thresholds],
         "normalised": bool(prepared.normalised),
         "feature_names": [str(n) for n in features.get_feature_names_out()],

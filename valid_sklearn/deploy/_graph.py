@@ -201,6 +201,9 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     score, unknown = "lidar_scores", None
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
+        if "confirmation" in label_free:
+            score = lf.confirmed(g, score, code, label_free["confirmation"],
+                                 label_free["share"], _per_class)  # fmt: skip
         unknown = g.op("Not", lf.flag(g, code, label_free["verified"], _per_class))
     blocks = [_normalised(g, box, wh), g.unsqueeze(score, 1)]
     if features.lidar_3d:

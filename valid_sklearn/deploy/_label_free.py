@@ -37,6 +37,50 @@ def quantiles(g, scores: str, codes: str, table, per_class) -> str:
     return g.op("Div", g.op("Add", below, upto), n)
 
 
+def curve_lookup(curves: dict, vocabulary: list[str]) -> tuple[np.ndarray, ...]:
+    """Per class code (last: any other class) its confirmation curve's knots padded with
+    +inf (quantiles) and its last rate (rates), and the index of its last knot."""
+    width = max([len(c[0]) for c in curves.values()] + [1])
+    knots = np.full((len(vocabulary) + 1, width), np.inf)
+    knots[:, 0] = 0.0  # a class without a curve (passed through): one knot, kept finite
+    rates = np.zeros((len(vocabulary) + 1, width))
+    last = np.zeros(len(vocabulary) + 1, dtype=np.int64)
+    for i, name in enumerate(vocabulary):
+        if name in curves:
+            q, r = (np.asarray(v, dtype=np.float64) for v in curves[name])
+            knots[i, : len(q)], rates[i, : len(q)], rates[i, len(q) :] = q, r, r[-1]
+            last[i] = len(q) - 1
+    return knots, rates, last
+
+
+def confirmed(g, q: str, codes: str, table, share: float, per_class) -> str:
+    """``(1 - share) * rate + share * q``, the rate read off the class's curve between its
+    knots as ``numpy.interp`` reads it (the end rates outside, the knot's own rate on it)."""
+    knots, rates, last = table
+    index = per_class(g, codes, np.arange(len(last), dtype=np.int64))
+    xs = g.op("Gather", g.const(knots), index, axis=0)  # (N, longest)
+    ys = g.op("Gather", g.const(rates), index, axis=0)
+    qq = g.unsqueeze(q, 1)
+    one = g.const([[1]], np.int64)
+    upto = g.op("ReduceSum", g.op("Cast", g.op("LessOrEqual", xs, qq), to=7),
+                g.const([1], np.int64), keepdims=1)  # fmt: skip
+    j = g.op("Sub", upto, one)  # the knot at or below q: -1 below the first
+    end = g.unsqueeze(g.op("Gather", g.const(last, np.int64), index, axis=0), 1)
+    j0 = g.op("Max", g.op("Min", j, end), g.const([[0]], np.int64))
+    j1 = g.op("Min", g.op("Add", j0, one), end)
+    x0, y0 = (g.op("GatherElements", t, j0, axis=1) for t in (xs, ys))
+    x1, y1 = (g.op("GatherElements", t, j1, axis=1) for t in (xs, ys))
+    dx = g.op("Sub", x1, x0)  # 0 at the last knot: a branch not taken, kept finite
+    dx = g.where(g.op("Greater", dx, g.const(0.0)), dx, g.const(1.0))
+    slope = g.op("Div", g.op("Sub", y1, y0), dx)
+    between = g.op("Add", g.op("Mul", slope, g.op("Sub", qq, x0)), y0)
+    on_knot = g.op("Or", g.op("Equal", x0, qq), g.op("GreaterOrEqual", j, end))
+    below = g.op("Less", j, g.const([[0]], np.int64))
+    rate = g.where(g.op("Or", on_knot, below), y0, between)  # below: j0 = 0, the first rate
+    rate = g.op("Squeeze", rate, g.const([1], np.int64))
+    return g.op("Add", g.op("Mul", g.const(1 - share), rate), g.op("Mul", g.const(share), q))
+
+
 def flag(g, codes: str, values: np.ndarray, per_class) -> str:
     """A per-class 0/1 of ``values`` (last: any other class) as a bool per box."""
     return g.op("Equal", per_class(g, codes, np.asarray(values, dtype=np.int64)),
@@ -63,9 +107,13 @@ def tables(parts: dict, vocabulary: list[str]) -> dict:
                                                                    vocabulary)  # fmt: skip
     verified = np.array([c in set(parts["known"]) for c in vocabulary] + [False])
     guarded = np.array([c in set(parts["guarded"]) for c in vocabulary] + [False])
-    return {
+    out = {
         "lidar": lidar,
         "camera": camera,
         "verified": verified,
         "own_score": ~verified | guarded,
     }
+    if "confirmation" in reference:  # a model of confirmed scores
+        out["confirmation"] = curve_lookup(reference["confirmation"], vocabulary)
+        out["share"] = float(parts["share"])
+    return out

@@ -70,10 +70,14 @@ def quantiles_against(
     return out
 
 
-def score_reference(lidar: pd.DataFrame, camera: pd.DataFrame, camera_name: str) -> dict:
+def score_reference(
+    lidar: pd.DataFrame, camera: pd.DataFrame, camera_name: str, iou_threshold=None
+) -> dict:
     """A detector's and its camera's unlabelled outputs, kept as what a label-free model
     needs to rank one frame's scores: each class's sorted scores, and the LiDAR's boxes a
-    frame for the guard (see :func:`with_reference`).
+    frame for the guard (see :func:`with_reference`); with ``iou_threshold`` (a model of
+    confirmed scores) also each class's confirmation curve at it
+    (``confirmation``, :func:`~valid_sklearn.label_free.confirmation_curves`).
 
     Examples
     --------
@@ -90,12 +94,19 @@ def score_reference(lidar: pd.DataFrame, camera: pd.DataFrame, camera_name: str)
         types = table["type"].astype(str).to_numpy()
         return _sorted_by_class(types, table["score"].to_numpy(dtype=np.float64))
 
-    return {
+    reference = {
         "lidar": sorted_scores(lidar),
         "camera": sorted_scores(camera),
         "camera_name": str(camera_name),
         "boxes_per_frame": boxes_per_frame(lidar),
     }
+    if iou_threshold is not None:
+        from ._confirmed import camera_confirmed, confirmation_curves
+
+        hit = camera_confirmed(lidar, camera, iou_threshold)
+        types = lidar["type"].astype(str).to_numpy()
+        reference["confirmation"] = confirmation_curves(score_quantiles(lidar), types, hit)
+    return reference
 
 
 def with_reference(model, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFrame]):
@@ -140,7 +151,7 @@ def with_reference(model, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFram
 
     from ..tables import validate_table
 
-    if model.features.get("scores") != "quantile":
+    if not model.label_free:
         raise ValueError(
             "with_reference: the model reads the detector's own scores; a reference is for a "
             "label-free model (load_pretrained)"
@@ -155,5 +166,8 @@ def with_reference(model, lidar: pd.DataFrame, cameras: Mapping[str, pd.DataFram
     camera = validate_table(camera, require_score=True, name=f"camera {name!r}")
     if not len(lidar):
         raise ValueError("with_reference: lidar holds no box; expected the detector's outputs")
-    reference = score_reference(lidar, camera, name)
+    from ._confirmed import match_threshold
+
+    confirmed = model.features["scores"] == "confirmed"
+    reference = score_reference(lidar, camera, name, match_threshold(model) if confirmed else None)
     return replace(model, features={**model.features, "reference": reference})

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from ._confirmed import match_threshold, with_confirmed
 from ._guard import _guarded, verified_classes
 from ._quantiles import quantiles_against, with_quantiles
 
@@ -26,7 +27,9 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
     within its table (or, for a model given a reference of the detector's outputs, among
     the reference's scores: :func:`quantiles_against`; a camera box of a class the
     reference's camera never wrote is not used), and the one camera of any name takes the
-    model's camera's place;
+    model's camera's place (a model with ``features['scores'] == 'confirmed'`` reads the
+    LiDAR's quantiles through the share of boxes the camera confirms, fitted on the tables
+    given: :func:`with_confirmed`);
     the final score is the model's rule on the quantile score (the same order within a
     class), ``score_lidar`` keeps the detector's own. Boxes of a class the model does not
     know pass through unchanged (``p_valid`` NaN, accepted), with a
@@ -68,9 +71,9 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
             stacklevel=3,
         )
     mine = lidar[known]
-    ranked = {n: _ranked(validate_table(t, require_score=True, name=f"camera {c!r}"),
-                         reference and reference["camera"])
-              for n, (c, t) in zip(names, cameras.items())}  # fmt: skip
+    given = {n: validate_table(t, require_score=True, name=f"camera {c!r}")
+             for n, (c, t) in zip(names, cameras.items())}  # fmt: skip
+    ranked = {n: _ranked(t, reference and reference["camera"]) for n, t in given.items()}
     with warnings.catch_warnings(record=True) as said:  # in the caller's camera names
         warnings.simplefilter("always", ValidSklearnWarning)
         pipe = model.pipeline(mine, ranked, image_sizes)
@@ -79,8 +82,12 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
         for n, c in zip(names, cameras):
             text = text.replace(f"cameras[{n!r}]", f"cameras[{c!r}]")
         warnings.warn(text, w.category, stacklevel=3)  # at the caller of SavedModel.rescore
-    out = rescore_detections(pipe, _ranked(mine, reference and reference["lidar"]),
-                             drop_rejected=False)  # fmt: skip
+    if model.features["scores"] == "confirmed":
+        share = model.features["quantile_share"]
+        scored = with_confirmed(mine, given[names[0]], match_threshold(model), share)
+    else:
+        scored = _ranked(mine, reference and reference["lidar"])
+    out = rescore_detections(pipe, scored, drop_rejected=False)
     out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
     if "camera" in out:  # the match named by the caller's camera, not the model's
         out["camera"] = out["camera"].replace(dict(zip(names, map(str, cameras))))
