@@ -66,7 +66,7 @@ def thinned(det: pd.DataFrame, keep: float) -> pd.DataFrame:
     return det[(det["score"] >= floor).to_numpy()]
 
 
-def _one(data, target, split, densities, lidar_3d=True, scores="quantile") -> pd.DataFrame:
+def _one(data, target, split, densities, lidar_3d="auto", scores="confirmed") -> pd.DataFrame:
     warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
     train, test = halves(data, split)
     others = {k: t for k, t in data.lidar.items() if k != target}
@@ -115,7 +115,8 @@ def _one(data, target, split, densities, lidar_3d=True, scores="quantile") -> pd
         split=split,
         fit_s=fit_s,
         chosen=model.fusion,
-        share=model.features.get("quantile_share", float("nan")),
+        share=model.features.get("quantile_share", {}).get("Car", float("nan")),
+        lidar_3d=model.features["lidar_3d"],
     )
 
 
@@ -158,15 +159,16 @@ def main() -> None:
     )
     parser.add_argument("--tag", default="", help="suffix of the results files")
     parser.add_argument(
-        "--no-lidar-3d",
-        dest="lidar_3d",
-        action="store_false",
-        help="the label-free fit without the LiDAR-side 3D block (fit_label_free(lidar_3d=False))",
+        "--lidar-3d",
+        action=argparse.BooleanOptionalAction,
+        default="auto",
+        help="the label-free fit with (--lidar-3d) or without (--no-lidar-3d) the LiDAR-side "
+        "3D block (default: chosen by the held-out teachers' races, lidar_3d='auto')",
     )
     parser.add_argument(
         "--scores",
         choices=["quantile", "confirmed"],
-        default="quantile",
+        default="confirmed",
         help="what the label-free fit reads as a LiDAR score (fit_label_free(scores=...))",
     )
     args = parser.parse_args()

@@ -108,11 +108,17 @@ def test_a_model_of_confirmed_scores_fits_saves_and_rescores(kitti_val, confirme
     lidars = {k: kitti_val.lidar[k] for k in LIDARS}
     cameras = {k: kitti_val.cameras[k] for k in CAMERAS}
     assert model.features["scores"] == "confirmed" and model.label_free
-    # the quantile's share: each of the grid raced on the held-out detectors, the best kept
-    race = model.features["quantile_share_race"]
+    # the quantile's share: each of the grid raced on the held-out detectors, per class the
+    # share its chosen rule gains most with
+    race = model.features["reading_race"]
     share = model.features["quantile_share"]
-    assert list(race) == [f"{k:g}" for k in QUANTILE_SHARES] and len(set(race.values())) > 1
-    assert race[f"{share:g}"] == max(race.values())
+    assert [(r["lidar_3d"], r["quantile_share"]) for r in race] == [
+        (False, k) for k in QUANTILE_SHARES
+    ]
+    assert list(share) == ["Car"] and model.features["lidar_3d"] is False  # as asked
+    gains = [r["gains"]["Car"] for r in race]
+    best = [r for r in race if r["quantile_share"] == share["Car"]][0]["gains"]["Car"]
+    assert len(set(gains)) > 1 and best == max(gains)
     model.save(tmp_path / "m.skops")
     loaded = SavedModel.load(tmp_path / "m.skops")
     assert loaded.features["scores"] == "confirmed"
@@ -138,7 +144,7 @@ def test_a_model_of_confirmed_scores_fits_saves_and_rescores(kitti_val, confirme
         fit_label_free(lidars, cameras, kitti_val.ground_truth, kitti_val.image_sizes, frames,
                        scores="confirmed", quantile_share=0)  # fmt: skip
     trees = ["sklearn.ensemble._hist_gradient_boosting.predictor.TreePredictor"]
-    for bad in (None, 0.0, 1.5, "0.1"):  # a share the file's scores need, checked on load
+    for bad in (None, 0.1, {"Car": 0.0}, {"Car": 1.5}, {"Car": "0.1"}):  # checked on load
         payload = loads((tmp_path / "m.skops").read_bytes(), trusted=trees)
         if bad is None:
             del payload["features"]["quantile_share"]

@@ -150,7 +150,7 @@ def test_the_graph_ranks_among_its_reference_as_python_does(kitti_val, shared, t
                  for frame, boxes, cams in iter_frames(det, {"front": cam})]  # fmt: skip
     graph = to_onnx(model, tmp_path / "as_saved.onnx")
     meta = read_metadata(graph)
-    assert meta["cameras"] == ["front"] and meta["scores"] == "quantile among the reference"
+    assert meta["cameras"] == ["front"] and meta["scores"] == "confirmed among the reference"
     assert meta["training"]["label_free"]["verified"] == ["Car", "Pedestrian"]
     cyclist = np.concatenate([p["type"] == "Cyclist" for p in parts])
     assert cyclist.sum() > 1000 and np.isnan(np.concatenate([p["p_valid"] for p in parts])[

@@ -14,7 +14,7 @@ from valid_sklearn import FrameVerifier, kitti_evaluate, load_pretrained
 from valid_sklearn.cli import main
 from valid_sklearn.fusion import race_choice_across
 from valid_sklearn.io import read_frame_list, read_kitti_detections
-from valid_sklearn.label_free import score_quantiles, with_quantiles
+from valid_sklearn.label_free import score_quantiles, with_confirmed, with_quantiles
 from valid_sklearn.pretrained import (
     PRETRAINED,
     UNSEEN_SIGMAS,
@@ -73,9 +73,9 @@ def test_verifying_needs_no_label(kitti_val, monkeypatch):
     full = model.rescore(det, {"front": cam}, kitti_val.image_sizes)
     np.testing.assert_array_equal(out["score"].to_numpy(), full["score"].to_numpy())
     np.testing.assert_array_equal(out["score_lidar"].to_numpy(), det["score"].to_numpy())
-    # the final score ranks by the quantile's blend: Car's rule, with its threshold
+    # the final score ranks by the confirmed score's blend: Car's rule, with its threshold
     v = model.verifier
-    q = score_quantiles(bare)
+    q = with_confirmed(bare, cam, share=model.features["quantile_share"])["score"].to_numpy()
     b = v.fusion_b_["Car"]
     accepted = out["accepted"].to_numpy()
     kept = np.where(accepted, q ** (1 - b) * out["p_valid"].to_numpy() ** b, np.nan)
@@ -109,9 +109,8 @@ def test_the_final_score_is_chosen_on_held_out_detectors(kitti_val):
     cameras = {"fpointnet": kitti_val.cameras["fpointnet"]}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ValidSklearnWarning)
-        model = fit_label_free(
-            lidars, cameras, kitti_val.ground_truth, kitti_val.image_sizes, frames, max_iter=20
-        )
+        model = fit_label_free(lidars, cameras, kitti_val.ground_truth, kitti_val.image_sizes,
+                               frames, lidar_3d=True, scores="quantile", max_iter=20)  # fmt: skip
     v = model.verifier
     race = v.fusion_race_
     assert set(race["detector"]) == {"pointgnn", "ted_s"}
@@ -129,7 +128,7 @@ def test_the_final_score_is_chosen_on_held_out_detectors(kitti_val):
         warnings.simplefilter("ignore", ValidSklearnWarning)
         plain = fit_label_free(lidars, cameras, kitti_val.ground_truth, kitti_val.image_sizes,
                                frames, lidar_3d=False, max_iter=20)  # fmt: skip
-    assert plain.features["lidar_3d"] is False
+    assert plain.features["lidar_3d"] is False and plain.features["scores"] == "confirmed"
     assert not any(n.startswith("lidar_") and n.split("_", 1)[1] in
                    ("range", "h3d", "w3d", "l3d", "sin_ry", "cos_ry", "max_iou_other")
                    for n in plain.feature_names)  # fmt: skip

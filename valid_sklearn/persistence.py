@@ -14,10 +14,9 @@ from dataclasses import dataclass, field
 from numbers import Integral
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
-from . import __version__, _schema
+from . import __version__
 from ._atomic import atomic_file
 from ._zip import check_inflation, reproducible
 from .pipeline import VaLIDPipeline, make_valid_pipeline
@@ -366,14 +365,23 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
             f"{path}: field 'features.scores': got {scores!r}; expected one of "
             f"{', '.join(map(repr, SCORES))}"
         )
-    _check_reference(path, payload["features"].get("reference"), scores)
+    from .label_free._reference import check_reference
+
+    check_reference(path, payload["features"].get("reference"), scores)
     share = payload["features"].get("quantile_share")
     if (scores == "confirmed") != (share is not None) or not (
-        share is None or (isinstance(share, float) and 0 < share <= 1)
+        share is None
+        or (
+            isinstance(share, dict)
+            and all(
+                isinstance(c, str) and isinstance(s, float) and 0 < s <= 1
+                for c, s in share.items()
+            )
+        )
     ):
         raise ValueError(
-            f"{path}: field 'features.quantile_share': got {share!r}; expected a number in "
-            "(0, 1] for a model of confirmed scores, none otherwise"
+            f"{path}: field 'features.quantile_share': got {share!r}; expected a dict of class "
+            "names to numbers in (0, 1] for a model of confirmed scores, none otherwise"
         )
     limits = payload["features"].get("density_limits", {})
     if not isinstance(limits, dict) or not all(
@@ -388,52 +396,6 @@ def _check_payload_fields(path: Path, payload: dict) -> None:
             f"{path}: field 'features.density_limits': expected a dict of class names to "
             "[low, high] boxes a frame (0 <= low <= high)"
         )
-
-
-def _check_reference(path: Path, reference, scores: str = "quantile") -> None:
-    """A label-free model's reference (``SavedModel.with_reference``), typed: each class's
-    scores finite and sorted, the camera's name, the boxes a frame."""
-    if reference is None:
-        return
-    at = f"{path}: field 'features.reference'"
-    keys = ("lidar", "camera", "camera_name", "boxes_per_frame")
-    _schema.fields(reference, at, (*keys, "confirmation"), keys)
-    if not isinstance(reference["camera_name"], str):
-        raise ValueError(f"{at}, field 'camera_name': expected a string")
-    _schema.number_map(reference["boxes_per_frame"], f"{at}, field 'boxes_per_frame'")
-    for side in ("lidar", "camera"):
-        for cls, v in _schema.fields(
-            reference[side], f"{at}, field '{side}'", reference[side]
-        ).items():
-            where = f"{at}, field '{side}.{cls}'"
-            v = _schema.array(v, where, (len(v),) if hasattr(v, "__len__") else (1,))
-            if not len(v) or (np.diff(v) < 0).any():
-                raise ValueError(f"{where}: expected the class's scores, sorted, at least one")
-    if (scores == "confirmed") != ("confirmation" in reference):
-        raise ValueError(
-            f"{at}, field 'confirmation': expected it exactly where the model reads confirmed "
-            f"scores (this one: {scores!r})"
-        )
-    curves = reference.get("confirmation")
-    if curves is None:
-        return
-    for cls, curve in _schema.fields(curves, f"{at}, field 'confirmation'", reference["lidar"],
-                                     reference["lidar"]).items():  # fmt: skip
-        where = f"{at}, field 'confirmation.{cls}'"
-        if not isinstance(curve, list | tuple) or len(curve) != 2:
-            raise ValueError(f"{where}: expected [quantiles, rates]")
-        n = len(curve[0]) if hasattr(curve[0], "__len__") else 0
-        q, rate = (_schema.array(c, where, (n,)) for c in curve)
-        if (
-            not n
-            or (np.diff(q) <= 0).any()
-            or (np.diff(rate) < 0).any()
-            or not ((rate >= 0) & (rate <= 1)).all()
-        ):
-            raise ValueError(
-                f"{where}: expected increasing quantiles and non-decreasing rates in [0, 1], "
-                "at least one knot"
-            )
 
 
 def _check_class_lists(path: Path, payload: dict) -> None:

@@ -2,8 +2,9 @@
 with no labels of theirs.
 
 :func:`fit_label_free` trains it on several (LiDAR, camera) pairs at once
-(:func:`~valid_sklearn.label_free.pool_pairs`: scores as quantiles within each detector's
-outputs, every camera under one name), with its out-of-fold predictions made leaving one
+(:func:`~valid_sklearn.label_free.pool_pairs`: a LiDAR score read as the share of its
+detector's boxes about that high that the pair's camera confirms, a camera's as its quantile
+within its outputs, every camera under one name), with its out-of-fold predictions made leaving one
 LiDAR detector out at a time, and chooses the final score of every class by the races of
 those held-out detectors (:func:`~valid_sklearn.fusion.race_choice_across`): a rule must
 help a detector it was not trained on and harm none. :func:`load_pretrained` loads the
@@ -48,8 +49,8 @@ UNSEEN_METRICS = ("3d",)
 #: (``benchmarks/measure_pretrained.py``; the figures in ``benchmarks/README.md``).
 UNSEEN_SIGMAS, UNSEEN_TOLERANCE = 1.0, 0.1
 #: The quantile's shares in a confirmed score that ``fit_label_free(scores='confirmed')``
-#: races on its held-out detectors (a grid, from the camera's word almost alone to a third
-#: of the detector's ranking).
+#: races on its held-out detectors: a grid from the camera's word almost alone to a third
+#: of the detector's ranking (the quantile alone, 1, harmed a held-out TED-S's Easy).
 QUANTILE_SHARES = (0.001, 0.01, 0.1, 0.3)
 
 
@@ -61,8 +62,8 @@ def fit_label_free(
     frames: Sequence[str],
     *,
     metrics: Sequence[str] = UNSEEN_METRICS,
-    lidar_3d: bool = True,
-    scores: str = "quantile",
+    lidar_3d="auto",
+    scores: str = "confirmed",
     quantile_share="auto",
     random_state: int = 0,
     **verifier_params,
@@ -83,17 +84,21 @@ def fit_label_free(
         The training frames.
     metrics : sequence of str, default=UNSEEN_METRICS
         What the held-out detectors' races may not lower.
-    lidar_3d : bool, default=True
-        The LiDAR-side block (range, 3D size, yaw, crowding) in the features. Without it,
-        Point-GNN and TED-S held out gained more without labels and PointRCNN less
-        (``benchmarks/measure_pretrained.py --no-lidar-3d``).
-    scores : {'quantile', 'confirmed'}, default='quantile'
-        What the model reads as a LiDAR box's score: its quantile within the detector's
-        outputs, or the share of the detector's boxes the camera confirms at that quantile
-        (:func:`~valid_sklearn.label_free.with_confirmed`: the same for a detector writing
-        4 boxes a frame or 30). Held out, 'confirmed' without the LiDAR-side block lifted
-        PointRCNN from 43-48% of what its own labels give to 62-64%
-        (``benchmarks/measure_pretrained.py --scores confirmed``). A reference
+    lidar_3d : bool or 'auto', default='auto'
+        The LiDAR-side block (range, 3D size, yaw, crowding) in the features; 'auto' fits
+        with and without it and keeps what the held-out detectors gain most with over the
+        classes. Without it a held-out Car detector gained more (its sizes and crowding are
+        what detectors share least: 61-74% of its own labels' 3D Moderate gain over 5
+        splits against 47-68% with 'auto'); with it the classes one training detector alone
+        writes borrowed more from Car (the shipped model, which it chose, verifies Cyclist
+        and keeps most of Pedestrian's gain; without it neither: ``benchmarks/README.md``).
+    scores : {'confirmed', 'quantile'}, default='confirmed'
+        What the model reads as a LiDAR box's score: the share of the detector's boxes the
+        camera confirms at its quantile (:func:`~valid_sklearn.label_free.with_confirmed`:
+        the same for a detector writing 4 boxes a frame or 30), or the quantile within the
+        detector's outputs (0.5.0's). Held out, over 5 splits, PointRCNN gained 61-63% of
+        what its own labels give against 35-41% with 0.5.0's quantiles and block
+        (``benchmarks/measure_pretrained.py``, ``--scores quantile``). A reference
         (:meth:`SavedModel.with_reference
         <valid_sklearn.persistence.SavedModel.with_reference>`) stores each class's curve,
         for one frame at a time and the ONNX graph.
@@ -101,7 +106,8 @@ def fit_label_free(
         With ``scores='confirmed'``: the quantile's share in the score
         (:func:`~valid_sklearn.label_free.confirmed_scores`); 'auto' fits every share of
         :data:`QUANTILE_SHARES` and keeps the one whose held-out detectors' chosen rules
-        gain most in total (``features['quantile_share_race']`` says each total).
+        gain most over the classes (``features['quantile_share']``: the share of each
+        class; ``features['reading_race']``: each candidate's gain per class).
     random_state : int, default=0
     **verifier_params
         :class:`~valid_sklearn.HGBVerifier` parameters.
@@ -109,9 +115,9 @@ def fit_label_free(
     Returns
     -------
     model : SavedModel
-        With ``features['scores'] == 'quantile'``: :meth:`SavedModel.rescore
-        <valid_sklearn.persistence.SavedModel.rescore>` ranks the scores of the tables it
-        is given before verifying them.
+        With ``features['scores']`` ``'confirmed'`` or ``'quantile'``:
+        :meth:`SavedModel.rescore <valid_sklearn.persistence.SavedModel.rescore>` reads the
+        scores of the tables it is given so before verifying them.
     """
     from .label_free import density_limits, pool_pairs
     from .persistence import SavedModel
@@ -136,21 +142,31 @@ def fit_label_free(
         if scores == "quantile"
         else list(QUANTILE_SHARES if quantile_share == "auto" else [quantile_share])
     )
+
+    blocks = [False, True] if lidar_3d == "auto" else [bool(lidar_3d)]
     fits = {}
-    for share in shares:  # each share its own held-out races; the best total gain wins
+    for share in shares:
         pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames, scores=scores,
                             quantile_share=share)  # fmt: skip
-        fits[share] = _fit_held_out(
-            pooled, list(lidars), lidar_3d, metrics, random_state, verifier_params
-        )
-    share = max(fits, key=lambda k: fits[k][2])  # the first of equal totals
-    features, verifier, _ = fits[share]
+        for block in blocks:  # each reading and feature set its own held-out races
+            fits[block, share] = _fit_held_out(pooled, list(lidars), block, metrics,
+                                               random_state, verifier_params)  # fmt: skip
+    # the candidate whose held-out detectors' chosen rules gain most over the classes (the
+    # first of equal totals): one reading for every class, as a verifier trained on one
+    # class's boxes is what reads another's (each class its own share, refitted together,
+    # lost the held-out Pedestrian's gain: benchmarks/README.md)
+    best = max(fits, key=lambda k: sum(fits[k][2].values()))
+    features, verifier, _ = fits[best]
+    share = best[1]
     pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
     model = SavedModel.from_pipeline(pipe)
     model.features["scores"] = scores
-    if share is not None:
-        model.features["quantile_share"] = float(share)
-        model.features["quantile_share_race"] = {f"{k:g}": float(v[2]) for k, v in fits.items()}
+    if scores == "confirmed":
+        model.features["quantile_share"] = {str(c): float(share) for c in features.classes_}
+    model.features["reading_race"] = [
+        {"lidar_3d": b, "quantile_share": s, "gains": {c: float(v) for c, v in f[2].items()}}
+        for (b, s), f in fits.items()
+    ]
     model.features["density_limits"] = density_limits(
         {name: t[t["frame"].astype(str).isin(set(map(str, frames)))] for name, t in lidars.items()}
     )
@@ -159,7 +175,7 @@ def fit_label_free(
 
 def _fit_held_out(pooled, names, lidar_3d, metrics, random_state, verifier_params):
     """The pooled pairs' features and verifier, its final score chosen by the races of each
-    detector held out in turn, and the chosen rules' total mean gain over the classes."""
+    detector held out in turn, and each class's chosen rule's mean gain over them."""
     from .features import FeatureBuilder
     from .fusion import race_blends, race_choice_across
     from .labels import label_detections
@@ -196,8 +212,8 @@ def _fit_held_out(pooled, names, lidar_3d, metrics, random_state, verifier_param
     verifier.fusion_race_ = pd.concat(
         [r.assign(detector=n) for n, r in races.items()], ignore_index=True
     )
-    total = float(np.nan_to_num(choice["value"].to_numpy(dtype=np.float64)).sum())
-    return features, verifier, total
+    values = np.nan_to_num(choice["value"].to_numpy(dtype=np.float64))  # none admitted: 0
+    return features, verifier, dict(zip(map(str, choice["class"]), values.tolist()))
 
 
 def load_pretrained(name: str = "kitti"):
@@ -206,9 +222,10 @@ def load_pretrained(name: str = "kitti"):
     ``'kitti'`` was trained on KITTI val half A only (the 1884 frames of
     ``val_half_a.txt``; the 1885 of half B it has never seen): Point-GNN (Car), PointRCNN
     (Car, Pedestrian, Cyclist) and TED-S (Car), each paired with the Frustum-PointNets 2D
-    detector and with a KITTI-trained YOLO as its one camera. It reads scores as their
-    quantile within the outputs it is given (a whole result set; for one frame at a time,
-    give it a reference of the detector's outputs: :meth:`SavedModel.with_reference
+    detector and with a KITTI-trained YOLO as its one camera. It reads a LiDAR score as the
+    share of the detector's boxes about that high that the camera confirms, within the
+    outputs it is given (a whole result set; for one frame at a time, give it a reference of
+    the detector's outputs: :meth:`SavedModel.with_reference
     <valid_sklearn.persistence.SavedModel.with_reference>`), takes one camera of any name,
     and passes boxes of other classes through unchanged (with a warning). A class whose
     boxes a frame lie outside what its training detectors wrote keeps the detector's
@@ -229,7 +246,7 @@ def load_pretrained(name: str = "kitti"):
     >>> data = load_kitti_val()
     >>> model = load_pretrained("kitti")
     >>> model.features["scores"], sorted(model.features["classes"])
-    ('quantile', ['Car', 'Cyclist', 'Pedestrian'])
+    ('confirmed', ['Car', 'Cyclist', 'Pedestrian'])
     >>> out = model.rescore(data.lidar["pointgnn"], {"rgb": data.cameras["fpointnet"]},
     ...                     data.image_sizes)
     >>> len(out) == len(data.lidar["pointgnn"]), bool((out["score_lidar"] > 1).any())

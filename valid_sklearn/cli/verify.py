@@ -125,8 +125,9 @@ def add_parser(sub, common) -> None:
         "--model",
         required=True,
         help="model file from 'valid-sklearn fit', or pretrained:kitti, the verifier shipped "
-        "for a detector without labels (one --camera of any name; scores ranked within the "
-        f"result files given): trained on {PRETRAINED['kitti'][1]}. Its guard: a class whose "
+        "for a detector without labels (one --camera of any name; a LiDAR score read as the "
+        "share of the detector's boxes about that high the camera confirms, within the result "
+        f"files given): trained on {PRETRAINED['kitti'][1]}. Its guard: a class whose "
         "boxes a frame lie outside what those detectors write in 98 of 100 frames (their 1st "
         "to 99th percentile frame, e.g. Car 0 to 15) keeps the detector's scores, said in one "
         "warning with the numbers",

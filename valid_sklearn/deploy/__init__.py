@@ -70,7 +70,7 @@ def _label_free_summary(parts: dict) -> dict:
         "verified": [str(c) for c in parts["known"]],
         "guarded": [str(c) for c in parts["guarded"]],
         "boxes_per_frame": dict(reference["boxes_per_frame"]),
-        **({"quantile_share": float(parts["share"])} if "confirmation" in reference else {}),
+        **({"quantile_share": dict(parts["share"])} if "confirmation" in reference else {}),
     }
 
 

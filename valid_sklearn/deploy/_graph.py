@@ -202,8 +202,7 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
         if "confirmation" in label_free:
-            score = lf.confirmed(g, score, code, label_free["confirmation"],
-                                 label_free["share"], _per_class)  # fmt: skip
+            score = lf.confirmed(g, score, code, label_free["confirmation"], _per_class)
         unknown = g.op("Not", lf.flag(g, code, label_free["verified"], _per_class))
     blocks = [_normalised(g, box, wh), g.unsqueeze(score, 1)]
     if features.lidar_3d:

@@ -37,26 +37,30 @@ def quantiles(g, scores: str, codes: str, table, per_class) -> str:
     return g.op("Div", g.op("Add", below, upto), n)
 
 
-def curve_lookup(curves: dict, vocabulary: list[str]) -> tuple[np.ndarray, ...]:
+def curve_lookup(curves: dict, share: dict, vocabulary: list[str]) -> tuple[np.ndarray, ...]:
     """Per class code (last: any other class) its confirmation curve's knots padded with
-    +inf (quantiles) and its last rate (rates), and the index of its last knot."""
+    +inf (quantiles) and its last rate (rates), the index of its last knot, and its share of
+    the quantile (0 for a class without a curve, passed through)."""
     width = max([len(c[0]) for c in curves.values()] + [1])
     knots = np.full((len(vocabulary) + 1, width), np.inf)
     knots[:, 0] = 0.0  # a class without a curve (passed through): one knot, kept finite
     rates = np.zeros((len(vocabulary) + 1, width))
     last = np.zeros(len(vocabulary) + 1, dtype=np.int64)
+    shares = np.zeros(len(vocabulary) + 1)
     for i, name in enumerate(vocabulary):
-        if name in curves:
+        if name in curves and name in share:
+            shares[i] = share[name]
             q, r = (np.asarray(v, dtype=np.float64) for v in curves[name])
             knots[i, : len(q)], rates[i, : len(q)], rates[i, len(q) :] = q, r, r[-1]
             last[i] = len(q) - 1
-    return knots, rates, last
+    return knots, rates, last, shares
 
 
-def confirmed(g, q: str, codes: str, table, share: float, per_class) -> str:
-    """``(1 - share) * rate + share * q``, the rate read off the class's curve between its
-    knots as ``numpy.interp`` reads it (the end rates outside, the knot's own rate on it)."""
-    knots, rates, last = table
+def confirmed(g, q: str, codes: str, table, per_class) -> str:
+    """``(1 - share) * rate + share * q`` with the class's share, the rate read off the
+    class's curve between its knots as ``numpy.interp`` reads it (the end rates outside, the
+    knot's own rate on it)."""
+    knots, rates, last, share = table
     index = per_class(g, codes, np.arange(len(last), dtype=np.int64))
     xs = g.op("Gather", g.const(knots), index, axis=0)  # (N, longest)
     ys = g.op("Gather", g.const(rates), index, axis=0)
@@ -78,7 +82,9 @@ def confirmed(g, q: str, codes: str, table, share: float, per_class) -> str:
     below = g.op("Less", j, g.const([[0]], np.int64))
     rate = g.where(g.op("Or", on_knot, below), y0, between)  # below: j0 = 0, the first rate
     rate = g.op("Squeeze", rate, g.const([1], np.int64))
-    return g.op("Add", g.op("Mul", g.const(1 - share), rate), g.op("Mul", g.const(share), q))
+    keep = g.op("Gather", g.const(1 - share), index, axis=0)  # 1 - share, as numpy's
+    own = g.op("Gather", g.const(share), index, axis=0)
+    return g.op("Add", g.op("Mul", keep, rate), g.op("Mul", own, q))
 
 
 def flag(g, codes: str, values: np.ndarray, per_class) -> str:
@@ -114,6 +120,5 @@ def tables(parts: dict, vocabulary: list[str]) -> dict:
         "own_score": ~verified | guarded,
     }
     if "confirmation" in reference:  # a model of confirmed scores
-        out["confirmation"] = curve_lookup(reference["confirmation"], vocabulary)
-        out["share"] = float(parts["share"])
+        out["confirmation"] = curve_lookup(reference["confirmation"], parts["share"], vocabulary)
     return out

@@ -27,13 +27,8 @@ from ._guard import (
     verified_classes,
 )
 from ._pool import FRAME_OFFSET, pool_pairs
-from ._quantiles import (
-    quantiles_against,
-    score_quantiles,
-    score_reference,
-    with_quantiles,
-    with_reference,
-)
+from ._quantiles import quantiles_against, score_quantiles, with_quantiles
+from ._reference import score_reference, with_reference
 from ._rescore import rescore_label_free
 
 __all__ = [

@@ -18,6 +18,8 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
+from ._quantiles import score_quantiles
+
 #: The quantile's least share in a confirmed score: enough to keep the detector's order
 #: within a class where the isotonic fit is flat, too little to move a box across its steps
 #: (``fit_label_free`` races larger ones: ``pretrained.QUANTILE_SHARES``).
@@ -47,11 +49,16 @@ def camera_confirmed(
     >>> camera_confirmed(lidar, camera).tolist(), camera_confirmed(lidar, camera, 0.9).tolist()
     ([True, False], [False, False])
     """
+    import warnings
+
     from ..features import FeatureBuilder
+    from ..tables import ValidSklearnWarning
 
     if not len(lidar):
         return np.zeros(0, dtype=bool)
-    features = FeatureBuilder({"camera": camera}, iou_threshold=iou_threshold).fit(lidar)
+    with warnings.catch_warnings():  # the pipeline's own check says them, in the caller's names
+        warnings.simplefilter("ignore", ValidSklearnWarning)
+        features = FeatureBuilder({"camera": camera}, iou_threshold=iou_threshold).fit(lidar)
     iou = list(features.get_feature_names_out()).index("camera_iou")
     return features.transform(lidar)[:, iou] > 0  # 0 where nothing matches
 
@@ -87,10 +94,11 @@ def confirmed_scores(
     quantiles: np.ndarray,
     types: np.ndarray,
     curves: Mapping[str, list],
-    share: float = QUANTILE_SHARE,
+    share: float | Mapping[str, float] = QUANTILE_SHARE,
 ) -> np.ndarray:
     """Every quantile read through its class's curve (:func:`confirmation_curves`):
-    ``(1 - share) * rate + share * quantile``; NaN for a class without a curve.
+    ``(1 - share) * rate + share * quantile``, ``share`` one for every class or each
+    class's own; NaN for a class without a curve or share.
 
     Examples
     --------
@@ -104,11 +112,12 @@ def confirmed_scores(
     out = np.full(len(quantiles), np.nan)
     for name in np.unique(types):
         curve = curves.get(str(name))
-        if curve is None:
+        s = share.get(str(name)) if isinstance(share, Mapping) else share
+        if curve is None or s is None:
             continue
         rows = types == name
         q = quantiles[rows]
-        out[rows] = (1 - share) * np.interp(q, curve[0], curve[1]) + share * q
+        out[rows] = (1 - s) * np.interp(q, curve[0], curve[1]) + s * q
     return out
 
 
@@ -116,7 +125,7 @@ def with_confirmed(
     lidar: pd.DataFrame,
     camera: pd.DataFrame,
     iou_threshold: float = 0.5,
-    share: float = QUANTILE_SHARE,
+    share: float | Mapping[str, float] = QUANTILE_SHARE,
 ) -> pd.DataFrame:
     """``lidar`` with its scores replaced by their confirmed scores within it (its quantiles
     through the curves fitted on it and ``camera``): what a model of
@@ -134,8 +143,6 @@ def with_confirmed(
     >>> [round(float(scored["score"][car & m].mean()), 2) for m in (top, ~top)]
     [1.0, 0.64]
     """
-    from ._quantiles import score_quantiles
-
     if not len(lidar):
         return lidar
     q = score_quantiles(lidar)

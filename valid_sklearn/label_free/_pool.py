@@ -30,7 +30,7 @@ def pool_pairs(
     camera: str = "camera",
     scores: str = "quantile",
     iou_threshold: float = 0.5,
-    quantile_share: float | None = None,
+    quantile_share=None,
 ) -> dict:
     """Every (LiDAR, camera) pair on ``frames`` as one table, scores as quantiles.
 
@@ -60,7 +60,7 @@ def pool_pairs(
     gt, sizes = on(ground_truth), on(image_sizes)
     camera_on = {name: on(t) for name, t in cameras.items()}
     camera_q = {name: with_quantiles(t) for name, t in camera_on.items()}
-    share = QUANTILE_SHARE if quantile_share is None else float(quantile_share)
+    share = QUANTILE_SHARE if quantile_share is None else quantile_share  # or one per class
     k = 0
     for name, table in lidars.items():
         table = on(table)
