@@ -1,6 +1,7 @@
 """Confirmed scores (a label-free model's LiDAR score as the share of the detector's boxes the
 camera confirms at that quantile): the match, the order kept, the density they ignore, and a
-model reading them (fit, file, rescore, the per-frame paths refused)."""
+model reading them (fit, file, rescore, one frame at a time from its reference; the graph
+reading the curves is tested on the shipped model, test_label_free_frames)."""
 
 import warnings
 
@@ -9,9 +10,7 @@ import pandas as pd
 import pytest
 from skops.io import dumps, loads
 
-from conftest import graph_agrees_on_every_frame
 from valid_sklearn import FrameVerifier, kitti_evaluate
-from valid_sklearn.deploy import read_metadata, to_onnx
 from valid_sklearn.frame_columns import iter_frames
 from valid_sklearn.label_free import (
     QUANTILE_SHARE,
@@ -193,22 +192,3 @@ def test_every_frame_against_the_whole_set_is_the_sets_answer(kitti_val, confirm
         with pytest.raises(ValueError, match=r"bad.skops: field 'features.reference', field "
                                              r"'confirmation"):  # fmt: skip
             SavedModel.load(tmp_path / "bad.skops")
-
-
-def test_the_graph_reads_the_curves_as_python_does(kitti_val, confirmed, tmp_path):
-    """Exported with its reference, the graph interpolates each class's curve as
-    ``numpy.interp`` does: every val frame of PointRCNN through onnxruntime and onnx's
-    reference evaluator agrees with the Python path (``accepted`` exactly, p and score to
-    1e-12); the metadata says what the scores are."""
-    det, cam = kitti_val.lidar["pointrcnn"], kitti_val.cameras["fpointnet"]
-    model = confirmed.with_reference(det[det["type"] == "Car"], {"front": cam})
-    python = FrameVerifier.from_saved(model, image_sizes=kitti_val.image_sizes)
-    with pytest.warns(ValidSklearnWarning, match="pass through"):
-        parts = [python.verify(boxes, cams, frame=frame)
-                 for frame, boxes, cams in iter_frames(det, {"front": cam})]  # fmt: skip
-    graph = to_onnx(model, tmp_path / "as_saved.onnx")
-    meta = read_metadata(graph)
-    assert meta["scores"] == "confirmed among the reference"
-    assert meta["training"]["label_free"]["quantile_share"] == model.features["quantile_share"]
-    with pytest.warns(ValidSklearnWarning, match="pass through"):
-        graph_agrees_on_every_frame(python, det, {"front": cam}, kitti_val, parts, tmp_path)

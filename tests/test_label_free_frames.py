@@ -139,6 +139,8 @@ def test_a_dense_reference_trips_the_guard_once(kitti_val):
 
 
 def test_the_graph_ranks_among_its_reference_as_python_does(kitti_val, shared, tmp_path):
+    """The shipped model's graph ranks among the reference and reads each class's
+    confirmation curve as numpy.interp does: every val frame agrees in both runtimes."""
     half_a = read_frame_list(shared / "kitti" / "splits" / "val_half_a.txt")[:300]
     det, cam = kitti_val.lidar["pointrcnn"], kitti_val.cameras["yolo"]
     ref = _on(det, half_a)
@@ -151,6 +153,7 @@ def test_the_graph_ranks_among_its_reference_as_python_does(kitti_val, shared, t
     graph = to_onnx(model, tmp_path / "as_saved.onnx")
     meta = read_metadata(graph)
     assert meta["cameras"] == ["front"] and meta["scores"] == "confirmed among the reference"
+    assert meta["training"]["label_free"]["quantile_share"] == model.features["quantile_share"]
     assert meta["training"]["label_free"]["verified"] == ["Car", "Pedestrian"]
     cyclist = np.concatenate([p["type"] == "Cyclist" for p in parts])
     assert cyclist.sum() > 1000 and np.isnan(np.concatenate([p["p_valid"] for p in parts])[
