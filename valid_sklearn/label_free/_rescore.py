@@ -82,16 +82,18 @@ def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=No
         for n, c in zip(names, cameras):
             text = text.replace(f"cameras[{n!r}]", f"cameras[{c!r}]")
         warnings.warn(text, w.category, stacklevel=3)  # at the caller of SavedModel.rescore
-    scored = _ranked(mine, reference and reference["lidar"])
-    if model.features["scores"] == "confirmed":  # through the curves: the reference's or
-        share = model.features["quantile_share"]  # fitted on the tables given
-        if reference:
-            types = scored["type"].astype(str).to_numpy()
-            q = scored["score"].to_numpy(dtype=np.float64)
-            scored = scored.assign(score=confirmed_scores(q, types, reference["confirmation"],
-                                                          share))  # fmt: skip
-        else:
-            scored = with_confirmed(mine, given[names[0]], match_threshold(model), share)
+    confirmed, share = (
+        model.features["scores"] == "confirmed",
+        model.features.get("quantile_share"),
+    )
+    if confirmed and not reference:  # through the curves fitted on the tables given
+        scored = with_confirmed(mine, given[names[0]], match_threshold(model), share)
+    else:
+        scored = _ranked(mine, reference and reference["lidar"])
+    if confirmed and reference:  # through the reference's curves
+        types = scored["type"].astype(str).to_numpy()
+        q = scored["score"].to_numpy(dtype=np.float64)
+        scored = scored.assign(score=confirmed_scores(q, types, reference["confirmation"], share))
     out = rescore_detections(pipe, scored, drop_rejected=False)
     out["score_lidar"] = mine["score"].to_numpy(dtype=np.float64)
     if "camera" in out:  # the match named by the caller's camera, not the model's
