@@ -143,13 +143,17 @@ def fit_label_free(
         else list(QUANTILE_SHARES if quantile_share == "auto" else [quantile_share])
     )
 
+    from .labels import label_detections
+
     blocks = [False, True] if lidar_3d == "auto" else [bool(lidar_3d)]
-    fits = {}
+    fits, y = {}, None
     for share in shares:
         pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames, scores=scores,
                             quantile_share=share)  # fmt: skip
+        if y is None:  # the same boxes under every reading: their labels once
+            y = label_detections(pooled["lidar"], pooled["ground_truth"])
         for block in blocks:  # each reading and feature set its own held-out races
-            fits[block, share] = _fit_held_out(pooled, list(lidars), block, metrics,
+            fits[block, share] = _fit_held_out(pooled, y, list(lidars), block, metrics,
                                                random_state, verifier_params)  # fmt: skip
     # the candidate whose held-out detectors' chosen rules gain most over the classes (the
     # first of equal totals): one reading for every class, as a verifier trained on one
@@ -173,17 +177,16 @@ def fit_label_free(
     return model
 
 
-def _fit_held_out(pooled, names, lidar_3d, metrics, random_state, verifier_params):
-    """The pooled pairs' features and verifier, its final score chosen by the races of each
-    detector held out in turn, and each class's chosen rule's mean gain over them."""
+def _fit_held_out(pooled, y, names, lidar_3d, metrics, random_state, verifier_params):
+    """The pooled pairs' features and verifier (labels ``y``), its final score chosen by the
+    races of each detector held out in turn, and each class's chosen rule's mean gain over
+    them."""
     from .features import FeatureBuilder
     from .fusion import race_blends, race_choice_across
-    from .labels import label_detections
     from .verifiers import HGBVerifier
 
     det, gt = pooled["lidar"], pooled["ground_truth"]
     detector = pd.Categorical(pooled["detector"], categories=names).codes
-    y = label_detections(det, gt)
     features = FeatureBuilder(pooled["cameras"], pooled["image_sizes"], lidar_3d=lidar_3d)
     features.fit(det)
     X = features.transform(det)
