@@ -202,7 +202,7 @@ class SavedModel:
             lidar_3d=f["lidar_3d"],
         )
         pipe.named_steps["features"].set_params(classes=list(f["classes"])).fit(lidar)
-        # its verifier reads score quantiles within a result set: FrameVerifier refuses it
+        # its verifier reads scores within a result set: FrameVerifier refuses it (no reference)
         pipe._label_free = self.label_free
         return pipe
 

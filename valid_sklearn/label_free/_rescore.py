@@ -21,7 +21,7 @@ def _ranked(table: pd.DataFrame, reference) -> pd.DataFrame:
 
 
 def rescore_label_free(model, lidar, cameras, image_sizes=None, drop_rejected=None, guard=True):
-    """Rescore ``lidar`` with a label-free model: scores ranked within the tables given.
+    """Rescore ``lidar`` with a label-free model: scores read within the tables given.
 
     The LiDAR scores become their quantiles within ``lidar`` (per class), the camera's
     within its table (or, for a model given a reference of the detector's outputs, among
