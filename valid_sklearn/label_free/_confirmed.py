@@ -121,6 +121,14 @@ def confirmed_scores(
     return out
 
 
+def fit_curves(lidar: pd.DataFrame, camera: pd.DataFrame, iou_threshold: float):
+    """``lidar``'s quantiles, class names and each class's confirmation curve fitted on it
+    and ``camera`` (what a result set and a reference are read through)."""
+    q = score_quantiles(lidar)
+    types = lidar["type"].astype(str).to_numpy()
+    return q, types, confirmation_curves(q, types, camera_confirmed(lidar, camera, iou_threshold))
+
+
 def with_confirmed(
     lidar: pd.DataFrame,
     camera: pd.DataFrame,
@@ -145,7 +153,5 @@ def with_confirmed(
     """
     if not len(lidar):
         return lidar
-    q = score_quantiles(lidar)
-    types = lidar["type"].astype(str).to_numpy()
-    curves = confirmation_curves(q, types, camera_confirmed(lidar, camera, iou_threshold))
+    q, types, curves = fit_curves(lidar, camera, iou_threshold)
     return lidar.assign(score=confirmed_scores(q, types, curves, share))

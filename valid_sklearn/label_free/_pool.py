@@ -64,7 +64,7 @@ def pool_pairs(
     k = 0
     for name, table in lidars.items():
         table = on(table)
-        quantiles = with_quantiles(table)
+        quantiles = with_quantiles(table) if scores == "quantile" else None
         for cam_name, cam in camera_on.items():
             # confirmed: the pair's camera's word on what the detector's scores mean
             det = (

@@ -10,9 +10,9 @@ import numpy as np
 import pandas as pd
 
 from .. import _schema
-from ._confirmed import camera_confirmed, confirmation_curves, match_threshold
+from ._confirmed import fit_curves, match_threshold
 from ._guard import boxes_per_frame
-from ._quantiles import _sorted_by_class, score_quantiles
+from ._quantiles import _sorted_by_class
 
 
 def score_reference(
@@ -46,9 +46,7 @@ def score_reference(
         "boxes_per_frame": boxes_per_frame(lidar),
     }
     if iou_threshold is not None:
-        hit = camera_confirmed(lidar, camera, iou_threshold)
-        types = lidar["type"].astype(str).to_numpy()
-        reference["confirmation"] = confirmation_curves(score_quantiles(lidar), types, hit)
+        reference["confirmation"] = fit_curves(lidar, camera, iou_threshold)[2]
     return reference
 
 
