@@ -110,13 +110,15 @@ def _one(data, target, split, densities, lidar_3d="auto", scores="confirmed") ->
                 _gains(data, shipped, det[on_test], test).assign(kind="pretrained:kitti")
             )
         rows += [r.assign(camera=label) for r in per_camera]
-    return pd.concat(rows, ignore_index=True).assign(
+    out = pd.concat(rows, ignore_index=True)
+    reading = model.features["class_reading"]  # each class's chosen feature set and share
+    return out.assign(
         lidar=LIDARS[target],
         split=split,
         fit_s=fit_s,
         chosen=model.fusion,
-        share=model.features.get("quantile_share", {}).get("Car", float("nan")),
-        lidar_3d=model.features["lidar_3d"],
+        share=out["class"].map(lambda c: reading.get(c, {}).get("quantile_share")),
+        lidar_3d=out["class"].map(lambda c: reading.get(c, {}).get("lidar_3d")),
     )
 
 

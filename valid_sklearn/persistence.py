@@ -255,6 +255,7 @@ class SavedModel:
 
         from .peers import PairFusion
         from .pipeline import VERIFIERS, build_verifier
+        from .verifiers import ClassPartsVerifier
 
         path = Path(path)
         try:
@@ -311,12 +312,13 @@ class SavedModel:
             )
         arrays = payload.get("verifier")
         kind = arrays.get("kind", "mlp") if isinstance(arrays, dict) else None
-        kinds = {**{k: k for k in VERIFIERS}, PairFusion._KIND: PairFusion}
+        built = {PairFusion._KIND: PairFusion, ClassPartsVerifier._KIND: ClassPartsVerifier}
+        kinds = {**{k: k for k in VERIFIERS}, **built}
         if not isinstance(kind, str) or kind not in kinds:
             raise ValueError(
                 f"{path}: field 'verifier.kind': got {kind!r}; expected one of {sorted(kinds)}"
             )
-        cls_ = PairFusion if kind == PairFusion._KIND else type(build_verifier(kind))
+        cls_ = built[kind] if kind in built else type(build_verifier(kind))
         try:
             verifier = cls_._from_arrays(arrays, f"{path}: verifier", format_version=version)
         except (KeyError, TypeError, RuntimeError) as exc:

@@ -86,12 +86,13 @@ def fit_label_free(
         What the held-out detectors' races may not lower.
     lidar_3d : bool or 'auto', default='auto'
         The LiDAR-side block (range, 3D size, yaw, crowding) in the features; 'auto' fits
-        with and without it and keeps what the held-out detectors gain most with over the
-        classes. Without it a held-out Car detector gained more (its sizes and crowding are
-        what detectors share least: 61-74% of its own labels' 3D Moderate gain over 5
-        splits against 47-68% with 'auto'); with it the classes one training detector alone
-        writes borrowed more from Car (the shipped model, which it chose, verifies Cyclist
-        and keeps most of Pedestrian's gain; without it neither: ``benchmarks/README.md``).
+        with and without it and gives each class what its held-out detectors gain most
+        with (a :class:`~valid_sklearn.verifiers.ClassPartsVerifier` where classes differ:
+        each class its own trees, threshold and final score). Held out, a Car detector
+        gains more without it (its sizes and crowding are what detectors share least),
+        while the classes one training detector alone writes borrow more from Car with it
+        (the shipped model: Car without, Pedestrian and Cyclist with;
+        ``benchmarks/README.md``).
     scores : {'confirmed', 'quantile'}, default='confirmed'
         What the model reads as a LiDAR box's score: the share of the detector's boxes the
         camera confirms at its quantile (:func:`~valid_sklearn.label_free.with_confirmed`:
@@ -105,9 +106,10 @@ def fit_label_free(
     quantile_share : float in (0, 1] or 'auto', default='auto'
         With ``scores='confirmed'``: the quantile's share in the score
         (:func:`~valid_sklearn.label_free.confirmed_scores`); 'auto' fits every share of
-        :data:`QUANTILE_SHARES` and keeps the one whose held-out detectors' chosen rules
-        gain most over the classes (``features['quantile_share']``: the share of each
-        class; ``features['reading_race']``: each candidate's gain per class).
+        :data:`QUANTILE_SHARES` and gives each class the share (with the block or not) whose
+        held-out detectors' chosen rule gains most for it (``features['quantile_share']``
+        and ``features['class_reading']``: each class's; ``features['reading_race']``: each
+        candidate's gain per class).
     random_state : int, default=0
     **verifier_params
         :class:`~valid_sklearn.HGBVerifier` parameters.
@@ -155,18 +157,21 @@ def fit_label_free(
         for block in blocks:  # each reading and feature set its own held-out races
             fits[block, share] = _fit_held_out(pooled, y, list(lidars), block, metrics,
                                                random_state, verifier_params)  # fmt: skip
-    # the candidate whose held-out detectors' chosen rules gain most over the classes (the
-    # first of equal totals): one reading for every class, as a verifier trained on one
-    # class's boxes is what reads another's (each class its own share, refitted together,
-    # lost the held-out Pedestrian's gain: benchmarks/README.md)
-    best = max(fits, key=lambda k: sum(fits[k][2].values()))
-    features, verifier, _ = fits[best]
-    share = best[1]
+    # each class the candidate whose held-out detectors' chosen rule gains most for it (the
+    # first of equal gains): a Car detector's 3D sizes and crowding are what detectors share
+    # least, while a class one teacher alone writes borrows from Car through them
+    # (benchmarks/README.md); its trees, threshold and final score kept for that class
+    classes = sorted(next(iter(fits.values()))[2])
+    chosen = {c: max(fits, key=lambda k: fits[k][2][c]) for c in classes}
+    features, verifier = _class_parts(fits, chosen)
     pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
     model = SavedModel.from_pipeline(pipe)
     model.features["scores"] = scores
     if scores == "confirmed":
-        model.features["quantile_share"] = {str(c): float(share) for c in features.classes_}
+        model.features["quantile_share"] = {c: float(chosen[c][1]) for c in classes}
+    model.features["class_reading"] = {
+        c: {"lidar_3d": bool(b), "quantile_share": s} for c, (b, s) in chosen.items()
+    }
     model.features["reading_race"] = [
         {"lidar_3d": b, "quantile_share": s, "gains": {c: float(v) for c, v in f[2].items()}}
         for (b, s), f in fits.items()
@@ -175,6 +180,31 @@ def fit_label_free(
         {name: t[t["frame"].astype(str).isin(set(map(str, frames)))] for name, t in lidars.items()}
     )
     return model
+
+
+def _class_parts(fits: dict, chosen: dict):
+    """The features and verifier giving each class its chosen candidate's verifier: that
+    verifier itself where all chose one, else a
+    :class:`~valid_sklearn.verifiers.ClassPartsVerifier` on the widest feature set."""
+    from .verifiers import ClassPartsVerifier
+
+    keys = list(dict.fromkeys(chosen.values()))
+    if len(keys) == 1:
+        return fits[keys[0]][:2]
+    features = fits[max(keys, key=lambda k: k[0])][0]  # with the block where one reads it
+    names = [str(n) for n in features.get_feature_names_out()]
+    parts = []
+    for key in keys:
+        own = [str(n) for n in fits[key][0].get_feature_names_out()]
+        classes = [c for c, k in chosen.items() if k == key]
+        parts.append((classes, [names.index(n) for n in own], fits[key][1]))
+    one_hot = {c: names.index(f"class_{c}") for c in chosen}
+    verifier = ClassPartsVerifier.from_parts(parts, one_hot, len(names))
+    verifier.fusion_race_ = pd.concat(  # each class's race, its part's
+        [v.fusion_race_[v.fusion_race_["class"].isin(classes)] for classes, _, v in parts],
+        ignore_index=True,
+    )
+    return features, verifier
 
 
 def _fit_held_out(pooled, y, names, lidar_3d, metrics, random_state, verifier_params):

@@ -115,6 +115,23 @@ def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bo
     return block, evidence
 
 
+def _part_trees(g: _Builder, X: str, code: str, verifier, vocabulary: list[str], slack) -> str:
+    """A :class:`~valid_sklearn.verifiers.ClassPartsVerifier`'s ``p``: every part's trees on
+    its columns, each row given its class's part (any other class the first part's, as its
+    ``row_parts``)."""
+    ps = []
+    for model, columns in zip(verifier.part_models_, verifier.part_columns_):
+        own = g.op("Gather", X, g.const(columns, np.int64), axis=1)
+        ps.append(_trees(g, own, model, (slack[0][columns], slack[1][columns])))
+    part_of = np.zeros(len(vocabulary) + 1, dtype=np.int64)
+    for k, classes in enumerate(verifier.part_classes_):
+        part_of[[vocabulary.index(c) for c in classes if c in vocabulary]] = k
+    part, p = _per_class(g, code, part_of), ps[0]
+    for k in range(1, len(ps)):
+        p = g.where(g.op("Equal", part, g.const(k, np.int64)), ps[k], p)
+    return p
+
+
 def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, np.ndarray]:
     """Per class code (the vocabulary's, then one for every other class): the threshold and
     the final score's exponent, as the verifier's ``row_thresholds`` and ``fuse`` read them."""
@@ -220,7 +237,10 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
         blocks.append(g.op("Cast", g.op("Equal", column, arange), to=11))
     X = g.op("Concat", *blocks, axis=1, out="features")
-    if hasattr(verifier, "model_"):  # the trees
+    if hasattr(verifier, "part_models_"):  # each class its part's trees
+        slack = _split_slack([str(n) for n in features.get_feature_names_out()])
+        p = _part_trees(g, X, code, verifier, vocabulary, slack)
+    elif hasattr(verifier, "model_"):  # the trees
         slack = _split_slack([str(n) for n in features.get_feature_names_out()])
         p = _trees(g, X, verifier.model_, slack)
         a = float(getattr(verifier, "weight_2d_", 0.0))

@@ -2,6 +2,8 @@
 
 - :class:`VaLIDVerifier` -- the paper's 3-layer ReLU MLP (skorch, class weight 1:10);
 - :class:`HGBVerifier` -- a gradient-boosted tree ensemble, the pipeline's default;
+- :class:`ClassPartsVerifier` -- fitted tree verifiers, one per group of classes, each on its
+  own columns (the label-free model's per-class feature set);
 - :class:`MatchVerifier` -- a non-learned rule (a camera box matched well enough), a control;
 - :class:`OperatingPointMixin` -- what the learned ones share: thresholds for a
   true-positive-loss target and the final score per class, chosen out of fold.
@@ -12,6 +14,7 @@ Names load on first use: importing this package pays for neither torch nor sciki
 from .._lazy import lazy_exports
 
 __all__ = [
+    "ClassPartsVerifier",
     "HGBVerifier",
     "MatchVerifier",
     "OperatingPointMixin",
@@ -25,6 +28,7 @@ __all__ = [
 __getattr__, __dir__ = lazy_exports(
     __name__,
     {
+        "ClassPartsVerifier": "._class_parts",
         "HGBVerifier": "._hgb",
         "MatchVerifier": "._match",
         "OperatingPointMixin": "._operating_point",
