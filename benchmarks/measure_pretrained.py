@@ -66,7 +66,8 @@ def thinned(det: pd.DataFrame, keep: float) -> pd.DataFrame:
     return det[(det["score"] >= floor).to_numpy()]
 
 
-def _one(data, target, split, densities, lidar_3d="auto", scores="confirmed") -> pd.DataFrame:
+def _one(data, target, split, densities, lidar_3d="auto", scores="confirmed",
+         options=None) -> pd.DataFrame:  # fmt: skip
     warnings.simplefilter("ignore", ValidSklearnWarning)  # classes passing through
     train, test = halves(data, split)
     others = {k: t for k, t in data.lidar.items() if k != target}
@@ -79,6 +80,7 @@ def _one(data, target, split, densities, lidar_3d="auto", scores="confirmed") ->
         train,
         lidar_3d=lidar_3d,
         scores=scores,
+        **(options or {}),
     )
     fit_s = time.process_time() - start
     det = data.lidar[target]
@@ -173,7 +175,21 @@ def main() -> None:
         default="confirmed",
         help="what the label-free fit reads as a LiDAR score (fit_label_free(scores=...))",
     )
+    parser.add_argument(
+        "--metrics",
+        nargs="+",
+        default=None,
+        help="what the held-out races may not lower (fit_label_free(metrics=...))",
+    )
+    parser.add_argument(
+        "--admission",
+        choices=["strict", "harm"],
+        default=None,
+        help="the held-out races' admission (default: fit_label_free's, strict)",
+    )
     args = parser.parse_args()
+    options = {k: v for k, v in (("metrics", args.metrics and tuple(args.metrics)),
+                                 ("admission", args.admission)) if v}  # fmt: skip
     pd.set_option("display.width", 250, "display.max_rows", 500, "display.max_columns", 50)
     head = ""
     if args.summarise:
@@ -184,7 +200,8 @@ def main() -> None:
         jobs = [(t, s) for s in args.splits for t in LIDARS]
         start = time.perf_counter()
         parts = Parallel(n_jobs=args.n_jobs)(
-            delayed(_one)(data, *job, args.densities, args.lidar_3d, args.scores) for job in jobs
+            delayed(_one)(data, *job, args.densities, args.lidar_3d, args.scores, options)
+            for job in jobs
         )
         rows = pd.concat(parts, ignore_index=True)
         rows.to_csv(OUT / f"pretrained{args.tag}.csv", index=False)

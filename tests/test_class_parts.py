@@ -19,27 +19,31 @@ BLOCK = ("lidar_range", "lidar_h3d", "lidar_w3d", "lidar_l3d", "lidar_sin_ry", "
          "lidar_max_iou_other")  # fmt: skip
 
 
-def test_each_class_reads_the_candidate_its_held_out_races_chose():
+def test_each_class_reads_the_feature_set_its_held_out_races_chose():
     model = load_pretrained("kitti")
     v = model.verifier
     assert isinstance(v, ClassPartsVerifier)
     race, reading = model.features["reading_race"], model.features["class_reading"]
-    for c in model.features["classes"]:
-        gains = [r["gains"][c] for r in race]
-        best = race[int(np.argmax(gains))]  # the first of equal gains
-        assert reading[c] == {
-            "lidar_3d": best["lidar_3d"],
-            "quantile_share": best["quantile_share"],
-        }
-        assert model.features["quantile_share"][c] == best["quantile_share"]
-        (k,) = [k for k, classes in enumerate(v.part_classes_) if c in classes]
+    classes = model.features["classes"]
+    gain = {(r["lidar_3d"], r["quantile_share"], c): r["gains"][c] for r in race for c in classes}
+    shares = sorted({r["quantile_share"] for r in race})
+    block = {}
+    for c in classes:  # the feature set of the larger mean over the readings
+        mean = {b: np.mean([gain[b, s, c] for s in shares]) for b in (False, True)}
+        block[c] = mean[True] > mean[False]
+    total = {s: sum(gain[block[c], s, c] for c in classes) for s in shares}
+    share = max(total, key=total.get)
+    assert len(set(total.values())) == len(shares)  # no tie decided the share
+    for c in classes:
+        assert reading[c] == {"lidar_3d": block[c], "quantile_share": share}
+        assert model.features["quantile_share"][c] == share
+        (k,) = [k for k, part in enumerate(v.part_classes_) if c in part]
         names = [model.feature_names[i] for i in v.part_columns_[k]]
-        assert any(n in BLOCK for n in names) == best["lidar_3d"]
-        assert v.class_thresholds_[c] > 0 or v.fusion_b_[c] == 0  # its part's operating point
+        assert any(n in BLOCK for n in names) == block[c]
     # where it was measured: Car transfers best without the 3D sizes and crowding, the
     # classes one teacher alone writes with them (benchmarks/README.md)
-    assert not reading["Car"]["lidar_3d"]
-    assert reading["Pedestrian"]["lidar_3d"] and reading["Cyclist"]["lidar_3d"]
+    assert not block["Car"] and block["Pedestrian"] and block["Cyclist"]
+    assert v.part_classes_ == [["Car"], ["Cyclist", "Pedestrian"]]
 
 
 def test_a_car_verdict_reads_no_3d_size_a_pedestrians_does(kitti_val):

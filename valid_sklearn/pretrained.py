@@ -86,13 +86,13 @@ def fit_label_free(
         What the held-out detectors' races may not lower.
     lidar_3d : bool or 'auto', default='auto'
         The LiDAR-side block (range, 3D size, yaw, crowding) in the features; 'auto' fits
-        with and without it and gives each class what its held-out detectors gain most
-        with (a :class:`~valid_sklearn.verifiers.ClassPartsVerifier` where classes differ:
-        each class its own trees, threshold and final score). Held out, a Car detector
-        gains more without it (its sizes and crowding are what detectors share least),
-        while the classes one training detector alone writes borrow more from Car with it
-        (the shipped model: Car without, Pedestrian and Cyclist with;
-        ``benchmarks/README.md``).
+        with and without it and gives each class the one its held-out detectors' chosen
+        rules gain more with, on the mean over the readings (a
+        :class:`~valid_sklearn.verifiers.ClassPartsVerifier` where classes differ: each
+        class its own trees, threshold and final score). Held out, a Car detector gains more
+        without it (its sizes and crowding are what detectors share least), while the
+        classes one training detector alone writes borrow more from Car with it (the
+        shipped model: Car without, Pedestrian and Cyclist with; ``benchmarks/README.md``).
     scores : {'confirmed', 'quantile'}, default='confirmed'
         What the model reads as a LiDAR box's score: the share of the detector's boxes the
         camera confirms at its quantile (:func:`~valid_sklearn.label_free.with_confirmed`:
@@ -106,10 +106,10 @@ def fit_label_free(
     quantile_share : float in (0, 1] or 'auto', default='auto'
         With ``scores='confirmed'``: the quantile's share in the score
         (:func:`~valid_sklearn.label_free.confirmed_scores`); 'auto' fits every share of
-        :data:`QUANTILE_SHARES` and gives each class the share (with the block or not) whose
-        held-out detectors' chosen rule gains most for it (``features['quantile_share']``
-        and ``features['class_reading']``: each class's; ``features['reading_race']``: each
-        candidate's gain per class).
+        :data:`QUANTILE_SHARES` and keeps, for every class, the one whose held-out
+        detectors' chosen rules gain most summed over the classes, each with its feature
+        set (``features['quantile_share']`` and ``features['class_reading']``: each
+        class's; ``features['reading_race']``: each candidate's gain per class).
     random_state : int, default=0
     **verifier_params
         :class:`~valid_sklearn.HGBVerifier` parameters.
@@ -121,10 +121,6 @@ def fit_label_free(
         :meth:`SavedModel.rescore <valid_sklearn.persistence.SavedModel.rescore>` reads the
         scores of the tables it is given so before verifying them.
     """
-    from .label_free import density_limits, pool_pairs
-    from .persistence import SavedModel
-    from .pipeline import VaLIDPipeline
-
     if scores not in ("quantile", "confirmed"):
         raise ValueError(f"fit_label_free: scores={scores!r}; expected 'quantile' or 'confirmed'")
     if quantile_share != "auto" and not (
@@ -144,10 +140,30 @@ def fit_label_free(
         if scores == "quantile"
         else list(QUANTILE_SHARES if quantile_share == "auto" else [quantile_share])
     )
+    blocks = [False, True] if lidar_3d == "auto" else [bool(lidar_3d)]
+    fits = _candidates(lidars, cameras, ground_truth, image_sizes, frames, scores, shares,
+                       blocks, metrics, random_state, verifier_params)  # fmt: skip
+    # each class the feature set its held-out detectors' chosen rules gain more with, on the
+    # mean over the readings (a set judged on every fit of it, not on its luckiest): a Car
+    # detector's 3D sizes and crowding are what detectors share least, while a class one
+    # teacher alone writes borrows from Car through them; then one reading for every class,
+    # the one whose rules gain most summed over the classes, each with its feature set (the
+    # classes' races pooled: a class's best reading alone picked noise, benchmarks/README.md)
+    classes = sorted(next(iter(fits.values()))[2])
+    block = {c: max(blocks, key=lambda b: np.mean([fits[b, s][2][c] for s in shares]))
+             for c in classes}  # fmt: skip
+    share = max(shares, key=lambda s: sum(fits[block[c], s][2][c] for c in classes))
+    chosen = {c: (block[c], share) for c in classes}
+    return _label_free_model(fits, chosen, scores, lidars, frames)
 
+
+def _candidates(lidars, cameras, ground_truth, image_sizes, frames, scores, shares, blocks,
+                metrics, random_state, verifier_params) -> dict:  # fmt: skip
+    """``{(block, share): (features, verifier, {class: its chosen rule's held-out gain})}``
+    for every reading ``shares`` and feature set ``blocks`` (:func:`_fit_held_out`)."""
+    from .label_free import pool_pairs
     from .labels import label_detections
 
-    blocks = [False, True] if lidar_3d == "auto" else [bool(lidar_3d)]
     fits, y = {}, None
     for share in shares:
         pooled = pool_pairs(lidars, cameras, ground_truth, image_sizes, frames, scores=scores,
@@ -157,12 +173,17 @@ def fit_label_free(
         for block in blocks:  # each reading and feature set its own held-out races
             fits[block, share] = _fit_held_out(pooled, y, list(lidars), block, metrics,
                                                random_state, verifier_params)  # fmt: skip
-    # each class the candidate whose held-out detectors' chosen rule gains most for it (the
-    # first of equal gains): a Car detector's 3D sizes and crowding are what detectors share
-    # least, while a class one teacher alone writes borrows from Car through them
-    # (benchmarks/README.md); its trees, threshold and final score kept for that class
-    classes = sorted(next(iter(fits.values()))[2])
-    chosen = {c: max(fits, key=lambda k: fits[k][2][c]) for c in classes}
+    return fits
+
+
+def _label_free_model(fits: dict, chosen: dict, scores: str, lidars, frames):
+    """The model giving each class (``chosen``: class -> candidate key) its candidate's
+    trees, threshold and final score, with what the choice was made on."""
+    from .label_free import density_limits
+    from .persistence import SavedModel
+    from .pipeline import VaLIDPipeline
+
+    classes = sorted(chosen)
     features, verifier = _class_parts(fits, chosen)
     pipe = VaLIDPipeline([("features", features), ("verifier", verifier)])
     model = SavedModel.from_pipeline(pipe)
@@ -222,7 +243,7 @@ def _fit_held_out(pooled, y, names, lidar_3d, metrics, random_state, verifier_pa
     X = features.transform(det)
     classes = det["type"].astype(str).to_numpy()
     # one fold per detector (GroupKFold over as many groups): each predicted by the others
-    params = {"max_tp_loss": DEFAULT_MAX_TP_LOSS, **verifier_params}
+    params = {"max_tp_loss": DEFAULT_MAX_TP_LOSS, "admission": "strict", **verifier_params}
     verifier = HGBVerifier(cv=len(names), b=0.5, random_state=random_state, **params)
     verifier.fit(X, y, groups=detector, classes=classes)
     accepted = verifier.oof_proba_ >= verifier.row_thresholds(classes)
@@ -238,10 +259,10 @@ def _fit_held_out(pooled, y, names, lidar_3d, metrics, random_state, verifier_pa
         metrics=metrics,
         sigmas=UNSEEN_SIGMAS,
         tolerance=UNSEEN_TOLERANCE,
-        admission="strict",
+        admission=params["admission"],
     )
     verifier._set_blends(choice)  # a class no rule helped without harm: the LiDAR ranking
-    verifier.set_params(b="auto", metrics=tuple(metrics), admission="strict")  # as chosen
+    verifier.set_params(b="auto", metrics=tuple(metrics))  # as chosen
     verifier.fusion_race_ = pd.concat(
         [r.assign(detector=n) for n, r in races.items()], ignore_index=True
     )
