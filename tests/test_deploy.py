@@ -138,10 +138,27 @@ def _written(model):
     return path
 
 
+def test_the_clocs_style_peer_is_a_graph_that_refuses_what_it_does(kitti_val, train, tmp_path):
+    cams = {"rgb": kitti_val.cameras["fpointnet"]}
+    peer = PairFusion(cams, max_epochs=1, random_state=0).fit(*train)
+    graph = to_onnx(peer, tmp_path / "peer.onnx")
+    assert {n.domain for n in graph.graph.node} == {""}  # no trees: the default domain only
+    meta = read_metadata(graph)
+    assert meta["verifier"] == "PairFusion" and meta["evidence"] is False
+    assert meta["classes"] == peer.class_names_ and meta["threshold"] == peer.threshold_
+    onnx_peer = FrameVerifier.load(tmp_path / "peer.onnx")
+    python = FrameVerifier(peer)
+    frame, boxes, frame_cams = frames_of(kitti_val, kitti_val.frames[7:8], cams)[0]
+    got, want = onnx_peer.verify(boxes, frame_cams), python.verify(boxes, frame_cams)
+    assert set(got) == set(want) and "camera_iou" not in got  # no match of its own
+    np.testing.assert_allclose(got["p_valid"], want["p_valid"], rtol=0, atol=1e-12)
+    van = {**boxes, "type": np.array(["Van"] * len(boxes["type"]), dtype=object)}
+    for verifier in (python, onnx_peer):  # a class it has no one-hot for, in both
+        with pytest.raises(ValueError, match=r"lidar row 0.*'type'.*'Van'"):
+            verifier.verify(van, frame_cams, frame=frame)
+
+
 def test_what_the_graph_cannot_hold_is_refused_by_name(pipe, kitti_val, train, tmp_path):
-    peer = PairFusion({"rgb": kitti_val.cameras["fpointnet"]}, max_epochs=1, random_state=0)
-    with pytest.raises(TypeError, match="PairFusion"):
-        to_onnx(peer.fit(*train))
     (tmp_path / "bad.onnx").write_bytes(b"not a graph")
     with pytest.raises(ValueError, match="bad.onnx: not an ONNX model"):
         FrameVerifier.load(tmp_path / "bad.onnx")

@@ -102,7 +102,7 @@ def every_frame_equals_the_batch(kitti_val, name: str, kind: str, tmp_path) -> N
 
         meta = read_metadata(to_onnx(model))
         assert meta["image_model"] == {"weight": 0.0, "floor": 0.5}
-    if kind in ("hgb", "hgb_floor", "mlp"):  # the exported graph, on the same frames
+    if kind != "no_camera":  # the exported graph, on the same frames
         graph_agrees_on_every_frame(verifier, lidar, cameras, data, parts, tmp_path)
 
 

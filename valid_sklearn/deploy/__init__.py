@@ -46,11 +46,8 @@ def _prepared(model):
     if reference is not None:
         summary["label_free"] = _label_free_summary(reference)
         lookups = tables(reference, [str(c) for c in prepared.features.classes_])
-    if prepared.pair_fusion:
-        raise TypeError(
-            "to_onnx: a PairFusion (the CLOCs-style peer); expected a VaLID pipeline "
-            "(make_valid_pipeline or a model file of 'valid-sklearn fit')"
-        )
+    if prepared.pair_fusion:  # its own graph (._pairs)
+        return prepared, summary, threshold, lookups
     if prepared._middle:
         raise TypeError("to_onnx: steps between FeatureBuilder and the verifier; expected "
                         "FeatureBuilder then the verifier")  # fmt: skip
@@ -76,7 +73,17 @@ def _label_free_summary(parts: dict) -> dict:
 
 def _metadata(prepared, summary: dict, threshold: float | None) -> dict:
     from .. import __version__
+    from ._pairs import pair_metadata
 
+    if prepared.pair_fusion:
+        return {
+            "format": FORMAT,
+            "valid_sklearn_version": __version__,
+            **pair_metadata(prepared, threshold),
+            "lidar_3d_columns": list(LIDAR_3D_COLUMNS),
+            "inputs": [list(i) for i in graph_inputs(len(prepared.camera_names))],
+            "training": summary,
+        }
     features, verifier = prepared.features, prepared._final
     fusion = getattr(verifier, "fusion_", verifier.fusion)
     label_free = summary.get("label_free")
@@ -119,10 +126,10 @@ def to_onnx(model, path=None):
 
     Parameters
     ----------
-    model : FrameVerifier, SavedModel or fitted pipeline
+    model : FrameVerifier, SavedModel, fitted pipeline or fitted PairFusion
         A pipeline of :func:`~valid_sklearn.make_valid_pipeline` (FeatureBuilder, then
         :class:`~valid_sklearn.HGBVerifier` or the paper's
-        :class:`~valid_sklearn.VaLIDVerifier`), a model file loaded by
+        :class:`~valid_sklearn.VaLIDVerifier`), the CLOCs-style peer, a model file loaded by
         :meth:`~valid_sklearn.persistence.SavedModel.load`, or a FrameVerifier of either.
     path : str or Path, default=None
         Where to write the graph (atomically); ``None`` only returns it.
@@ -143,8 +150,10 @@ def to_onnx(model, path=None):
     Raises
     ------
     TypeError
-        For a model that has no graph here (the CLOCs-style peer, steps between the
-        features and the verifier, the MLP's tabular options). A label-free model needs its
+        For a model that has no graph here (steps between the features and the
+        verifier, the MLP's tabular options). The CLOCs-style peer
+        (:class:`~valid_sklearn.peers.PairFusion`) has a graph of its own with the same
+        inputs and outputs (``evidence`` zeros, ``features`` its pooled logit). A label-free model needs its
         reference (:meth:`SavedModel.with_reference
         <valid_sklearn.persistence.SavedModel.with_reference>`): the graph ranks a frame's
         scores among it.
@@ -180,9 +189,14 @@ def to_onnx(model, path=None):
 
     from .._atomic import atomic_file
     from ._graph import build_graph
+    from ._pairs import build_pair_graph
 
     prepared, summary, threshold, lookups = _prepared(model)
-    graph = build_graph(prepared, _metadata(prepared, summary, threshold), threshold, lookups)
+    metadata = _metadata(prepared, summary, threshold)
+    if prepared.pair_fusion:
+        graph = build_pair_graph(prepared, metadata, threshold)
+    else:
+        graph = build_graph(prepared, metadata, threshold, lookups)
     onnx.checker.check_model(graph, full_check=True)
     if path is not None:
         with atomic_file(path, "wb") as f:

@@ -19,7 +19,7 @@ import numpy as np
 from ._builder import _Builder
 from ._models import _network, _split_slack, _trees, exportable
 
-__all__ = ["OPSET", "ML_OPSET", "build_graph", "exportable", "graph_inputs"]
+__all__ = ["OPSET", "ML_OPSET", "build_graph", "exportable", "graph_inputs", "set_metadata"]
 
 #: ``ai.onnx`` opset: onnxruntime runs it since 1.18.
 OPSET = 21
@@ -296,6 +296,14 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         producer_name="valid_sklearn",
         doc_string="VaLID: a LiDAR box verified by the camera boxes of its frame",
     )
+    return set_metadata(model, metadata)
+
+
+def set_metadata(model, metadata: dict):
+    """``model`` readable by onnxruntime >= 1.18, with ``metadata`` (JSON where not a
+    string) as its properties."""
+    from onnx import helper
+
     model.ir_version = 10  # what onnxruntime >= 1.18 reads
     helper.set_model_props(model, {k: v if isinstance(v, str) else json.dumps(v)
                                    for k, v in metadata.items()})  # fmt: skip

@@ -225,7 +225,8 @@ class OnnxFrameVerifier(FrameReader):
             "score": fused,
             "distance": np.hypot(columns["x"], columns["z"]),
         }
-        out.update(match_columns(self._cameras, evidence, len(types)))
+        if self.metadata.get("evidence", True):  # the CLOCs-style peer's graph has none
+            out.update(match_columns(self._cameras, evidence, len(types)))
         return out
 
 
