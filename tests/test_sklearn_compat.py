@@ -183,3 +183,40 @@ def test_pandas_hands_a_columns_array_as_the_series_would():
         assert pd.Series(arrays(name)).dtype == frame[name].dtype
     twice = pd.DataFrame([[1.0, 2.0]], columns=["x", "x"])  # duplicates: pandas' own answer
     np.testing.assert_array_equal(_pandas_compat.column_numbers(twice)("x"), [[1.0, 2.0]])
+
+
+def test_a_frames_answer_built_from_blocks_is_the_constructors(kitti_val):
+    from valid_sklearn._pandas_compat import column_arrays, frame_of
+
+    three = pd.Index([4, 9, 2])
+    kinds = {
+        "x": np.array([1.0, np.nan, 2.5]),
+        "n": np.arange(3),
+        "ok": np.array([True, False, True]),
+        "name": np.array(["Car", None, np.nan], dtype=object),  # strings, missing
+        "text": np.array(["a", "bb", "c"]),  # numpy's own strings
+        "mixed": np.array([1, "a", 2.0], dtype=object),
+        "frame": pd.Categorical(["000001", "000002", "000001"]),
+        "type": pd.array(["Car", "Van", None], dtype="string"),
+        "k": pd.array([1, None, 3], dtype="Int64"),
+        "when": np.array(["2026-01-01", "2026-01-02", "NaT"], dtype="datetime64[ns]"),
+    }
+    for subset in (list(kinds), [c for c in kinds if c != "when"]):  # the constructor's way too
+        columns = {c: kinds[c] for c in subset}
+        want = pd.DataFrame(columns, index=three)
+        got = frame_of(columns, three)
+        pd.testing.assert_frame_equal(got, want, check_exact=True)
+        assert list(got.dtypes) == list(want.dtypes)
+        kinds["frame"][0] = "000002"  # its own copy of an extension array, as the constructor's
+        assert got["frame"].iloc[0] == want["frame"].iloc[0] == "000001"
+        kinds["frame"][0] = "000001"
+    empty = {c: v[:0] for c, v in kinds.items()}
+    pd.testing.assert_frame_equal(frame_of(empty, three[:0]), pd.DataFrame(empty, index=three[:0]))
+    lidar = kitti_val.lidar["pointrcnn"]  # real frames, as the per-frame path answers them
+    for frame in kitti_val.frames[::300]:
+        boxes = lidar[lidar["frame"] == frame]
+        column = column_arrays(boxes)
+        columns = {c: column(c) for c in boxes.columns}
+        columns["camera"] = np.array(["rgb"] * len(boxes), dtype=object)
+        pd.testing.assert_frame_equal(frame_of(columns, boxes.index),
+                                      pd.DataFrame(columns, index=boxes.index))  # fmt: skip

@@ -10,7 +10,7 @@ from collections.abc import Mapping
 import numpy as np
 import pandas as pd
 
-from ._pandas_compat import column_arrays, column_numbers
+from ._pandas_compat import column_arrays, column_numbers, frame_of
 from .tables import (
     BOX_2D,
     NUMERIC_COLUMNS,
@@ -191,7 +191,7 @@ def attach_columns(lidar, out: dict, drop: bool):
     if isinstance(lidar, pd.DataFrame):
         column = column_arrays(lidar)
         data = {c: column(c) for c in lidar.columns if c not in out}  # dtypes kept
-        table = pd.DataFrame({**data, **out}, index=lidar.index)
+        table = frame_of({**data, **out}, lidar.index)
         return table[keep] if drop else table
     # copies: a caller that refills its input buffers for the next frame keeps this answer
     table = {k: np.array(v) for k, v in lidar.items() if k not in out}
