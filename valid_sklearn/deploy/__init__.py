@@ -153,8 +153,8 @@ def to_onnx(model, path=None):
         For a model that has no graph here (steps between the features and the
         verifier, the MLP's tabular options). The CLOCs-style peer
         (:class:`~valid_sklearn.peers.PairFusion`) has a graph of its own with the same
-        inputs and outputs (``evidence`` zeros, ``features`` its pooled logit). A label-free model needs its
-        reference (:meth:`SavedModel.with_reference
+        inputs and outputs (``evidence`` zeros, ``features`` its pooled logit). A
+        label-free model needs its reference (:meth:`SavedModel.with_reference
         <valid_sklearn.persistence.SavedModel.with_reference>`): the graph ranks a frame's
         scores among it.
 

@@ -19,7 +19,7 @@ import numpy as np
 from ._builder import _Builder
 from ._models import _network, _split_slack, _trees, exportable
 
-__all__ = ["OPSET", "ML_OPSET", "build_graph", "exportable", "graph_inputs", "set_metadata"]
+__all__ = ["OPSET", "ML_OPSET", "build_graph", "exportable", "graph_inputs", "graph_model"]
 
 #: ``ai.onnx`` opset: onnxruntime runs it since 1.18.
 OPSET = 21
@@ -205,7 +205,6 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     FeatureBuilder pipeline ending in an exportable verifier (see :func:`exportable`);
     ``threshold`` replaces the class thresholds (as FrameVerifier's); ``label_free``: the
     lookups of a label-free model (:func:`~valid_sklearn.deploy._label_free.tables`)."""
-    from onnx import TensorProto, helper
 
     from . import _label_free as lf
 
@@ -274,6 +273,16 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         g.op("Concat", *evidence, axis=1, out="evidence")
     else:
         g.op("Reshape", _rows_of(g, box, 0.0, 0), g.const([-1, 0, 2], np.int64), out="evidence")
+    return graph_model(g, "valid_sklearn", "VaLID: a LiDAR box verified by the camera boxes "
+                       "of its frame", n_cameras, "F", metadata)  # fmt: skip
+
+
+def graph_model(g: _Builder, name: str, doc: str, n_cameras: int, width, metadata: dict):
+    """The ONNX model of ``g``'s nodes: the inputs of :func:`graph_inputs`, the five outputs
+    (``features`` ``width`` wide), readable by onnxruntime >= 1.18, ``metadata`` (JSON where
+    not a string) as its properties."""
+    from onnx import TensorProto, helper
+
     types = {"double": TensorProto.DOUBLE, "int64": TensorProto.INT64}
     inputs = [
         helper.make_tensor_value_info(name, types[kind], shape)
@@ -284,9 +293,9 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         helper.make_tensor_value_info("accepted", TensorProto.BOOL, ["N"]),
         helper.make_tensor_value_info("score", TensorProto.DOUBLE, ["N"]),
         helper.make_tensor_value_info("evidence", TensorProto.DOUBLE, ["N", n_cameras, 2]),
-        helper.make_tensor_value_info("features", TensorProto.DOUBLE, ["N", "F"]),
+        helper.make_tensor_value_info("features", TensorProto.DOUBLE, ["N", width]),
     ]
-    graph = helper.make_graph(g.nodes, "valid_sklearn", inputs, outputs, g.constants)
+    graph = helper.make_graph(g.nodes, name, inputs, outputs, g.constants)
     model = helper.make_model(
         graph,
         opset_imports=[
@@ -294,16 +303,8 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
             helper.make_opsetid("ai.onnx.ml", ML_OPSET),
         ],
         producer_name="valid_sklearn",
-        doc_string="VaLID: a LiDAR box verified by the camera boxes of its frame",
+        doc_string=doc,
     )
-    return set_metadata(model, metadata)
-
-
-def set_metadata(model, metadata: dict):
-    """``model`` readable by onnxruntime >= 1.18, with ``metadata`` (JSON where not a
-    string) as its properties."""
-    from onnx import helper
-
     model.ir_version = 10  # what onnxruntime >= 1.18 reads
     helper.set_model_props(model, {k: v if isinstance(v, str) else json.dumps(v)
                                    for k, v in metadata.items()})  # fmt: skip

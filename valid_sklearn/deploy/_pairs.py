@@ -65,10 +65,8 @@ def build_pair_graph(prepared, metadata: dict, threshold: float | None = None):
     """The ONNX model of a :class:`~valid_sklearn._prepared.PreparedModel` of a fitted
     :class:`~valid_sklearn.peers.PairFusion` (inputs and outputs as a VaLID graph's;
     ``evidence`` zeros, ``features`` the pooled logit)."""
-    from onnx import TensorProto, helper
-
     from ..verifiers._nn import plain_layers
-    from ._graph import ML_OPSET, OPSET, _iou, graph_inputs, set_metadata
+    from ._graph import _iou, graph_model
 
     est = prepared.estimator
     n_classes, n_cameras = len(est.class_names_), len(prepared.camera_names)
@@ -126,24 +124,5 @@ def build_pair_graph(prepared, metadata: dict, threshold: float | None = None):
     evidence = g.op("Concat", n1, g.const([n_cameras, 2], np.int64), axis=0)
     g.op("Expand", g.const(np.zeros((1, 1, 2))), evidence, out="evidence")
     g.op("Unsqueeze", pooled, g.const([1], np.int64), out="features")
-    types = {"double": TensorProto.DOUBLE, "int64": TensorProto.INT64}
-    inputs = [helper.make_tensor_value_info(name, types[kind], shape)
-              for name, kind, shape in graph_inputs(n_cameras)]  # fmt: skip
-    outputs = [
-        helper.make_tensor_value_info("p_valid", TensorProto.DOUBLE, ["N"]),
-        helper.make_tensor_value_info("accepted", TensorProto.BOOL, ["N"]),
-        helper.make_tensor_value_info("score", TensorProto.DOUBLE, ["N"]),
-        helper.make_tensor_value_info("evidence", TensorProto.DOUBLE, ["N", n_cameras, 2]),
-        helper.make_tensor_value_info("features", TensorProto.DOUBLE, ["N", 1]),
-    ]
-    graph = helper.make_graph(g.nodes, "valid_sklearn_pairs", inputs, outputs, g.constants)
-    model = helper.make_model(
-        graph,
-        opset_imports=[
-            helper.make_opsetid("", OPSET),
-            helper.make_opsetid("ai.onnx.ml", ML_OPSET),
-        ],
-        producer_name="valid_sklearn",
-        doc_string="The CLOCs-style peer: a LiDAR box rescored from its pairs with camera boxes",
-    )
-    return set_metadata(model, metadata)
+    return graph_model(g, "valid_sklearn_pairs", "The CLOCs-style peer: a LiDAR box rescored "
+                       "from its pairs with camera boxes", n_cameras, 1, metadata)  # fmt: skip
