@@ -9,7 +9,8 @@ to back, one thread, after a warm-up of 50 frames. Per frame, median and p99 of:
   caller pays);
 * ``load("m.onnx").verify``: :class:`~valid_sklearn.deploy.OnnxFrameVerifier` on numpy
   columns (the Python wrapper: checks, class codes, the run, the output columns);
-* ``FrameVerifier.verify`` on numpy columns and on small DataFrames (the Python path);
+* ``FrameVerifier.verify`` on numpy columns and on small DataFrames (the Python path), and
+  their ratio timed frame by frame in turn (paired: the VM's drift cancels);
 
 and the largest difference of ``p_valid`` / ``score`` between the graph and the Python path
 and how many ``accepted`` differ, over every frame.
@@ -55,10 +56,10 @@ def main() -> None:
     print(f"{len(frames)} val frames back to back, warm-up {WARM_UP}; median / p99 ms a frame")
     print(
         "| LiDAR, verifier | graph nodes | onnxruntime run | load('m.onnx').verify | "
-        "FrameVerifier numpy | FrameVerifier DataFrame | max abs diff p / score | "
-        "accepted differ |"
+        "FrameVerifier numpy | FrameVerifier DataFrame | DataFrame / numpy, paired | "
+        "max abs diff p / score | accepted differ |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.lidars:
         lidar = data.lidar[name]
         replay = list(iter_frames(lidar, data.cameras, frames=frames))
@@ -94,6 +95,12 @@ def main() -> None:
             ):
                 latencies(fn, work[:WARM_UP], 0)
                 timed[label] = latencies(fn, work, 0)
+            # the two Python inputs frame by frame in turn: their ratio whatever the VM does
+            paired = np.array([
+                [latencies(verify_python, [n], 0)[0], latencies(verify_python, [d], 0)[0]]
+                for n, d in zip(items, as_frames)
+            ])  # fmt: skip
+            ratio = np.median(paired[:, 1]) / np.median(paired[:, 0])
             worst_p = worst_s = 0.0
             flips = 0
             for boxes, cams, frame in items:
@@ -107,7 +114,7 @@ def main() -> None:
             print(
                 f"| {name} ({boxes:.1f} boxes/frame), {kind} | {len(graph.graph.node)} | "
                 f"{quantiles(timed['run'])} | {quantiles(timed['graph'])} | "
-                f"{quantiles(timed['numpy'])} | {quantiles(timed['frames'])} | "
+                f"{quantiles(timed['numpy'])} | {quantiles(timed['frames'])} | {ratio:.2f}x | "
                 f"{worst_p:.1e} / {worst_s:.1e} | {flips} |"
             )
             sys.stdout.flush()
@@ -142,7 +149,7 @@ def main() -> None:
         print(
             f"| {name}, pretrained:kitti + 300-frame reference (Frustum-PointNets) | "
             f"{len(graph.graph.node)} | {quantiles(timed['run'])} | {quantiles(timed['graph'])} "
-            f"| {quantiles(timed['numpy'])} | - | - / {worst:.1e} | - |"
+            f"| {quantiles(timed['numpy'])} | - | - | - / {worst:.1e} | - |"
         )
         sys.stdout.flush()
     control = np.random.default_rng(0).random(50)
