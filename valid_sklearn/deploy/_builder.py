@@ -32,14 +32,21 @@ class _Builder:
         self.nodes.append(helper.make_node(kind, list(inputs), [name], domain=domain, **attrs))
         return name
 
-    def split(self, x: str, parts: int, axis: int) -> list[str]:
-        """``x`` cut into ``parts`` slices of one along ``axis``, each cut made once."""
+    def split(self, x: str, parts, axis: int) -> list[str]:
+        """``x`` cut along ``axis`` into ``parts`` slices of one (an int) or slices of the
+        given widths (a tuple), each cut made once."""
         key = ("split", x, parts, axis)
         if key not in self._memo:
             from onnx import helper
 
-            names = [self._name() for _ in range(parts)]
-            self.nodes.append(helper.make_node("Split", [x], names, axis=axis, num_outputs=parts))
+            count = parts if isinstance(parts, int) else len(parts)
+            names = [self._name() for _ in range(count)]
+            if isinstance(parts, int):
+                node = helper.make_node("Split", [x], names, axis=axis, num_outputs=parts)
+            else:
+                widths = self.const(parts, np.int64)
+                node = helper.make_node("Split", [x, widths], names, axis=axis)
+            self.nodes.append(node)
             self._memo[key] = names
         return self._memo[key]
 

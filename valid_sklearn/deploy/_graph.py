@@ -35,27 +35,43 @@ _NO_CLASS = -(2**62)
 _CORNERS_TO_CENTRE = np.array(
     [[0.5, 0.0, -1.0, 0.0], [0.0, 0.5, 0.0, -1.0], [0.5, 0.0, 1.0, 0.0], [0.0, 0.5, 0.0, 1.0]]
 )
+#: The same for a camera box and its score: (x1, y1, x2, y2, score) -> (cx, cy, w, h, score).
+_BOX_AND_SCORE = np.eye(5)
+_BOX_AND_SCORE[:4, :4] = _CORNERS_TO_CENTRE
 
 
-def _normalised(g: _Builder, box: str, wh: str) -> str:
+def _normalised(g: _Builder, box: str, wh: str, corners=_CORNERS_TO_CENTRE) -> str:
     """``_feature_arrays._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H),
-    ``wh`` the (1, 4) row ``W, H, W, H``."""
-    corners = g.once(("corners",), lambda: g.const(_CORNERS_TO_CENTRE))
-    return g.op("Div", g.op("MatMul", box, corners), wh)
+    ``wh`` the (1, 4) row ``W, H, W, H`` (``corners`` and ``wh`` one column wider: a
+    camera's score passes through as it is, times 1 and divided by 1)."""
+    matrix = g.once(("corners", len(corners)), lambda: g.const(corners))
+    return g.op("Div", g.op("MatMul", box, matrix), wh)
 
 
-def _iou(g: _Builder, a: str, b: str) -> str:
-    """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m)."""
-    a = g.split(a, 4, axis=1)  # (n, 1) each
-    b = g.once(("rows", b), lambda: g.split(g.op("Transpose", b, perm=[1, 0]), 4, axis=0))
+def _sides(g: _Builder, boxes: str, axis: int, width: int = 4) -> tuple[str, str, str]:
+    """A box tensor's (x1, y1) and (x2, y2) pairs and its areas, ready to broadcast: (n, 1,
+    2), (n, 1, 2), (n, 1) at ``axis`` 1, (1, m, 2), (1, m, 2), (1, m) at ``axis`` 0 (the
+    columns past ``width`` 4 unused)."""
+
+    def make():
+        widths = (2, 2) if width == 4 else (2, 2, width - 4)
+        lo, hi = g.split(g.unsqueeze(boxes, axis), widths, axis=2)[:2]
+        area = g.op("ReduceProd", g.op("Sub", hi, lo), g.const([2], np.int64), keepdims=0)
+        return lo, hi, area
+
+    return g.once(("sides", boxes, axis), make)
+
+
+def _iou(g: _Builder, a: str, b: str, b_width: int = 4) -> str:
+    """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m); each
+    element the same operations in the same order (``b``'s columns past 4 unused)."""
+    a_lo, a_hi, area_a = _sides(g, a, 1)
+    b_lo, b_hi, area_b = _sides(g, b, 0, b_width)
     zero = g.once(("zero",), lambda: g.const(0.0))
-    w = g.op("Sub", g.op("Min", a[2], b[2]), g.op("Max", a[0], b[0]))
-    h = g.op("Sub", g.op("Min", a[3], b[3]), g.op("Max", a[1], b[1]))
-    # max(w, 0) * max(h, 0): w * h where both are positive, else 0 (inputs hold no NaN)
-    inter = g.op("Mul", g.op("Max", w, zero), g.op("Max", h, zero))
-    area = lambda c: g.op("Mul", g.op("Sub", c[2], c[0]), g.op("Sub", c[3], c[1]))  # noqa: E731
-    area_a = g.once(("area", a[0]), lambda: area(a))
-    area_b = g.once(("area", b[0]), lambda: area(b))
+    # (min(x2, x2') - max(x1, x1'), min(y2, y2') - max(y1, y1')), each clipped at 0: their
+    # product is w * h where both are positive, else 0 (inputs hold no NaN)
+    wh = g.op("Max", g.op("Sub", g.op("Min", a_hi, b_hi), g.op("Max", a_lo, b_lo)), zero)
+    inter = g.op("ReduceProd", wh, g.const([2], np.int64), keepdims=0)
     denom = g.op("Sub", g.op("Add", area_a, area_b), inter)
     # a positive denominator is at least the least double, so it divides as it is; where
     # it is not positive the boxes do not overlap and 0 / tiny is the 0 iou_2d gives
@@ -87,29 +103,29 @@ def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> 
     return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
 
 
-def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bool,
+def _camera_block(g, box, code, wh5, cam: str, threshold: float, matched_flag: bool,
                   cscore: str | None = None, ccode: str | None = None):  # fmt: skip
     """One camera's features (``_feature_arrays.best_matches`` and its zero-filled block) and its
     evidence (matched IoU, score); ``cscore`` / ``ccode`` in place of the camera's inputs
-    (a label-free model's ranked scores)."""
+    (a label-free model's ranked scores); ``wh5`` the row ``W, H, W, H, 1``."""
     cbox, cscore, ccode = f"{cam}_boxes", cscore or f"{cam}_scores", ccode or f"{cam}_classes"
-    # a padding row that never matches: the arg max has a column even without camera boxes
-    cbox = g.op("Concat", cbox, g.const(np.zeros((1, 4))), axis=0)
-    cscore = g.op("Concat", cscore, g.const([0.0]), axis=0)
-    ccode = g.op("Concat", ccode, g.const([_NO_CLASS], np.int64), axis=0)
-    iou = _iou(g, box, cbox)
+    # each camera box with its score, and a padding row that never matches: the arg max has
+    # a column even without camera boxes
+    rows = g.op("Concat", cbox, g.unsqueeze(cscore, 1), axis=1)
+    rows = g.op("Concat", rows, g.once(("pad",), lambda: g.const(np.zeros((1, 5)))), axis=0)
+    ccode = g.op("Concat", ccode, g.once(("no class",), lambda: g.const([_NO_CLASS], np.int64)),
+                 axis=0)  # fmt: skip
+    iou = _iou(g, box, rows, 5)
     column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
-    same = g.op("Equal", column, g.unsqueeze(ccode, 0))
-    ok = g.op("And", same, g.op("GreaterOrEqual", iou, g.const(float(threshold))))
-    masked = g.where(ok, iou, g.const(-1.0))
-    # of equal IoUs the first camera box wins, as in best_matches
+    masked = g.where(g.op("Equal", column, g.unsqueeze(ccode, 0)), iou, g.const(-1.0))
+    # the best IoU among the same class's boxes is the best of those >= the threshold when
+    # it is one of them; of equal IoUs the first camera box wins, as in best_matches
     best = g.op("ArgMax", masked, axis=1, keepdims=0, select_last_index=0)
     best_iou = g.op("ReduceMax", masked, g.const([1], np.int64), keepdims=1)
-    hit = g.op("GreaterOrEqual", best_iou, g.const(0.0))
-    score = g.unsqueeze(g.op("Gather", cscore, best, axis=0), 1)
-    parts = [_normalised(g, g.op("Gather", cbox, best, axis=0), wh), score, best_iou]
-    if matched_flag:
-        parts.append(_rows_of(g, box, 1.0, 1))
+    hit = g.op("GreaterOrEqual", best_iou, g.const(float(threshold)))
+    parts = [_normalised(g, g.op("Gather", rows, best, axis=0), wh5, _BOX_AND_SCORE), best_iou]
+    if matched_flag:  # 1 where the block is kept, as it is kept only where it matched
+        parts.append(g.op("Cast", hit, to=11))
     block = g.where(hit, g.op("Concat", *parts, axis=1), g.const(0.0))
     evidence = g.op("Gather", block, g.const([5, 4], np.int64), axis=1)  # its IoU, score
     return block, evidence
@@ -117,19 +133,22 @@ def _camera_block(g, box, code, wh, cam: str, threshold: float, matched_flag: bo
 
 def _part_trees(g: _Builder, X: str, code: str, verifier, vocabulary: list[str], slack) -> str:
     """A :class:`~valid_sklearn.verifiers.ClassPartsVerifier`'s ``p``: every part's trees on
-    its columns, each row given its class's part (any other class the first part's, as its
-    ``row_parts``)."""
-    ps = []
-    for model, columns in zip(verifier.part_models_, verifier.part_columns_):
-        own = g.op("Gather", X, g.const(columns, np.int64), axis=1)
-        ps.append(_trees(g, own, model, (slack[0][columns], slack[1][columns])))
+    its columns (one walk), each row given its class's part (any other class the first
+    part's, as its ``row_parts``)."""
+    models = list(zip(verifier.part_models_, verifier.part_columns_))
+    ps = _trees(g, X, models, slack)
     part_of = np.zeros(len(vocabulary) + 1, dtype=np.int64)
     for k, classes in enumerate(verifier.part_classes_):
         part_of[[vocabulary.index(c) for c in classes if c in vocabulary]] = k
-    part, p = _per_class(g, code, part_of), ps[0]
-    for k in range(1, len(ps)):
-        p = g.where(g.op("Equal", part, g.const(k, np.int64)), ps[k], p)
+    part, p = _per_class(g, code, part_of), _column(g, ps, 0)
+    for k in range(1, len(models)):
+        p = g.where(g.op("Equal", part, g.const(k, np.int64)), _column(g, ps, k), p)
     return p
+
+
+def _column(g: _Builder, x: str, j: int) -> str:
+    """Column ``j`` of a 2D tensor as a vector (one node)."""
+    return g.op("Gather", x, g.const(j, np.int64), axis=1)
 
 
 def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, np.ndarray]:
@@ -144,6 +163,7 @@ def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, n
     rules = {"threshold": np.asarray(cut, dtype=np.float64)}
     if fusion == "blend":
         rules["b"] = row_gammas(verifier.fusion_b_, names, 0.0)
+        rules["1 - b"] = 1.0 - rules["b"]  # as fuse_scores computes it
     elif fusion == "power":
         rules["gamma"] = row_gammas(verifier.fusion_gamma_, names, verifier._fixed_gamma())
     return rules
@@ -168,8 +188,7 @@ def _final_score(
     """The verifier's ``fuse``: its fusion rule, then the rejected boxes' rule."""
     fusion = getattr(verifier, "fusion_", verifier.fusion)
     if fusion == "blend":
-        b = rules["b"]
-        fused = g.op("Mul", g.op("Pow", score, g.op("Sub", g.const(1.0), b)), g.op("Pow", p, b))
+        fused = g.op("Mul", g.op("Pow", score, rules["1 - b"]), g.op("Pow", p, rules["b"]))
     elif fusion == "power":
         fused = g.op("Mul", score, g.op("Pow", p, rules["gamma"]))
     elif fusion == "product":
@@ -177,7 +196,7 @@ def _final_score(
     else:  # 'lidar'
         fused = g.op("Identity", score)
     if verifier.rejected == "demote":  # below every accepted box, in their own order
-        demoted = g.op("Neg", g.op("Reciprocal", g.op("Add", g.const(1.0), fused)))
+        demoted = g.op("Div", g.const(-1.0), g.op("Add", g.const(1.0), fused))
         fused = g.where(accepted, fused, demoted)
     return g.op("Identity", fused, out=out)
 
@@ -212,8 +231,11 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     vocabulary = [str(c) for c in features.classes_]
     g = _Builder()
     box, code = "lidar_boxes", "lidar_classes"
-    wh = (g.unsqueeze(g.op("Concat", "image_size", "image_size", axis=0), 0)
-          if prepared.normalised else g.const([[1.0, 1.0, 1.0, 1.0]]))  # fmt: skip
+    if prepared.normalised:
+        wh = g.unsqueeze(g.op("Concat", "image_size", "image_size", axis=0), 0)
+        wh5 = g.op("Concat", wh, g.const([[1.0]]), axis=1)
+    else:
+        wh, wh5 = g.const([[1.0] * 4]), g.const([[1.0] * 5])
     score, unknown = "lidar_scores", None
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
@@ -227,7 +249,7 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     for k, iou_threshold in enumerate(prepared.thresholds):
         ranked = lf.camera(g, k, label_free, _per_class, _NO_CLASS) if label_free else {}
         block, seen = _camera_block(
-            g, box, code, wh, f"camera{k}", iou_threshold, bool(features.matched_flag), **ranked
+            g, box, code, wh5, f"camera{k}", iou_threshold, bool(features.matched_flag), **ranked
         )
         blocks.append(block)
         evidence.append(g.unsqueeze(seen, 1))
@@ -241,11 +263,14 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         p = _part_trees(g, X, code, verifier, vocabulary, slack)
     elif hasattr(verifier, "model_"):  # the trees
         slack = _split_slack([str(n) for n in features.get_feature_names_out()])
-        p = _trees(g, X, verifier.model_, slack)
         a = float(getattr(verifier, "weight_2d_", 0.0))
         k = float(getattr(verifier, "floor_2d_", 0.0))
-        if a > 0 or k > 0:  # verifiers.mix_2d
-            p2 = _trees(g, X, verifier.model_2d_, slack)
+        image = a > 0 or k > 0
+        models = [(verifier.model_, None)] + ([(verifier.model_2d_, None)] if image else [])
+        ps = _trees(g, X, models, slack)
+        p = _column(g, ps, 0)
+        if image:  # verifiers.mix_2d
+            p2 = _column(g, ps, 1)
             if a > 0:
                 p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
             if k > 0:

@@ -20,9 +20,13 @@ def _split_slack(feature_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
     return slack[:, 0], slack[:, 1]
 
 
-def _trees(g: _Builder, X: str, model, slack) -> str:
-    """A HistGradientBoostingClassifier's ``p`` (its trees as one ``TreeEnsemble``).
+def _trees(g: _Builder, X: str, models, slack) -> str:
+    """The ``p`` of HistGradientBoostingClassifiers as one ``TreeEnsemble`` walk: (n, k), one
+    column per ``(model, columns)`` of ``models`` (``columns``: the columns of ``X`` the model
+    reads, in its order; ``None``: all).
 
+    Each model's sum starts with a lone leaf of its baseline, then adds its trees in order:
+    the runtime's running sum is ``FlatTrees.raw``'s, ``((0 + baseline) + tree 1) + ...``.
     A bin edge is often a training value itself (a weighted quantile), so a box whose
     feature equals it goes left in Python; where the runtime computes the feature a few
     units in the last place off (``slack``), the edge is raised by that much, so the box
@@ -34,30 +38,42 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
     feature, split, true_id, true_leaf, false_id, false_leaf, missing, roots, leaves = (
         [] for _ in range(9)
     )
-    for (tree,) in model._predictors:
-        nodes = tree.nodes
-        is_leaf = nodes["is_leaf"].astype(bool)
-        inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
-        # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
-        number = np.empty(len(nodes), dtype=np.int64)
-        number[inner] = len(feature) + np.arange(len(inner))
-        number[leaf] = len(leaves) + np.arange(len(leaf))
-        if not len(inner):  # a lone leaf: a split whose both sides reach it
-            roots.append(len(feature))
-            feature.append(0), split.append(0.0), missing.append(1)
-            true_id.append(int(number[0])), true_leaf.append(1)
-            false_id.append(int(number[0])), false_leaf.append(1)
-        else:
+    targets = []
+
+    def lone_leaf(value: float, target: int) -> None:
+        # a split whose two sides are leaves of the value (onnx's reference evaluator reads
+        # a split whose both sides reach one leaf as a leaf numbered as the split)
+        roots.append(len(feature))
+        feature.append(0), split.append(0.0), missing.append(1)
+        true_id.append(len(leaves)), true_leaf.append(1)
+        false_id.append(len(leaves) + 1), false_leaf.append(1)
+        leaves.extend([value, value]), targets.extend([target, target])
+
+    for target, (model, columns) in enumerate(models):
+        column_of = np.arange(len(slack[0])) if columns is None else np.asarray(columns)
+        lone_leaf(float(np.asarray(model._baseline_prediction).ravel()[0]), target)
+        for (tree,) in model._predictors:
+            nodes = tree.nodes
+            is_leaf = nodes["is_leaf"].astype(bool)
+            inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
+            if not len(inner):
+                lone_leaf(float(nodes["value"][0]), target)
+                continue
+            # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
+            number = np.empty(len(nodes), dtype=np.int64)
+            number[inner] = len(feature) + np.arange(len(inner))
+            number[leaf] = len(leaves) + np.arange(len(leaf))
             roots.append(int(number[0]))
             left, right = nodes["left"][inner], nodes["right"][inner]
-            feature += nodes["feature_idx"][inner].astype(int).tolist()
+            feature += column_of[nodes["feature_idx"][inner].astype(int)].tolist()
             split += nodes["num_threshold"][inner].astype(float).tolist()
             missing += nodes["missing_go_to_left"][inner].astype(int).tolist()
             true_id += number[left].tolist()
             true_leaf += is_leaf[left].astype(int).tolist()
             false_id += number[right].tolist()
             false_leaf += is_leaf[right].astype(int).tolist()
-        leaves += nodes["value"][leaf].astype(float).tolist()
+            leaves += nodes["value"][leaf].astype(float).tolist()
+            targets += [target] * len(leaf)
     feature_at = np.asarray(feature, dtype=np.intp)
     split = np.asarray(split, dtype=np.float64)
     split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
@@ -79,16 +95,13 @@ def _trees(g: _Builder, X: str, model, slack) -> str:
         nodes_falseleafs=false_leaf,
         nodes_missing_value_tracks_true=missing,
         tree_roots=roots,
-        leaf_targetids=[0] * len(leaves),
+        leaf_targetids=targets,
         leaf_weights=numpy_helper.from_array(np.asarray(leaves, dtype=np.float64)),
-        n_targets=1,
+        n_targets=len(models),
         aggregate_function=1,  # sum
         post_transform=0,
     )
-    raw = g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64))
-    baseline = float(np.asarray(model._baseline_prediction).ravel()[0])
-    logit = g.op("Add", g.const([baseline]), g.col(raw, 0))
-    return _sigmoid(g, logit)
+    return _sigmoid(g, g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64)))
 
 
 def _sigmoid(g: _Builder, z: str) -> str:
