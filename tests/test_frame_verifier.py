@@ -194,6 +194,10 @@ def test_rejected_boxes_are_dropped_when_asked(kitti_val, pointgnn_model):
             lambda b: b.update(type=np.r_[["Van"], b["type"][1:]]),
             r"frame 000008, lidar row 0, field 'type': got 'Van'; expected a class seen in fit",
         ),
+        (  # the box columns agree among themselves, the class names do not
+            lambda b: b.update(type=np.r_[b["type"], ["Car"]]),
+            r"frame 000008, lidar, field 'type': got \d+ class names; expected \d+, one per box",
+        ),
         (
             lambda b: b.update(frame=np.r_[["000011"], b["frame"][1:]]),
             r"lidar row 1, field 'frame': got '000008'; expected one frame per call",
@@ -260,3 +264,12 @@ def test_flat_trees_walk_missing_values_as_scikit_learn_does():
     want = model.predict_proba(X)[:, 1]
     got = np.concatenate([flat.predict_p(X[i : i + 7]) for i in range(0, len(X), 7)])
     assert np.array_equal(got, want)
+    # a second, shallower ensemble in the same walk (its leaves hold for the first's extra
+    # steps): each answer is its own, bit for bit
+    other = HistGradientBoostingClassifier(max_iter=10, max_depth=3, random_state=1)
+    other = other.fit(X, X[:, 2] > 0)
+    both = FlatTrees(model, other)
+    assert both.depth == flat.depth > FlatTrees(other).depth
+    joint = np.concatenate([both.predict_p(X[i : i + 7]) for i in range(0, len(X), 7)])
+    assert np.array_equal(joint[:, 0], want)
+    assert np.array_equal(joint[:, 1], other.predict_proba(X)[:, 1])

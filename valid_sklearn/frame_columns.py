@@ -120,16 +120,6 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
             "a list of class names, one per box"
         )
     n = len(types)
-    # a DataFrame's columns are of one length; a dict's box columns may agree among
-    # themselves and not with the names
-    boxes = set() if isinstance(table, pd.DataFrame) else {
-        len(v) for v in (np.asarray(get(c)) for c in REQUIRED[1:]) if v.ndim == 1
-    }  # fmt: skip
-    if len(boxes) == 1 and n not in boxes:  # the box columns agree, the names do not
-        raise KittiFormatError(
-            f"frame {frame}, {name}, field 'type': got {n} class names; expected "
-            f"{boxes.pop()}, one per box of the other columns"
-        )
     columns = {}
     unknown = np.full(max(n, 0), np.nan)  # one array for every column not given (read only)
     for col in NUMERIC_COLUMNS:
@@ -145,6 +135,7 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
         except (TypeError, ValueError):
             values = None
         if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bc":
+            _names_agree(table, get, frame, name, n)
             raise KittiFormatError(_column_problem(frame, name, col, raw, n))
         columns[col] = values
     if types.dtype.kind not in "UO" and n:
@@ -154,6 +145,19 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
     types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
     check_numbers(columns, lambda pos: f"frame {frame}, {name} row {pos}", require_score=True)
     return columns, types
+
+
+def _names_agree(table, get, frame: str, name: str, n: int) -> None:
+    """Before a column's error: a dict whose box columns agree among themselves and not with
+    its class names is named by its names (a DataFrame's columns are of one length)."""
+    if isinstance(table, pd.DataFrame):
+        return
+    boxes = {len(v) for v in (np.asarray(get(c)) for c in REQUIRED[1:]) if v.ndim == 1}
+    if len(boxes) == 1 and n not in boxes:
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {n} class names; expected "
+            f"{boxes.pop()}, one per box of the other columns"
+        )
 
 
 def _short_repr(value) -> str:

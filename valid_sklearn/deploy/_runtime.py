@@ -105,8 +105,7 @@ class OnnxFrameVerifier(FrameReader):
             meta["rejected"] == "drop" if drop_rejected is None else bool(drop_rejected)
         )
         self._vocabulary = list(meta["classes"])
-        order = np.argsort(np.asarray(self._vocabulary, dtype=str), kind="stable")
-        self._sorted = (np.asarray(self._vocabulary, dtype=str)[order], order.astype(np.int64))
+        self._code_of = {str(c): k for k, c in enumerate(self._vocabulary)}
         # a label-free model passes other classes through: no class is refused
         label_free = meta.get("training", {}).get("label_free")
         self._label_free = label_free
@@ -148,24 +147,19 @@ class OnnxFrameVerifier(FrameReader):
     def _codes(self, types: np.ndarray, cams: list, frame: str) -> list[np.ndarray]:
         """Every LiDAR and camera box's class code: its position in the graph's classes, a
         code past them shared by the boxes of each other class (in sorted order)."""
-        parts = [types, *(t for _, t in cams)]
-        names = np.concatenate(parts) if len(parts) > 1 else types
-        vocabulary, position = self._sorted
-        at = np.minimum(np.searchsorted(vocabulary, names), max(len(vocabulary) - 1, 0))
-        known = vocabulary[at] == names if len(vocabulary) else np.zeros(len(names), bool)
-        code = position[at] if len(vocabulary) else np.zeros(len(names), dtype=np.int64)
-        if not known.all():
-            lidar_other = ~known[: len(types)]
-            if lidar_other.any() and self._classes is not None:
-                pos = int(np.flatnonzero(lidar_other)[0])
-                raise KittiFormatError(format_problem(
-                    f"frame {frame}, lidar row {pos}", "type", types[pos],
-                    f"a class seen in fit ({', '.join(self._vocabulary)})"))  # fmt: skip
-            _, other = np.unique(names[~known], return_inverse=True)
-            code = np.where(known, code, 0)
-            code[~known] = len(vocabulary) + other.reshape(-1)
-        ends = np.cumsum([len(p) for p in parts])
-        return np.split(code, ends[:-1])
+        lists = [types.tolist(), *(t.tolist() for _, t in cams)]
+        code = self._code_of  # a frame's few names: a look-up each beats numpy's calls
+        other = {n for names in lists for n in names if n not in code}
+        if other:
+            if self._classes is not None:
+                for pos, name in enumerate(lists[0]):
+                    if name in other:
+                        raise KittiFormatError(format_problem(
+                            f"frame {frame}, lidar row {pos}", "type", types[pos],
+                            f"a class seen in fit ({', '.join(self._vocabulary)})"))  # fmt: skip
+            first = len(self._vocabulary)
+            code = {**code, **{n: first + k for k, n in enumerate(sorted(other))}}
+        return [np.array([code[n] for n in names], dtype=np.int64) for names in lists]
 
     def inputs(self, lidar, cameras=None, *, frame=None, image_size=None) -> dict:
         """The graph's inputs for one frame, as :meth:`verify` gives them to onnxruntime:
@@ -280,4 +274,4 @@ def _say_guarded(path, label_free: dict) -> None:
 def _stack(columns: dict, names, n: int) -> np.ndarray:
     if not n:
         return np.zeros((0, len(names)))
-    return np.array([columns[c] for c in names], dtype=np.float64).T.copy()
+    return np.stack([columns[c] for c in names], axis=1)

@@ -265,10 +265,13 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
                 )
 
     def _predict_p(self, X: np.ndarray) -> np.ndarray:
-        p = self._model_p(self.model_, X)
-        if self.weight_2d_ > 0 or self.floor_2d_ > 0:
-            p = mix_2d(p, self._model_p(self.model_2d_, X), self.weight_2d_, self.floor_2d_)
-        return p
+        if not (self.weight_2d_ > 0 or self.floor_2d_ > 0):
+            return self._model_p(self.model_, X)
+        if len(X) <= FLAT_ROWS:  # both ensembles in one walk
+            p, p_2d = _flat_trees(self.model_, self.model_2d_).predict_p(X).T
+        else:
+            p, p_2d = self._model_p(self.model_, X), self._model_p(self.model_2d_, X)
+        return mix_2d(p, p_2d, self.weight_2d_, self.floor_2d_)
 
     def _model_p(self, model, X: np.ndarray) -> np.ndarray:
         if len(X) <= FLAT_ROWS:  # a frame's boxes: set-up would cost more than the trees
@@ -282,10 +285,15 @@ class HGBVerifier(OperatingPointMixin, ClassifierMixin, BaseEstimator):
         return tags
 
 
-def _flat_trees(model) -> FlatTrees:
-    """A fitted ensemble's trees as flat arrays, laid out once per ensemble (kept beside it,
-    not in it: predicting leaves the estimator as it was)."""
-    flat = _FLAT.get(model)
-    if flat is None:
-        flat = _FLAT[model] = FlatTrees(model)
+def _flat_trees(*models) -> FlatTrees:
+    """Fitted ensembles' trees as flat arrays, laid out once per ensemble or pair (kept beside
+    the first, not in it: predicting leaves the estimator as it was)."""
+    laid = _FLAT.get(models[0])
+    if laid is None:
+        laid = _FLAT[models[0]] = []
+    for others, flat in laid:  # by identity: a refitted image model is another ensemble
+        if len(others) == len(models) - 1 and all(a is b for a, b in zip(others, models[1:])):
+            return flat
+    flat = FlatTrees(*models)
+    laid.append((models[1:], flat))
     return flat

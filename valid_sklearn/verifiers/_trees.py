@@ -117,20 +117,22 @@ def _check_nodes(tree, n_features: int, field: str, fail, record_dtype) -> None:
 
 
 class FlatTrees:
-    """A fitted binary :class:`~sklearn.ensemble.HistGradientBoostingClassifier`'s trees as
-    one set of node arrays, walked level by level for every row and tree at once.
+    """Fitted binary :class:`~sklearn.ensemble.HistGradientBoostingClassifier` ensembles'
+    trees as one set of node arrays, walked level by level for every row and tree at once.
 
-    The result equals the estimator's ``predict_proba(X)[:, 1]`` bit for bit: the same
+    The result equals each estimator's ``predict_proba(X)[:, 1]`` bit for bit: the same
     comparisons (``x <= threshold`` goes left, NaN follows ``missing_go_to_left``), the leaf
     values added to the baseline tree after tree in the estimator's order, and the same
     ``expit``. A leaf points at itself, so the walk takes a fixed number of steps (the
     deepest leaf's depth) with no test of which rows are done. Numeric splits only (what
-    :func:`check_tree_model` lets through).
+    :func:`check_tree_model` lets through). Several ensembles on the same rows (a verifier's
+    3D and image models) take one walk: a frame's few rows cost the walk's steps, not its
+    trees.
 
     Parameters
     ----------
-    model : fitted HistGradientBoostingClassifier
-        One tree per iteration (two classes), no categorical split.
+    *models : fitted HistGradientBoostingClassifier
+        One tree per iteration (two classes), no categorical split; at least one.
 
     Examples
     --------
@@ -142,10 +144,16 @@ class FlatTrees:
     >>> model = HistGradientBoostingClassifier(max_iter=20).fit(X, X[:, 0] > 0)
     >>> bool((FlatTrees(model).predict_p(X[:7]) == model.predict_proba(X[:7])[:, 1]).all())
     True
+    >>> other = HistGradientBoostingClassifier(max_iter=5).fit(X, X[:, 1] > 0)
+    >>> FlatTrees(model, other).predict_p(X[:7]).shape
+    (7, 2)
     """
 
-    def __init__(self, model):
-        trees = [iteration[0] for iteration in model._predictors]
+    def __init__(self, *models):
+        if not models:
+            raise TypeError("FlatTrees: expected at least one fitted ensemble")
+        counts = [len(m._predictors) for m in models]
+        trees = [iteration[0] for m in models for iteration in m._predictors]
         nodes = np.concatenate([t.nodes for t in trees])
         sizes = np.array([len(t.nodes) for t in trees], dtype=np.intp)
         self.roots = np.cumsum(sizes) - sizes
@@ -164,10 +172,14 @@ class FlatTrees:
         self.missing_left = nodes["missing_go_to_left"].astype(bool)
         self.value = nodes["value"].astype(np.float64)
         self.depth = int(nodes["depth"][leaf].max()) if leaf.any() else 0
-        self.baseline = np.float64(np.asarray(model._baseline_prediction).ravel()[0])
+        self.baselines = np.array(
+            [np.asarray(m._baseline_prediction, dtype=np.float64).ravel()[0] for m in models]
+        )
+        self.bounds = np.cumsum([0, *counts])  # model k's trees: bounds[k]:bounds[k + 1]
 
     def raw(self, X: np.ndarray) -> np.ndarray:
-        """The summed leaf values (log-odds) of every row of ``X`` (float64, C order)."""
+        """The summed leaf values (log-odds) of every row of ``X`` (float64, C order): (n,)
+        for one ensemble, (n, k) for k."""
         X = np.ascontiguousarray(X, dtype=np.float64)
         n, width = X.shape
         node = np.broadcast_to(self.roots, (n, len(self.roots))).copy()
@@ -179,14 +191,18 @@ class FlatTrees:
             if missing:
                 right = np.where(np.isnan(x), ~self.missing_left[node], right)
             node = self.children[2 * node + right]
-        # the estimator adds tree after tree to the baseline: a running sum, in that order
-        terms = np.empty((n, len(self.roots) + 1))
-        terms[:, 0] = self.baseline
-        terms[:, 1:] = self.value[node]
-        return np.cumsum(terms, axis=1)[:, -1]
+        values = self.value[node]
+        out = np.empty((n, len(self.baselines)))
+        for k, (start, stop) in enumerate(zip(self.bounds[:-1], self.bounds[1:])):
+            # the estimator adds tree after tree to the baseline: a running sum, in order
+            terms = np.empty((n, stop - start + 1))
+            terms[:, 0] = self.baselines[k]
+            terms[:, 1:] = values[:, start:stop]
+            out[:, k] = np.cumsum(terms, axis=1)[:, -1]
+        return out[:, 0] if len(self.baselines) == 1 else out
 
     def predict_p(self, X: np.ndarray) -> np.ndarray:
-        """``predict_proba(X)[:, 1]`` of the ensemble."""
+        """``predict_proba(X)[:, 1]`` of each ensemble: (n,) for one, (n, k) for k."""
         from scipy.special import expit
 
         return expit(self.raw(X))
