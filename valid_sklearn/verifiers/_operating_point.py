@@ -321,7 +321,7 @@ class OperatingPointMixin(VerifierFiles):
         -------
         thresholds : ndarray of float or float
         """
-        check_is_fitted(self)
+        _check_fitted(self)
         if classes is None or not self.class_thresholds_:
             return self.threshold_
         return class_values(self.class_thresholds_, classes, self.threshold_)
@@ -344,7 +344,7 @@ class OperatingPointMixin(VerifierFiles):
         -------
         fused : ndarray of shape (n,)
         """
-        check_is_fitted(self)
+        _check_fitted(self)
         p = np.asarray(p, dtype=np.float64)
         if accepted is None:
             accepted = p >= self.row_thresholds(classes)
@@ -408,3 +408,10 @@ class OperatingPointMixin(VerifierFiles):
         check_is_fitted(self)
         p = self.predict_proba(X)[:, 1]
         return self.classes_[(p >= self.row_thresholds(classes)).astype(int)]
+
+
+def _check_fitted(verifier) -> None:
+    """scikit-learn's ``check_is_fitted`` where the operating point is missing: per frame,
+    its scan of every attribute costs more than the thresholds it guards."""
+    if not hasattr(verifier, "threshold_"):
+        check_is_fitted(verifier)
