@@ -31,6 +31,8 @@ __all__ = [
     "json_columns",
 ]
 
+_ABSENT = object()  # a column the table does not have (a column of None is refused)
+_FLOAT64 = np.dtype(np.float64)
 #: The columns a frame's box table must hold; the other numeric columns default to NaN,
 #: as in a detection table.
 REQUIRED = ("type", *BOX_2D, "score")
@@ -98,10 +100,12 @@ def _by_frame(table: pd.DataFrame, frames: list[str]):
 def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
     """One frame's box table (DataFrame or mapping of columns) as float64 columns, checked
     as a detection table is, and its canonical class names."""
+    get_or = None
     if isinstance(table, pd.DataFrame):
         get, has = column_numbers(table), table.columns.__contains__
     elif isinstance(table, Mapping):
         get, has = table.__getitem__, table.__contains__
+        get_or = lambda c: table.get(c, _ABSENT)  # noqa: E731
     else:
         raise KittiFormatError(
             f"frame {frame}, {name}: got a {type(table).__name__}; expected a DataFrame or a "
@@ -122,12 +126,14 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
     n = len(types)
     columns = {}
     unknown = np.full(max(n, 0), np.nan)  # one array for every column not given (read only)
+    # a dict's column in one look-up (a frame pays this loop per table)
+    lookup = (lambda c: get(c) if has(c) else _ABSENT) if get_or is None else get_or
     for col in NUMERIC_COLUMNS:
-        if not has(col):
+        raw = lookup(col)
+        if raw is _ABSENT:
             columns[col] = unknown
             continue
-        raw = get(col)
-        if isinstance(raw, np.ndarray) and raw.dtype == np.float64 and raw.shape == (n,):
+        if type(raw) is np.ndarray and raw.dtype is _FLOAT64 and raw.shape == (n,):
             columns[col] = raw  # what a stack hands over: no copy, no conversion
             continue
         try:

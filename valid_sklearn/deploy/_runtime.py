@@ -274,4 +274,4 @@ def _say_guarded(path, label_free: dict) -> None:
 def _stack(columns: dict, names, n: int) -> np.ndarray:
     if not n:
         return np.zeros((0, len(names)))
-    return np.stack([columns[c] for c in names], axis=1)
+    return np.array([columns[c] for c in names], dtype=np.float64).T.copy()
