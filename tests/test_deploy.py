@@ -209,3 +209,49 @@ def test_the_graphs_logistic_is_scipys_to_the_last_place():
     for got in (runtime.run(None, {"z": z})[0], ReferenceEvaluator(model).run(None, {"z": z})[0]):
         assert np.abs(got - want).max() <= 2.3e-16
         np.testing.assert_allclose(got[want > 0], want[want > 0], rtol=1e-15, atol=0)
+
+
+def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
+    """Two models in one TreeEnsemble walk, each sum started from a lone leaf of its
+    baseline: onnxruntime's log-odds are FlatTrees' (the estimator's) bit for bit on every
+    val box, and onnx's reference evaluator agrees on a frame's rows."""
+    from onnx import TensorProto, helper
+    from onnx.reference import ReferenceEvaluator
+    from onnxruntime import InferenceSession
+
+    from valid_sklearn.deploy._builder import _Builder
+    from valid_sklearn.deploy._graph import ML_OPSET, OPSET
+    from valid_sklearn.deploy._models import _trees
+    from valid_sklearn.verifiers._trees import FlatTrees
+
+    features, model = pipe[0], pipe[-1].model_
+    X = features.transform(kitti_val.lidar["pointgnn"])
+    width = X.shape[1]
+    other = list(range(width - 1, -1, -1))  # the same trees on the columns reversed
+    g = _Builder()
+    _trees(g, "X", [(model, None), (model, other)], (np.zeros(width), np.zeros(width)))
+    (raw,) = [n.output[0] for n in g.nodes if n.op_type == "TreeEnsemble"]
+    graph = helper.make_graph(
+        g.nodes,
+        "trees",
+        [helper.make_tensor_value_info("X", TensorProto.DOUBLE, ["N", width])],
+        [helper.make_tensor_value_info(raw, TensorProto.DOUBLE, ["N", 2])],
+        initializer=g.constants,
+    )
+    graph = helper.make_model(
+        graph,
+        opset_imports=[
+            helper.make_opsetid("", OPSET),
+            helper.make_opsetid("ai.onnx.ml", ML_OPSET),
+        ],
+    )
+    runtime = InferenceSession(graph.SerializeToString(), providers=["CPUExecutionProvider"])
+    got = np.concatenate([runtime.run(None, {"X": X[i : i + 8]})[0][:-1]  # the padding row
+                          for i in range(0, len(X), 8)])  # fmt: skip
+    want = FlatTrees(model).raw(X)
+    assert np.array_equal(got[:, 0], want)
+    assert np.array_equal(got[:, 1], FlatTrees(model).raw(X[:, other]))
+    assert not np.array_equal(got[:, 0], got[:, 1])  # the second target read other columns
+    rows = X[:7]
+    (reference,) = ReferenceEvaluator(graph).run(None, {"X": rows})
+    assert np.array_equal(reference[:-1], got[:7])
