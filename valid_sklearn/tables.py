@@ -314,11 +314,14 @@ def check_numbers(
     fields = [c for c in NUMERIC_COLUMNS if c != "score"]  # the score is checked below
     values = np.array([columns[c] for c in fields], dtype=np.float64)
     box, dims = values[_BOX_ROWS], values[_DIMENSION_ROWS]
+    # a few reductions (a frame pays them per table), no copy of the stack: an infinity
+    # anywhere (NaN marks a placeholder), a box coordinate NaN or inverted (NaN fails >=),
+    # a negative size
     if (
-        np.isinf(values).any()
-        or not np.isfinite(box).all()
-        or (box[2:] < box[:2]).any()
-        or (dims < 0).any()
+        np.fmax.reduce(values, axis=None, initial=-np.inf) == np.inf
+        or np.fmin.reduce(values, axis=None, initial=np.inf) == -np.inf
+        or not np.greater_equal(box[2:], box[:2]).all()
+        or np.less(dims, 0).any()
     ):
         _raise_first(columns, fields, where)
     if require_score:
