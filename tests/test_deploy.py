@@ -212,9 +212,9 @@ def test_the_graphs_logistic_is_scipys_to_the_last_place():
 
 
 def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
-    """Two models in one TreeEnsemble walk, each sum started from a lone leaf of its
-    baseline: onnxruntime's log-odds are FlatTrees' (the estimator's) bit for bit on every
-    val box, and onnx's reference evaluator agrees on a frame's rows."""
+    """Each model's TreeEnsemble starts its sum from a lone leaf of its baseline: onnxruntime's
+    log-odds are FlatTrees' (the estimator's) bit for bit on every val box, for a model on
+    its own columns and on others, and onnx's reference evaluator agrees on a frame's rows."""
     from onnx import TensorProto, helper
     from onnx.reference import ReferenceEvaluator
     from onnxruntime import InferenceSession
@@ -230,12 +230,12 @@ def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
     other = list(range(width - 1, -1, -1))  # the same trees on the columns reversed
     g = _Builder()
     _trees(g, "X", [(model, None), (model, other)], (np.zeros(width), np.zeros(width)))
-    (raw,) = [n.output[0] for n in g.nodes if n.op_type == "TreeEnsemble"]
+    raws = [n.output[0] for n in g.nodes if n.op_type == "TreeEnsemble"]
     graph = helper.make_graph(
         g.nodes,
         "trees",
         [helper.make_tensor_value_info("X", TensorProto.DOUBLE, ["N", width])],
-        [helper.make_tensor_value_info(raw, TensorProto.DOUBLE, ["N", 2])],
+        [helper.make_tensor_value_info(r, TensorProto.DOUBLE, ["N", 1]) for r in raws],
         initializer=g.constants,
     )
     graph = helper.make_model(
@@ -246,12 +246,10 @@ def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
         ],
     )
     runtime = InferenceSession(graph.SerializeToString(), providers=["CPUExecutionProvider"])
-    got = np.concatenate([runtime.run(None, {"X": X[i : i + 8]})[0][:-1]  # the padding row
+    got = np.concatenate([np.hstack(runtime.run(None, {"X": X[i : i + 8]}))[:-1]  # padding row
                           for i in range(0, len(X), 8)])  # fmt: skip
-    want = FlatTrees(model).raw(X)
-    assert np.array_equal(got[:, 0], want)
+    assert len(raws) == 2 and np.array_equal(got[:, 0], FlatTrees(model).raw(X))
     assert np.array_equal(got[:, 1], FlatTrees(model).raw(X[:, other]))
-    assert not np.array_equal(got[:, 0], got[:, 1])  # the second target read other columns
-    rows = X[:7]
-    (reference,) = ReferenceEvaluator(graph).run(None, {"X": rows})
+    assert not np.array_equal(got[:, 0], got[:, 1])  # the second read other columns
+    reference = np.hstack(ReferenceEvaluator(graph).run(None, {"X": X[:7]}))
     assert np.array_equal(reference[:-1], got[:7])

@@ -21,9 +21,10 @@ def _split_slack(feature_names: list[str]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _trees(g: _Builder, X: str, models, slack) -> str:
-    """The ``p`` of HistGradientBoostingClassifiers as one ``TreeEnsemble`` walk: (n, k), one
-    column per ``(model, columns)`` of ``models`` (``columns``: the columns of ``X`` the model
-    reads, in its order; ``None``: all).
+    """The ``p`` of HistGradientBoostingClassifiers: (n, k), one column per ``(model,
+    columns)`` of ``models`` (``columns``: the columns of ``X`` the model reads, in its order;
+    ``None``: all), each model a ``TreeEnsemble`` of one target (onnxruntime's fast path: one
+    walk with a target per model took 1.1-1.25x the time of two), one logistic for all.
 
     Each model's sum starts with a lone leaf of its baseline, then adds its trees in order:
     the runtime's running sum is ``FlatTrees.raw``'s, ``((0 + baseline) + tree 1) + ...``.
@@ -33,58 +34,62 @@ def _trees(g: _Builder, X: str, models, slack) -> str:
     goes left here too. A box goes the other way only if its value lies within the slack
     above an edge.
     """
+    # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
+    # reference evaluator) run frames without LiDAR boxes too
+    width = len(slack[0])
+    padded = g.once(("padded", X), lambda: g.op("Concat", X, g.const(np.zeros((1, width))),
+                                                axis=0))  # fmt: skip
+    raws = [_ensemble(g, padded, model, columns, slack) for model, columns in models]
+    raw = raws[0] if len(raws) == 1 else g.op("Concat", *raws, axis=1)
+    return _sigmoid(g, g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64)))
+
+
+def _ensemble(g: _Builder, X: str, model, columns, slack) -> str:
+    """One model's summed leaves (log-odds, (n, 1)) as a ``TreeEnsemble``."""
     from onnx import numpy_helper
 
     feature, split, true_id, true_leaf, false_id, false_leaf, missing, roots, leaves = (
         [] for _ in range(9)
     )
-    targets = []
 
-    def lone_leaf(value: float, target: int) -> None:
+    def lone_leaf(value: float) -> None:
         # a split whose two sides are leaves of the value (onnx's reference evaluator reads
         # a split whose both sides reach one leaf as a leaf numbered as the split)
         roots.append(len(feature))
         feature.append(0), split.append(0.0), missing.append(1)
         true_id.append(len(leaves)), true_leaf.append(1)
         false_id.append(len(leaves) + 1), false_leaf.append(1)
-        leaves.extend([value, value]), targets.extend([target, target])
+        leaves.extend([value, value])
 
-    for target, (model, columns) in enumerate(models):
-        column_of = np.arange(len(slack[0])) if columns is None else np.asarray(columns)
-        lone_leaf(float(np.asarray(model._baseline_prediction).ravel()[0]), target)
-        for (tree,) in model._predictors:
-            nodes = tree.nodes
-            is_leaf = nodes["is_leaf"].astype(bool)
-            inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
-            if not len(inner):
-                lone_leaf(float(nodes["value"][0]), target)
-                continue
-            # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
-            number = np.empty(len(nodes), dtype=np.int64)
-            number[inner] = len(feature) + np.arange(len(inner))
-            number[leaf] = len(leaves) + np.arange(len(leaf))
-            roots.append(int(number[0]))
-            left, right = nodes["left"][inner], nodes["right"][inner]
-            feature += column_of[nodes["feature_idx"][inner].astype(int)].tolist()
-            split += nodes["num_threshold"][inner].astype(float).tolist()
-            missing += nodes["missing_go_to_left"][inner].astype(int).tolist()
-            true_id += number[left].tolist()
-            true_leaf += is_leaf[left].astype(int).tolist()
-            false_id += number[right].tolist()
-            false_leaf += is_leaf[right].astype(int).tolist()
-            leaves += nodes["value"][leaf].astype(float).tolist()
-            targets += [target] * len(leaf)
+    column_of = np.arange(len(slack[0])) if columns is None else np.asarray(columns)
+    lone_leaf(float(np.asarray(model._baseline_prediction).ravel()[0]))
+    for (tree,) in model._predictors:
+        nodes = tree.nodes
+        is_leaf = nodes["is_leaf"].astype(bool)
+        inner, leaf = np.flatnonzero(~is_leaf), np.flatnonzero(is_leaf)
+        if not len(inner):
+            lone_leaf(float(nodes["value"][0]))
+            continue
+        # interior nodes and leaves are numbered apart in ai.onnx.ml's TreeEnsemble
+        number = np.empty(len(nodes), dtype=np.int64)
+        number[inner] = len(feature) + np.arange(len(inner))
+        number[leaf] = len(leaves) + np.arange(len(leaf))
+        roots.append(int(number[0]))
+        left, right = nodes["left"][inner], nodes["right"][inner]
+        feature += column_of[nodes["feature_idx"][inner].astype(int)].tolist()
+        split += nodes["num_threshold"][inner].astype(float).tolist()
+        missing += nodes["missing_go_to_left"][inner].astype(int).tolist()
+        true_id += number[left].tolist()
+        true_leaf += is_leaf[left].astype(int).tolist()
+        false_id += number[right].tolist()
+        false_leaf += is_leaf[right].astype(int).tolist()
+        leaves += nodes["value"][leaf].astype(float).tolist()
     feature_at = np.asarray(feature, dtype=np.intp)
     split = np.asarray(split, dtype=np.float64)
     split = split + slack[0][feature_at] + slack[1][feature_at] * np.abs(split)
-    # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
-    # reference evaluator) run frames without LiDAR boxes too
-    width = len(slack[0])
-    padded = g.once(("padded", X), lambda: g.op("Concat", X, g.const(np.zeros((1, width))),
-                                                axis=0))  # fmt: skip
-    raw = g.op(
+    return g.op(
         "TreeEnsemble",
-        padded,
+        X,
         domain="ai.onnx.ml",
         nodes_featureids=feature,
         nodes_splits=numpy_helper.from_array(split),
@@ -95,13 +100,12 @@ def _trees(g: _Builder, X: str, models, slack) -> str:
         nodes_falseleafs=false_leaf,
         nodes_missing_value_tracks_true=missing,
         tree_roots=roots,
-        leaf_targetids=targets,
+        leaf_targetids=[0] * len(leaves),
         leaf_weights=numpy_helper.from_array(np.asarray(leaves, dtype=np.float64)),
-        n_targets=len(models),
+        n_targets=1,
         aggregate_function=1,  # sum
         post_transform=0,
     )
-    return _sigmoid(g, g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64)))
 
 
 def _sigmoid(g: _Builder, z: str) -> str:
