@@ -217,7 +217,7 @@ def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
     its own columns and on others, and onnx's reference evaluator agrees on a frame's rows."""
     from onnx import TensorProto, helper
     from onnx.reference import ReferenceEvaluator
-    from onnxruntime import InferenceSession
+    from onnxruntime import InferenceSession, SessionOptions
 
     from valid_sklearn.deploy._builder import _Builder
     from valid_sklearn.deploy._graph import ML_OPSET, OPSET
@@ -245,7 +245,12 @@ def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
             helper.make_opsetid("ai.onnx.ml", ML_OPSET),
         ],
     )
-    runtime = InferenceSession(graph.SerializeToString(), providers=["CPUExecutionProvider"])
+    # one thread, as OnnxFrameVerifier runs (several may split a large frame's trees into
+    # partial sums added in another order)
+    options = SessionOptions()
+    options.intra_op_num_threads = 1
+    runtime = InferenceSession(graph.SerializeToString(), options,
+                               providers=["CPUExecutionProvider"])  # fmt: skip
     got = np.concatenate([np.hstack(runtime.run(None, {"X": X[i : i + 8]}))[:-1]  # padding row
                           for i in range(0, len(X), 8)])  # fmt: skip
     assert len(raws) == 2 and np.array_equal(got[:, 0], FlatTrees(model).raw(X))
