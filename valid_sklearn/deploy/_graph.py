@@ -133,8 +133,8 @@ def _camera_block(g, box, code, wh5, cam: str, threshold: float, matched_flag: b
 
 def _part_trees(g: _Builder, X: str, code: str, verifier, vocabulary: list[str], slack) -> str:
     """A :class:`~valid_sklearn.verifiers.ClassPartsVerifier`'s ``p``: every part's trees on
-    its columns (one walk), each row given its class's part (any other class the first
-    part's, as its ``row_parts``)."""
+    its columns of the feature row, each row given its class's part (any other class the
+    first part's, as its ``row_parts``)."""
     models = list(zip(verifier.part_models_, verifier.part_columns_))
     ps = _trees(g, X, models, slack)
     part_of = np.zeros(len(vocabulary) + 1, dtype=np.int64)
