@@ -56,14 +56,9 @@ class _Builder:
             self._memo[key] = make()
         return self._memo[key]
 
-    def cols(self, x: str, start: int, stop: int) -> str:
-        """Columns ``start:stop`` of a 2D tensor."""
-        return self.op("Slice", x, self.const([start], np.int64), self.const([stop], np.int64),
-                       self.const([1], np.int64))  # fmt: skip
-
     def col(self, x: str, j: int) -> str:
-        """Column ``j`` of a 2D tensor as a vector."""
-        return self.op("Squeeze", self.cols(x, j, j + 1), self.const([1], np.int64))
+        """Column ``j`` of a 2D tensor as a vector (one node)."""
+        return self.op("Gather", x, self.const(j, np.int64), axis=1)
 
     def unsqueeze(self, x: str, axis: int) -> str:
         return self.op("Unsqueeze", x, self.const([axis], np.int64))

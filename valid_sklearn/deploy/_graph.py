@@ -140,15 +140,10 @@ def _part_trees(g: _Builder, X: str, code: str, verifier, vocabulary: list[str],
     part_of = np.zeros(len(vocabulary) + 1, dtype=np.int64)
     for k, classes in enumerate(verifier.part_classes_):
         part_of[[vocabulary.index(c) for c in classes if c in vocabulary]] = k
-    part, p = _per_class(g, code, part_of), _column(g, ps, 0)
+    part, p = _per_class(g, code, part_of), g.col(ps, 0)
     for k in range(1, len(models)):
-        p = g.where(g.op("Equal", part, g.const(k, np.int64)), _column(g, ps, k), p)
+        p = g.where(g.op("Equal", part, g.const(k, np.int64)), g.col(ps, k), p)
     return p
-
-
-def _column(g: _Builder, x: str, j: int) -> str:
-    """Column ``j`` of a 2D tensor as a vector (one node)."""
-    return g.op("Gather", x, g.const(j, np.int64), axis=1)
 
 
 def _class_rules(verifier, vocabulary: list[str], threshold=None) -> dict[str, np.ndarray]:
@@ -268,9 +263,9 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         image = a > 0 or k > 0
         models = [(verifier.model_, None)] + ([(verifier.model_2d_, None)] if image else [])
         ps = _trees(g, X, models, slack)
-        p = _column(g, ps, 0)
+        p = g.col(ps, 0)
         if image:  # verifiers.mix_2d
-            p2 = _column(g, ps, 1)
+            p2 = g.col(ps, 1)
             if a > 0:
                 p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
             if k > 0:
