@@ -64,6 +64,17 @@ def test_bad_rows_name_row_column_and_expectation(overrides, kwargs, match):
         validate_table(_table(**overrides), name="dets", **kwargs)
 
 
+def test_the_extremes_of_valid_numbers_pass_and_an_infinite_score_is_named():
+    """A box as wide as doubles go, a size of -0.0, an unknown size and a score of 0 are
+    valid; a score of inf is named as the score, not as an infinity elsewhere."""
+    table = _table(x1=[-1e308, 0.0], x2=[1e308, 0.0], w=[-0.0, np.nan], score=[0.0, 5e-324])
+    out = validate_table(table, require_score=True)
+    np.testing.assert_array_equal(out["x2"] - out["x1"], [np.inf, 0.0])
+    with pytest.raises(KittiFormatError, match=r"row 1 .*field 'score': got inf; expected a fin"):
+        validate_table(_table(score=[1.0, np.inf]), require_score=True)
+    assert validate_table(_table(score=[1.0, np.inf]))["score"].iloc[1] == np.inf  # not required
+
+
 def test_missing_column_and_not_a_dataframe():
     with pytest.raises(KittiFormatError, match=r"dets: missing column\(s\) 'score'"):
         validate_table(_table().drop(columns="score"), require_score=True, name="dets")

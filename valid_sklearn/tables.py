@@ -54,12 +54,15 @@ BOX_2D: tuple[str, ...] = ("x1", "y1", "x2", "y2")
 DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
 #: 3D box columns in KITTI's file order, the row layout of :mod:`valid_sklearn.geometry`.
 BOX_3D: tuple[str, ...] = ("h", "w", "l", "x", "y", "z", "ry")
-#: Rows of the box and the dimensions in a stack of the numeric columns but the score.
-# the box and the dimensions stand side by side in the column order: slices, not copies
-_BOX_ROWS = slice(NUMERIC_COLUMNS.index(BOX_2D[0]), NUMERIC_COLUMNS.index(BOX_2D[-1]) + 1)
-_DIMENSION_ROWS = slice(
-    NUMERIC_COLUMNS.index(DIMENSIONS[0]), NUMERIC_COLUMNS.index(DIMENSIONS[-1]) + 1
-)
+#: The stack :func:`check_numbers` reduces, by rows: the box's low corner (and the score),
+#: its high corner (and the score again), the sizes, then the other fields; with the score
+#: ``(x1, y1, score, x2, y2, score, h, w, l, ...)``, so that one comparison of two slices
+#: checks both sides and the score.
+_CHECK_ROWS = {
+    with_score: (*BOX_2D[:2], *score, *BOX_2D[2:], *score, *DIMENSIONS)
+    + tuple(c for c in NUMERIC_COLUMNS if c not in (*BOX_2D, *DIMENSIONS, "score"))
+    for with_score, score in ((False, ()), (True, ("score",)))
+}
 
 
 #: KITTI's class names. Names are matched as the devkit matches them (``strcasecmp``): a
@@ -311,31 +314,25 @@ def check_numbers(
         anywhere, a box coordinate that is not finite, ``x2 < x1`` or ``y2 < y1``, a
         negative size, a score that is not finite (with ``require_score``).
     """
-    fields = [c for c in NUMERIC_COLUMNS if c != "score"]  # the score is checked below
-    values = np.array([columns[c] for c in fields], dtype=np.float64)
-    box, dims = values[_BOX_ROWS], values[_DIMENSION_ROWS]
-    # a few reductions (a frame pays them per table), no copy of the stack: an infinity
-    # anywhere (NaN marks a placeholder), a box coordinate NaN or inverted (NaN fails >=),
-    # a negative size
-    if (
-        np.fmax.reduce(values, axis=None, initial=-np.inf) == np.inf
-        or np.fmin.reduce(values, axis=None, initial=np.inf) == -np.inf
-        or not np.greater_equal(box[2:], box[:2]).all()
-        or np.less(dims, 0).any()
+    rows = _CHECK_ROWS[bool(require_score)]
+    values = np.array([columns[c] for c in rows], dtype=np.float64)
+    k = 3 if require_score else 2
+    # four reductions (a frame pays them per table) and no copy of the stack: no infinity
+    # anywhere (NaN marks a placeholder); the high corner at or above the low one (a NaN
+    # fails) and the score at or above itself (fails for NaN only); no size below 0
+    if not (
+        np.fmax.reduce(values, axis=None, initial=-np.inf) < np.inf
+        and np.fmin.reduce(values, axis=None, initial=np.inf) > -np.inf
+        and np.logical_and.reduce(np.greater_equal(values[k : 2 * k], values[:k]), axis=None)
+        and not np.fmin.reduce(values[2 * k : 2 * k + 3], axis=None, initial=np.inf) < 0
     ):
-        _raise_first(columns, fields, where)
-    if require_score:
-        score = columns["score"]
-        if not np.isfinite(score).all():
-            pos = int(np.flatnonzero(~np.isfinite(score))[0])
-            raise KittiFormatError(
-                format_problem(where(pos), "score", score[pos], "a finite detection score")
-            )
+        _raise_first(columns, where)
 
 
-def _raise_first(columns, fields, where) -> None:
+def _raise_first(columns, where) -> None:
     """:func:`check_numbers`'s error: the first offending row, then the first field of that
-    row, as a reader meets them."""
+    row, as a reader meets them; the fields before the score."""
+    fields = [c for c in NUMERIC_COLUMNS if c != "score"]
     for cols, bad, expected in (
         (fields, np.isinf, "a finite number or NaN"),  # NaN marks a placeholder
         (BOX_2D, lambda v: ~np.isfinite(v), "a finite pixel coordinate"),
@@ -350,9 +347,15 @@ def _raise_first(columns, fields, where) -> None:
             pos = int(np.flatnonzero(inverted)[0])
             expected = f"{hi} >= {lo} ({columns[lo][pos]})"
             raise KittiFormatError(format_problem(where(pos), hi, columns[hi][pos], expected))
-    pos, col = _first_offence(columns, DIMENSIONS, lambda v: v < 0)
+    hit = _first_offence(columns, DIMENSIONS, lambda v: v < 0)
+    if hit is not None:
+        pos, col = hit
+        raise KittiFormatError(format_problem(where(pos), col, columns[col][pos],
+                                              "a size >= 0 m or NaN"))  # fmt: skip
+    score = columns["score"]
+    pos = int(np.flatnonzero(~np.isfinite(score))[0])
     raise KittiFormatError(
-        format_problem(where(pos), col, columns[col][pos], "a size >= 0 m or NaN")
+        format_problem(where(pos), "score", score[pos], "a finite detection score")
     )
 
 
