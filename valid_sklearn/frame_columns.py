@@ -14,9 +14,10 @@ from ._pandas_compat import column_arrays, column_numbers, frame_of
 from .tables import (
     BOX_2D,
     NUMERIC_COLUMNS,
+    STACK_ROWS,
     KittiFormatError,
     canonical_names,
-    check_numbers,
+    check_stack,
     frame_id,
 )
 
@@ -33,6 +34,7 @@ __all__ = [
 
 _ABSENT = object()  # a column the table does not have (a column of None is refused)
 _FLOAT64 = np.dtype(np.float64)
+_ROWS = STACK_ROWS[True]  # the numeric columns as check_stack reads them (the score twice)
 #: The columns a frame's box table must hold; the other numeric columns default to NaN,
 #: as in a detection table.
 REQUIRED = ("type", *BOX_2D, "score")
@@ -124,18 +126,43 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
             "a list of class names, one per box"
         )
     n = len(types)
-    columns = {}
-    unknown = np.full(max(n, 0), np.nan)  # one array for every column not given (read only)
-    # a dict's column in one look-up (a frame pays this loop per table)
+    # a dict's column in one look-up (a frame pays this per table)
     lookup = (lambda c: get(c) if has(c) else _ABSENT) if get_or is None else get_or
-    for col in NUMERIC_COLUMNS:
-        raw = lookup(col)
+    raws = [lookup(c) for c in _ROWS]
+    absent, shape = False, (n,)
+    for raw in raws:
         if raw is _ABSENT:
-            columns[col] = unknown
+            absent = True
+        elif not (type(raw) is np.ndarray and raw.dtype is _FLOAT64 and raw.shape == shape):
+            raws = _converted(raws, table, get, frame, name, n)  # lists, ints, errors
+            break
+    else:  # what a stack hands over: float64 arrays, no conversion
+        if absent:
+            unknown = np.full(n, np.nan)
+            raws = [unknown if raw is _ABSENT else raw for raw in raws]
+    if types.dtype.kind not in "UO" and n:
+        raise KittiFormatError(
+            f"frame {frame}, {name}, field 'type': got {types!r}; expected one class name per box"
+        )
+    types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
+    stack = np.array(raws, dtype=np.float64)  # the one copy
+    columns = dict(zip(_ROWS, stack))  # rows of the stack: each column a contiguous array
+    check_stack(stack, columns, lambda pos: f"frame {frame}, {name} row {pos}", True)
+    return columns, types
+
+
+def _converted(raws: list, table, get, frame: str, name: str, n: int) -> list:
+    """The columns of ``raws`` (by the rows of the stack) as float64 arrays, NaN where
+    absent, or the first column's error (in the table's column order)."""
+    out = dict(zip(_ROWS, raws))
+    unknown = np.full(n, np.nan)
+    for col in NUMERIC_COLUMNS:
+        raw = out[col]
+        if raw is _ABSENT:
+            out[col] = unknown
             continue
         if type(raw) is np.ndarray and raw.dtype is _FLOAT64 and raw.shape == (n,):
-            columns[col] = raw  # what a stack hands over: no copy, no conversion
-            continue
+            continue  # what a stack hands over: no conversion
         try:
             values = np.asarray(raw, dtype=np.float64)
         except (TypeError, ValueError):
@@ -143,14 +170,8 @@ def frame_columns(table, frame: str, name: str) -> tuple[dict, np.ndarray]:
         if values is None or values.shape != (n,) or np.asarray(raw).dtype.kind in "bc":
             _names_agree(table, get, frame, name, n)
             raise KittiFormatError(_column_problem(frame, name, col, raw, n))
-        columns[col] = values
-    if types.dtype.kind not in "UO" and n:
-        raise KittiFormatError(
-            f"frame {frame}, {name}, field 'type': got {types!r}; expected one class name per box"
-        )
-    types = canonical_names(types.astype(str)) if n else np.zeros(0, dtype=str)
-    check_numbers(columns, lambda pos: f"frame {frame}, {name} row {pos}", require_score=True)
-    return columns, types
+        out[col] = values
+    return [out[c] for c in _ROWS]
 
 
 def _names_agree(table, get, frame: str, name: str, n: int) -> None:

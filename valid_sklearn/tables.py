@@ -22,6 +22,7 @@ __all__ = [
     "canonical_names",
     "canonical_types",
     "check_numbers",
+    "check_stack",
     "empty_table",
     "frame_id",
     "is_frame_id",
@@ -54,11 +55,11 @@ BOX_2D: tuple[str, ...] = ("x1", "y1", "x2", "y2")
 DIMENSIONS: tuple[str, ...] = ("h", "w", "l")
 #: 3D box columns in KITTI's file order, the row layout of :mod:`valid_sklearn.geometry`.
 BOX_3D: tuple[str, ...] = ("h", "w", "l", "x", "y", "z", "ry")
-#: The stack :func:`check_numbers` reduces, by rows: the box's low corner (and the score),
-#: its high corner (and the score again), the sizes, then the other fields; with the score
-#: ``(x1, y1, score, x2, y2, score, h, w, l, ...)``, so that one comparison of two slices
-#: checks both sides and the score.
-_CHECK_ROWS = {
+#: The rows of the stack :func:`check_stack` reduces, with the score and without: the box's
+#: low corner (and the score), its high corner (and the score again), the sizes, then the
+#: other fields; ``(x1, y1, score, x2, y2, score, h, w, l, ...)``, so that one comparison
+#: of two slices checks both sides and the score.
+STACK_ROWS = {
     with_score: (*BOX_2D[:2], *score, *BOX_2D[2:], *score, *DIMENSIONS)
     + tuple(c for c in NUMERIC_COLUMNS if c not in (*BOX_2D, *DIMENSIONS, "score"))
     for with_score, score in ((False, ()), (True, ("score",)))
@@ -314,8 +315,19 @@ def check_numbers(
         anywhere, a box coordinate that is not finite, ``x2 < x1`` or ``y2 < y1``, a
         negative size, a score that is not finite (with ``require_score``).
     """
-    rows = _CHECK_ROWS[bool(require_score)]
-    values = np.array([columns[c] for c in rows], dtype=np.float64)
+    rows = STACK_ROWS[bool(require_score)]
+    stack = np.array([columns[c] for c in rows], dtype=np.float64)
+    check_stack(stack, columns, where, require_score)
+
+
+def check_stack(
+    values: np.ndarray,
+    columns: Mapping[str, np.ndarray],
+    where: Callable[[int], str],
+    require_score: bool,
+) -> None:
+    """:func:`check_numbers` of the columns stacked by the rows of
+    :data:`STACK_ROWS` (``values``; ``columns`` the same arrays by name, for the error)."""
     k = 3 if require_score else 2
     # four reductions (a frame pays them per table) and no copy of the stack: no infinity
     # anywhere (NaN marks a placeholder); the high corner at or above the low one (a NaN
