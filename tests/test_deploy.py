@@ -251,10 +251,13 @@ def test_the_graphs_trees_add_their_leaves_as_flat_trees_do(pipe, kitti_val):
     options.intra_op_num_threads = 1
     runtime = InferenceSession(graph.SerializeToString(), options,
                                providers=["CPUExecutionProvider"])  # fmt: skip
-    got = np.concatenate([np.hstack(runtime.run(None, {"X": X[i : i + 8]}))[:-1]  # padding row
+    got = np.concatenate([np.hstack(runtime.run(None, {"X": X[i : i + 8]}))
                           for i in range(0, len(X), 8)])  # fmt: skip
     assert len(raws) == 2 and np.array_equal(got[:, 0], FlatTrees(model).raw(X))
     assert np.array_equal(got[:, 1], FlatTrees(model).raw(X[:, other]))
     assert not np.array_equal(got[:, 0], got[:, 1])  # the second read other columns
     reference = np.hstack(ReferenceEvaluator(graph).run(None, {"X": X[:7]}))
-    assert np.array_equal(reference[:-1], got[:7])
+    assert np.array_equal(reference, got[:7])
+    # the trees walk a frame's rows only, and one row of zeros for a frame without boxes
+    for run in (runtime.run, ReferenceEvaluator(graph).run):
+        assert [len(r) for r in run(None, {"X": X[:0]})] == [1, 1]

@@ -34,14 +34,20 @@ def _trees(g: _Builder, X: str, models, slack) -> str:
     goes left here too. A box goes the other way only if its value lies within the slack
     above an edge.
     """
-    # one row more, cut off after: runtimes that cannot walk trees for no row (onnx's
-    # reference evaluator) run frames without LiDAR boxes too
     width = len(slack[0])
-    padded = g.once(("padded", X), lambda: g.op("Concat", X, g.const(np.zeros((1, width))),
-                                                axis=0))  # fmt: skip
-    raws = [_ensemble(g, padded, model, columns, slack) for model, columns in models]
+
+    def padded():
+        # a frame without LiDAR boxes walks one row of zeros, cut off after: runtimes that
+        # cannot walk trees for no row (onnx's reference evaluator) run such frames too,
+        # and the others walk no row more than the frame's
+        n = g.op("Shape", X, start=0, end=1)
+        pad = g.op("Slice", g.const(np.zeros((1, width))), n, g.const([1], np.int64))
+        return g.op("Concat", X, pad, axis=0), n
+
+    rows, n = g.once(("padded", X), padded)
+    raws = [_ensemble(g, rows, model, columns, slack) for model, columns in models]
     raw = raws[0] if len(raws) == 1 else g.op("Concat", *raws, axis=1)
-    return _sigmoid(g, g.op("Slice", raw, g.const([0], np.int64), g.const([-1], np.int64)))
+    return _sigmoid(g, g.op("Slice", raw, g.const([0], np.int64), n))
 
 
 def _ensemble(g: _Builder, X: str, model, columns, slack) -> str:
