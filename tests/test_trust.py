@@ -95,6 +95,33 @@ def test_writer_replaces_whole_folders_and_never_follows_links(tmp_path, small):
         write_kitti_detections(lidar, link, overwrite=True)
 
 
+@pytest.mark.parametrize(
+    ("umask", "folder", "file"),
+    [(0o022, 0o755, 0o644), (0o077, 0o700, 0o600)],
+    ids=["umask-022", "umask-077"],
+)
+def test_written_files_and_folders_get_the_umasks_permissions(tmp_path, small, umask, folder,
+                                                              file):  # fmt: skip
+    """As open() and mkdir give them: a team reads a model or results it was handed
+    (tempfile's own files are the owner's alone), and a stricter umask is kept."""
+    import stat
+
+    from valid_sklearn._atomic import atomic_file
+
+    _, lidar = small
+    old = os.umask(umask)
+    try:
+        write_kitti_detections(lidar.iloc[:5], tmp_path / "out")
+        with atomic_file(tmp_path / "m.skops") as f:
+            f.write(b"model")
+    finally:
+        os.umask(old)
+    mode = lambda p: stat.S_IMODE(p.stat().st_mode)  # noqa: E731
+    assert mode(tmp_path / "out") == folder and mode(tmp_path / "m.skops") == file
+    assert {mode(p) for p in (tmp_path / "out").iterdir()} == {file}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.skops", "out"]
+
+
 def test_interrupted_write_leaves_the_target_as_it_was(tmp_path, small, monkeypatch):
     _, lidar = small
     out = tmp_path / "out"

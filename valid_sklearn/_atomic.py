@@ -1,15 +1,16 @@
 """Writes that are complete or absent: a temporary file or folder beside the target, renamed.
 
 Nothing is written outside the target, and symbolic links at the target are refused rather
-than followed.
+than followed. What is written gets the permissions a plain ``open`` or ``mkdir`` gives (the
+process's umask), not the owner-only ones of :mod:`tempfile`'s files.
 """
 
 from __future__ import annotations
 
 import os
+import secrets
 import shutil
-import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -17,6 +18,28 @@ from pathlib import Path
 def _refuse_link(path: Path) -> None:
     if path.is_symlink():
         raise FileExistsError(f"{path}: is a symbolic link; expected a plain path to write to")
+
+
+def _beside(path: Path, suffix: str, make: Callable[[str], object]):
+    """``make(name)`` of a fresh name ``.NAME.xxxxxxxx<suffix>`` beside ``path``; its return."""
+    for _ in range(100):
+        name = str(path.parent / f".{path.name}.{secrets.token_hex(4)}{suffix}")
+        try:
+            return name, make(name)
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path.parent}: no free temporary name for {path.name}")
+
+
+def _new_file(path: Path) -> tuple[str, int]:
+    # mode 0o666 less the umask, as open() creates files (tempfile.mkstemp's are 0o600)
+    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    return _beside(path, ".tmp", lambda name: os.open(name, flags, 0o666))
+
+
+def _new_folder(path: Path, suffix: str) -> Path:
+    # mode 0o777 less the umask, as mkdir creates folders (tempfile.mkdtemp's are 0o700)
+    return Path(_beside(path, suffix, lambda name: os.mkdir(name, 0o777))[0])
 
 
 #: A temporary file or folder of a target this much older than now was left by a run that
@@ -85,7 +108,7 @@ def atomic_file(
     path.parent.mkdir(parents=True, exist_ok=True)
     if clear:
         _clear_leftovers(path.parent, path.name)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp, fd = _new_file(path)
     try:
         with os.fdopen(fd, mode) as f:
             yield f
@@ -134,11 +157,11 @@ def atomic_folder(path: str | os.PathLike, overwrite: bool = False) -> Iterator[
     path = check_folder_target(path, overwrite)
     path.parent.mkdir(parents=True, exist_ok=True)
     _clear_leftovers(path.parent, path.name)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    tmp = _new_folder(path, ".tmp")
     try:
         yield tmp
         if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".old", dir=path.parent))
+            old = _new_folder(path, ".old")
             os.replace(path, old / "folder")
             os.replace(tmp, path)
             shutil.rmtree(old)
