@@ -21,7 +21,7 @@ def _refuse_link(path: Path) -> None:
 
 
 def _beside(path: Path, suffix: str, make: Callable[[str], object]):
-    """``make(name)`` of a fresh name ``.NAME.xxxxxxxx<suffix>`` beside ``path``; its return."""
+    """``(name, make(name))`` of a fresh name ``.NAME.xxxxxxxx<suffix>`` beside ``path``."""
     for _ in range(100):
         name = str(path.parent / f".{path.name}.{secrets.token_hex(4)}{suffix}")
         try:
@@ -33,7 +33,9 @@ def _beside(path: Path, suffix: str, make: Callable[[str], object]):
 
 def _new_file(path: Path) -> tuple[str, int]:
     # mode 0o666 less the umask, as open() creates files (tempfile.mkstemp's are 0o600)
-    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0)
+    flags = os.O_RDWR | os.O_CREAT | os.O_EXCL  # as mkstemp's: no link followed, binary
+    for extra in ("O_NOFOLLOW", "O_BINARY", "O_NOINHERIT", "O_CLOEXEC"):
+        flags |= getattr(os, extra, 0)
     return _beside(path, ".tmp", lambda name: os.open(name, flags, 0o666))
 
 
