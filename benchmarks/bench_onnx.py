@@ -13,7 +13,8 @@ to back, one thread, after a warm-up of 50 frames. Per frame, median and p99 of:
   their ratio timed frame by frame in turn (paired: the VM's drift cancels);
 
 and the largest difference of ``p_valid`` / ``score`` between the graph and the Python path
-and how many ``accepted`` differ, over every frame.
+and how many ``accepted`` differ, over every frame; and the VM's speed as the cell began
+(``control ms``, :func:`control_ms`: the shared host slows every number with it).
 
     python benchmarks/bench_onnx.py [--lidars pointgnn pointrcnn ted_s] [--frames N]
 """
@@ -34,6 +35,16 @@ from bench_frames import WARM_UP, fitted, halves, latencies
 from valid_sklearn import FrameVerifier
 from valid_sklearn.datasets import load_kitti_val
 from valid_sklearn.frame_columns import iter_frames
+
+
+def control_ms() -> float:
+    """The VM's speed now: 20000 numpy additions of 50 numbers (5 ms on this VM when quiet;
+    the shared host slows it by up to 3x, and every cell of the table with it)."""
+    a = np.random.default_rng(0).random(50)
+    t = time.perf_counter()
+    for _ in range(20000):
+        np.add(a, a)
+    return (time.perf_counter() - t) * 1e3
 
 
 def quantiles(seconds: np.ndarray) -> str:
@@ -57,9 +68,9 @@ def main() -> None:
     print(
         "| LiDAR, verifier | graph nodes | onnxruntime run | load('m.onnx').verify | "
         "FrameVerifier numpy | FrameVerifier DataFrame | DataFrame / numpy, paired | "
-        "max abs diff p / score | accepted differ |"
+        "max abs diff p / score | accepted differ | control ms |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in args.lidars:
         lidar = data.lidar[name]
         replay = list(iter_frames(lidar, data.cameras, frames=frames))
@@ -86,7 +97,7 @@ def main() -> None:
             def verify_python(boxes, cams, frame, fv=python):
                 fv.verify(boxes, cams, frame=frame)
 
-            timed = {}
+            timed, control = {}, control_ms()
             for label, fn, work in (
                 ("run", run, feeds),
                 ("graph", verify, items),
@@ -115,7 +126,7 @@ def main() -> None:
                 f"| {name} ({boxes:.1f} boxes/frame), {kind} | {len(graph.graph.node)} | "
                 f"{quantiles(timed['run'])} | {quantiles(timed['graph'])} | "
                 f"{quantiles(timed['numpy'])} | {quantiles(timed['frames'])} | {ratio:.2f}x | "
-                f"{worst_p:.1e} / {worst_s:.1e} | {flips} |"
+                f"{worst_p:.1e} / {worst_s:.1e} | {flips} | {control:.0f} |"
             )
             sys.stdout.flush()
     # the shipped label-free model given a reference of 300 frames of the detector's outputs
@@ -132,7 +143,7 @@ def main() -> None:
         graph_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
         items = [(b, c, f) for f, b, c in iter_frames(lidar, {"rgb": cam}, frames=frames)]
         feeds = [graph_verifier.inputs(b, c, frame=f) for b, c, f in items]
-        timed = {}
+        timed, control = {}, control_ms()
         for label, fn, work in (
             ("run", lambda fd, s=graph_verifier._session: s.run(None, fd), [(x,) for x in feeds]),
             ("graph", lambda b, c, f, v=graph_verifier: v.verify(b, c, frame=f), items),
@@ -149,16 +160,10 @@ def main() -> None:
         print(
             f"| {name}, pretrained:kitti + 300-frame reference (Frustum-PointNets) | "
             f"{len(graph.graph.node)} | {quantiles(timed['run'])} | {quantiles(timed['graph'])} "
-            f"| {quantiles(timed['numpy'])} | - | - | - / {worst:.1e} | - |"
+            f"| {quantiles(timed['numpy'])} | - | - | - / {worst:.1e} | - | {control:.0f} |"
         )
         sys.stdout.flush()
-    control = np.random.default_rng(0).random(50)
-    t = time.perf_counter()
-    for _ in range(20000):
-        np.add(control, control)
-    print(
-        f"control: 20000 numpy additions of 50 numbers, {(time.perf_counter() - t) * 1e3:.0f} ms"
-    )
+    print(f"control at the end: {control_ms():.0f} ms")
 
 
 if __name__ == "__main__":
