@@ -56,6 +56,12 @@ class _Builder:
             self._memo[key] = make()
         return self._memo[key]
 
+    def dims(self, x: str, count: int = 1) -> str:
+        """The first ``count`` sizes of ``x`` (its row count by default) as a 1D int64
+        tensor (one node, each taken once)."""
+        return self.once(("dims", x, count),
+                         lambda: self.op("Shape", x, start=0, end=count))  # fmt: skip
+
     def col(self, x: str, j: int) -> str:
         """Column ``j`` of a 2D tensor as a vector (one node)."""
         return self.op("Gather", x, self.const(j, np.int64), axis=1)

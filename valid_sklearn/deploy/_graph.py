@@ -81,8 +81,7 @@ def _iou(g: _Builder, a: str, b: str, b_width: int = 4) -> str:
 
 def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
     """A (rows of ``x``, ``width``) tensor filled with ``value``."""
-    n = g.op("Slice", g.op("Shape", x), g.const([0], np.int64), g.const([1], np.int64))
-    shape = g.op("Concat", n, g.const([width], np.int64), axis=0)
+    shape = g.op("Concat", g.dims(x), g.const([width], np.int64), axis=0)
     return g.op("Expand", g.const([[value]]), shape)
 
 

@@ -40,7 +40,7 @@ def _trees(g: _Builder, X: str, models, slack) -> str:
         # a frame without LiDAR boxes walks one row of zeros, cut off after: runtimes that
         # cannot walk trees for no row (onnx's reference evaluator) run such frames too,
         # and the others walk no row more than the frame's
-        n = g.op("Shape", X, start=0, end=1)
+        n = g.dims(X)
         pad = g.op("Slice", g.const(np.zeros((1, width))), n, g.const([1], np.int64))
         return g.op("Concat", X, pad, axis=0), n
 

@@ -87,7 +87,7 @@ def build_pair_graph(prepared, metadata: dict, threshold: float | None = None):
         same = g.op("Equal", column, g.unsqueeze(ccode, 0))
         masks.append(g.op("And", same, g.op("Greater", iou, g.const(0.0))))
         iou = g.unsqueeze(iou, 2)  # (n, m, 1)
-        nm = g.op("Slice", g.op("Shape", iou), g.const([0], np.int64), g.const([2], np.int64))
+        nm = g.dims(iou, 2)
         shape = lambda w, nm=nm: g.op("Concat", nm, g.const([w], np.int64), axis=0)  # noqa: E731
         camera = np.zeros((1, 1, n_cameras))
         camera[0, 0, k] = 1.0
@@ -99,7 +99,7 @@ def build_pair_graph(prepared, metadata: dict, threshold: float | None = None):
                          _per_pair(g, g.unsqueeze(one_hot, 1), shape(n_classes)),
                          axis=2))  # fmt: skip
     # CLOCs' row of a box no camera box overlaps: its pairs' place, its own logit
-    n1 = g.op("Slice", g.op("Shape", box), g.const([0], np.int64), g.const([1], np.int64))
+    n1 = g.dims(box)
     fill = lambda v, w: g.op("Expand", g.const([[v] * w]),  # noqa: E731
                              g.op("Concat", n1, g.const([w], np.int64), axis=0))  # fmt: skip
     alone = g.op("Concat", fill(SENTINEL, 1), standard, fill(SENTINEL, 1), dist,
