@@ -156,21 +156,24 @@ class FlatTrees:
         trees = [iteration[0] for m in models for iteration in m._predictors]
         nodes = np.concatenate([t.nodes for t in trees])
         sizes = np.array([len(t.nodes) for t in trees], dtype=np.intp)
-        self.roots = np.cumsum(sizes) - sizes
-        base = np.repeat(self.roots, sizes)
+        roots = np.cumsum(sizes) - sizes
+        base = np.repeat(roots, sizes)
         leaf = nodes["is_leaf"].astype(bool)
         own = np.arange(len(nodes), dtype=np.intp)
-        # children[2 * node] is the left child, children[2 * node + 1] the right one
-        self.children = np.column_stack(
+        # a node's id is doubled, each of its fields held twice: ``children[node + right]``
+        # is the (doubled) id of its left (``right`` 0) or right child, with no product a step
+        children = np.column_stack(
             [
                 np.where(leaf, own, nodes["left"].astype(np.intp) + base),
                 np.where(leaf, own, nodes["right"].astype(np.intp) + base),
             ]
         ).ravel()
-        self.feature = np.where(leaf, 0, nodes["feature_idx"]).astype(np.intp)
-        self.threshold = nodes["num_threshold"].astype(np.float64)
-        self.missing_left = nodes["missing_go_to_left"].astype(bool)
-        self.value = nodes["value"].astype(np.float64)
+        self.roots, self.children = 2 * roots, 2 * children
+        twice = lambda v: np.repeat(v, 2)  # noqa: E731
+        self.feature = twice(np.where(leaf, 0, nodes["feature_idx"]).astype(np.intp))
+        self.threshold = twice(nodes["num_threshold"].astype(np.float64))
+        self.missing_left = twice(nodes["missing_go_to_left"].astype(bool))
+        self.value = twice(nodes["value"].astype(np.float64))
         self.depth = int(nodes["depth"][leaf].max()) if leaf.any() else 0
         self.baselines = np.array(
             [np.asarray(m._baseline_prediction, dtype=np.float64).ravel()[0] for m in models]
@@ -190,7 +193,7 @@ class FlatTrees:
             right = x > self.threshold[node]  # for numbers, not (x <= threshold)
             if missing:
                 right = np.where(np.isnan(x), ~self.missing_left[node], right)
-            node = self.children[2 * node + right]
+            node = self.children[node + right]
         values = self.value[node]
         out = np.empty((n, len(self.baselines)))
         for k, (start, stop) in enumerate(zip(self.bounds[:-1], self.bounds[1:])):
