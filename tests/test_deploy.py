@@ -127,6 +127,17 @@ def test_another_class_matches_by_its_code_as_by_its_name(kitti_val, train):
         assert np.allclose(got["score"], want["score"], rtol=0, atol=1e-12)
         checked += int((want["camera"] != "none").sum())
     assert checked > 20
+    # with no camera box to match, a code past the vocabulary and a negative one are read
+    # as the code the graph gives other classes: the same rules and answers
+    feeds = graph.inputs(boxes, {"rgb": cam.iloc[:0]}, frame=frame)
+    other = len(graph.metadata["classes"])
+    answers = [
+        graph._session.run(["p_valid", "accepted", "score"],
+                           {**feeds, "lidar_classes": np.full(len(boxes), c)})
+        for c in (other, other + 5, -1, -(2**40))
+    ]  # fmt: skip
+    for got in answers[1:]:
+        assert all(np.array_equal(a, b) for a, b in zip(got, answers[0]))
 
 
 def _written(model):

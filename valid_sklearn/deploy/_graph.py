@@ -168,9 +168,9 @@ def _per_class(g: _Builder, code: str, values: np.ndarray) -> str:
     k = len(values) - 1
 
     def position():
-        known = g.op("And", g.op("GreaterOrEqual", code, g.const(0, np.int64)),
-                     g.op("Less", code, g.const(k, np.int64)))  # fmt: skip
-        return g.where(known, code, g.const(k, np.int64))
+        # a code past the vocabulary's becomes k, a negative one -1: Gather reads both as
+        # the last value (one node for the two comparisons, And and Where it replaces)
+        return g.op("Clip", code, g.const(-1, np.int64), g.const(k, np.int64))
 
     index = g.once(("class position", code, k), position)
     return g.op("Gather", g.const(values, np.asarray(values).dtype), index, axis=0)
