@@ -92,10 +92,11 @@ def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> 
     h, w, l_, x, _, z, ry = g.split(box_3d, 7, axis=1)  # (n, 1) each
     rng = g.op("Sqrt", g.op("Add", g.op("Mul", x, x), g.op("Mul", z, z)))
     iou = _iou(g, box, box)
-    eye = g.op("Cast", g.op("EyeLike", iou), to=9)  # bool
-    if absent is not None:
-        eye = g.op("Or", eye, g.unsqueeze(absent, 0))
-    others = g.where(eye, g.const(0.0), iou)
+    if absent is None:  # the IoUs (>= 0) times 1 off the diagonal, 0 on it: no Where
+        others = g.op("Mul", iou, g.op("Sub", g.const(1.0), g.op("EyeLike", iou)))
+    else:
+        eye = g.op("Or", g.op("Cast", g.op("EyeLike", iou), to=9), g.unsqueeze(absent, 0))
+        others = g.where(eye, g.const(0.0), iou)
     # the diagonal's 0 is the floor, as crowding starts at 0 in the Python room
     crowd = g.op("ReduceMax", others, g.const([1], np.int64), keepdims=1)
     block = g.op("Concat", rng, h, w, l_, g.op("Sin", ry), g.op("Cos", ry), crowd, axis=1)
