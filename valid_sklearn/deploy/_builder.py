@@ -56,11 +56,27 @@ class _Builder:
             self._memo[key] = make()
         return self._memo[key]
 
+    def name(self, x: str, out: str) -> str:
+        """``x`` named ``out`` (a graph output): its node's output renamed where no node
+        reads ``x`` yet, else an ``Identity`` (``x`` an input or a constant, or read)."""
+        node = next((n for n in reversed(self.nodes) if x in n.output), None)
+        read = any(x in n.input for n in self.nodes)
+        kept = any(x == v or (isinstance(v, (list, tuple)) and x in v)
+                   for v in self._memo.values())  # fmt: skip
+        if node is None or read or kept:
+            return self.op("Identity", x, out=out)
+        node.output[list(node.output).index(x)] = out
+        return out
+
     def dims(self, x: str, count: int = 1) -> str:
         """The first ``count`` sizes of ``x`` (its row count by default) as a 1D int64
         tensor (one node, each taken once)."""
         return self.once(("dims", x, count),
                          lambda: self.op("Shape", x, start=0, end=count))  # fmt: skip
+
+    def same_rows(self, x: str, like: str) -> None:
+        """``x`` has ``like``'s rows: :meth:`dims` of ``x`` is ``like``'s (one Shape node)."""
+        self._memo[("dims", x, 1)] = self.dims(like)
 
     def col(self, x: str, j: int) -> str:
         """Column ``j`` of a 2D tensor as a vector (one node)."""

@@ -25,8 +25,11 @@ __all__ = ["OPSET", "ML_OPSET", "build_graph", "exportable", "graph_inputs", "gr
 OPSET = 21
 #: ``ai.onnx.ml`` opset 5 has ``TreeEnsemble`` with double thresholds and leaf values.
 ML_OPSET = 5
-#: A class code no camera or LiDAR class has: the padding row of every camera never matches.
-_NO_CLASS = -(2**62)
+#: A class code no LiDAR box has: a label-free model's camera boxes of the classes its
+#: reference's camera never wrote.
+_NO_CLASS = -(2**40)
+#: The key of the frame's padding row: no box's, its class code within +-2**40.
+_NO_KEY = -(2**62)
 
 
 #: (x1, y1, x2, y2) @ _CORNERS_TO_CENTRE = (cx, cy, w, h) in pixels, to the last bit of
@@ -85,13 +88,12 @@ def _rows_of(g: _Builder, x: str, value: float, width: int) -> str:
     return g.op("Expand", g.const([[value]]), shape)
 
 
-def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> str:
+def _lidar_3d(g: _Builder, iou: str, box_3d: str, absent: str | None = None) -> str:
     """``_feature_arrays._lidar_3d_block``: range, h, w, l, sin and cos of the yaw, crowding
-    (among the boxes not ``absent``: a label-free model's passed-through boxes are not in
-    its table)."""
+    from the LiDAR boxes' IoUs with each other ``iou`` (among the boxes not ``absent``: a
+    label-free model's passed-through boxes are not in its table)."""
     h, w, l_, x, _, z, ry = g.split(box_3d, 7, axis=1)  # (n, 1) each
     rng = g.op("Sqrt", g.op("Add", g.op("Mul", x, x), g.op("Mul", z, z)))
-    iou = _iou(g, box, box)
     if absent is None:  # the IoUs (>= 0) times 1 off the diagonal, 0 on it: no Where
         others = g.op("Mul", iou, g.op("Sub", g.const(1.0), g.op("EyeLike", iou)))
     else:
@@ -103,32 +105,59 @@ def _lidar_3d(g: _Builder, box: str, box_3d: str, absent: str | None = None) -> 
     return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
 
 
-def _camera_block(g, box, code, wh5, cam: str, threshold: float, matched_flag: bool,
-                  cscore: str | None = None, ccode: str | None = None):  # fmt: skip
-    """One camera's features (``_feature_arrays.best_matches`` and its zero-filled block) and its
-    evidence (matched IoU, score); ``cscore`` / ``ccode`` in place of the camera's inputs
-    (a label-free model's ranked scores); ``wh5`` the row ``W, H, W, H, 1``."""
-    cbox, cscore, ccode = f"{cam}_boxes", cscore or f"{cam}_scores", ccode or f"{cam}_classes"
-    # each camera box with its score, and a padding row that never matches: the arg max has
-    # a column even without camera boxes
-    rows = g.op("Concat", cbox, g.unsqueeze(cscore, 1), axis=1)
-    rows = g.op("Concat", rows, g.once(("pad",), lambda: g.const(np.zeros((1, 5)))), axis=0)
-    ccode = g.op("Concat", ccode, g.once(("no class",), lambda: g.const([_NO_CLASS], np.int64)),
-                 axis=0)  # fmt: skip
-    iou = _iou(g, box, rows, 5)
-    column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
-    masked = g.where(g.op("Equal", column, g.unsqueeze(ccode, 0)), iou, g.const(-1.0))
-    # the best IoU among the same class's boxes is the best of those >= the threshold when
-    # it is one of them; of equal IoUs the first camera box wins, as in best_matches
-    best = g.op("ArgMax", masked, axis=1, keepdims=0, select_last_index=0)
-    best_iou = g.op("ReduceMax", masked, g.const([1], np.int64), keepdims=1)
-    hit = g.op("GreaterOrEqual", best_iou, g.const(float(threshold)))
+def _frame_ious(g: _Builder, box: str, cameras: list, lidar_too: bool) -> tuple[str, str, str]:
+    """Each LiDAR box's IoU with every 2D box of the frame, in one tensor: the LiDAR's own
+    boxes first where ``lidar_too`` (the crowding), then each camera's in order and one row
+    that matches nothing (the arg max has a column without camera boxes). -> the camera
+    rows (T, 5: box and score), their IoUs (n, T) and the LiDAR's own IoUs (n, n) or
+    ``None``; each element ``geometry.iou_2d``'s operations in its order."""
+    if not cameras:
+        return None, None, _iou(g, box, box) if lidar_too else None
+    pad = g.const(np.zeros((1, 4)))
+    boxes = g.op("Concat", *(cbox for cbox, _, _ in cameras), pad, axis=0)
+    scores = g.op("Concat", *(s for _, s, _ in cameras), g.const([0.0]), axis=0)
+    rows = g.op("Concat", boxes, g.unsqueeze(scores, 1), axis=1)
+    if not lidar_too:
+        return rows, _iou(g, box, boxes), None
+    n = g.dims(box)
+    iou = _iou(g, box, g.op("Concat", box, boxes, axis=0))
+    axis = g.const([1], np.int64)
+    own = g.op("Slice", iou, g.const([0], np.int64), n, axis)
+    return rows, g.op("Slice", iou, n, g.const([2**62], np.int64), axis), own
+
+
+def _camera_blocks(g, code, cameras, rows, iou, wh5, thresholds, matched_flag: bool):
+    """Every camera's features (``_feature_arrays.best_matches`` and its zero-filled block,
+    (n, cameras x width)) and evidence (matched IoU, score: (n, cameras, 2)), all cameras
+    at once: row ``k`` of the (n, cameras, T) tensors sees camera ``k``'s boxes of the LiDAR
+    box's class. A box's key is its class code times the number of cameras plus its
+    camera's position; the padding row's key is no box's (codes within +-2**40)."""
+    count = len(cameras)
+    keys = []
+    for k, (_, _, ccode) in enumerate(cameras):
+        key = ccode if count == 1 else g.op("Mul", ccode, g.const(count, np.int64))
+        keys.append(key if k == 0 else g.op("Add", key, g.const(k, np.int64)))
+    keys = g.op("Concat", *keys, g.const([_NO_KEY], np.int64), axis=0)  # (T,)
+    lidar = g.op("Unsqueeze", code, g.const([1, 2], np.int64))
+    if count > 1:
+        lidar = g.op("Mul", lidar, g.const(count, np.int64))
+    wanted = g.op("Add", lidar, g.const(np.arange(count)[:, None], np.int64))  # (n, C, 1)
+    same = g.op("Equal", wanted, keys)  # (n, C, T)
+    masked = g.where(same, g.unsqueeze(iou, 1), g.const(-1.0))
+    # the best IoU among the class's boxes is the best of those >= the threshold when it is
+    # one of them; of equal IoUs the first camera box wins, as in best_matches
+    best = g.op("ArgMax", masked, axis=2, keepdims=0, select_last_index=0)  # (n, C)
+    best_iou = g.op("ReduceMax", masked, g.const([2], np.int64), keepdims=1)  # (n, C, 1)
+    cut = g.const(np.asarray(thresholds, dtype=np.float64)[:, None])
+    hit = g.op("GreaterOrEqual", best_iou, cut)
     parts = [_normalised(g, g.op("Gather", rows, best, axis=0), wh5, _BOX_AND_SCORE), best_iou]
     if matched_flag:  # 1 where the block is kept, as it is kept only where it matched
         parts.append(g.op("Cast", hit, to=11))
-    block = g.where(hit, g.op("Concat", *parts, axis=1), g.const(0.0))
-    evidence = g.op("Gather", block, g.const([5, 4], np.int64), axis=1)  # its IoU, score
-    return block, evidence
+    block = g.where(hit, g.op("Concat", *parts, axis=2), g.const(0.0))  # (n, C, width)
+    evidence = g.op("Gather", block, g.const([5, 4], np.int64), axis=2)  # its IoU, score
+    # (n, C * width): the row count copied (a 0 in Reshape's shape), so no row is inferred
+    flat = g.const([0, count * (7 if matched_flag else 6)], np.int64)
+    return g.op("Reshape", block, flat), evidence
 
 
 def _part_trees(g: _Builder, X: str, code: str, verifier, vocabulary: list[str], slack) -> str:
@@ -177,6 +206,23 @@ def _per_class(g: _Builder, code: str, values: np.ndarray) -> str:
     return g.op("Gather", g.const(values, np.asarray(values).dtype), index, axis=0)
 
 
+def _mixed(g: _Builder, ps: str, a: float, floor: float) -> str:
+    """``verifiers.mix_2d`` of the (n, 1) or (n, 2) trees' ``p``: the 3D model's, or with its
+    image model ``max(p**(1 - a) * p_2d**a, floor * p_2d)``, the row's two powers
+    multiplied and ``1 * p`` and ``floor * p_2d`` compared in one reduction each (a product
+    of two, and a 1 times p, are the same bits)."""
+    if a > 0:
+        powers = g.op("Pow", ps, g.const([1.0 - a, a]))
+        p = g.op("ReduceProd", powers, g.const([1], np.int64), keepdims=0)
+        if floor > 0:
+            p = g.op("Max", p, g.op("Mul", g.const(floor), g.col(ps, 1)))
+        return p
+    if floor > 0:
+        scaled = g.op("Mul", ps, g.const([1.0, floor]))
+        return g.op("ReduceMax", scaled, g.const([1], np.int64), keepdims=0)
+    return g.col(ps, 0)
+
+
 def _final_score(
     g: _Builder, verifier, rules, score: str, p: str, accepted: str, out: str | None = "score"
 ) -> str:
@@ -193,7 +239,7 @@ def _final_score(
     if verifier.rejected == "demote":  # below every accepted box, in their own order
         demoted = g.op("Div", g.const(-1.0), g.op("Add", g.const(1.0), fused))
         fused = g.where(accepted, fused, demoted)
-    return g.op("Identity", fused, out=out)
+    return fused if out is None else g.name(fused, out)
 
 
 def graph_inputs(camera_count: int) -> list[tuple[str, str, list]]:
@@ -227,10 +273,10 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     g = _Builder()
     box, code = "lidar_boxes", "lidar_classes"
     if prepared.normalised:
-        wh = g.unsqueeze(g.op("Concat", "image_size", "image_size", axis=0), 0)
-        wh5 = g.op("Concat", wh, g.const([[1.0]]), axis=1)
+        wh = g.op("Concat", "image_size", "image_size", axis=0)  # (4,): W, H, W, H
+        wh5 = g.op("Concat", wh, g.const([1.0]), axis=0)
     else:
-        wh, wh5 = g.const([[1.0] * 4]), g.const([[1.0] * 5])
+        wh, wh5 = g.const([1.0] * 4), g.const([1.0] * 5)
     score, unknown = "lidar_scores", None
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
@@ -238,21 +284,24 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
             score = lf.confirmed(g, score, code, label_free["confirmation"], _per_class)
         unknown = g.op("Not", lf.flag(g, code, label_free["verified"], _per_class))
     blocks = [_normalised(g, box, wh), g.unsqueeze(score, 1)]
-    if features.lidar_3d:
-        blocks.append(_lidar_3d(g, box, "lidar_3d", unknown))
-    evidence = []
-    for k, iou_threshold in enumerate(prepared.thresholds):
+    cameras = []
+    for k in range(len(prepared.thresholds)):
         ranked = lf.camera(g, k, label_free, _per_class, _NO_CLASS) if label_free else {}
-        block, seen = _camera_block(
-            g, box, code, wh5, f"camera{k}", iou_threshold, bool(features.matched_flag), **ranked
-        )
+        cameras.append((f"camera{k}_boxes", ranked.get("cscore", f"camera{k}_scores"),
+                        ranked.get("ccode", f"camera{k}_classes")))  # fmt: skip
+    rows, iou, own_iou = _frame_ious(g, box, cameras, bool(features.lidar_3d))
+    if features.lidar_3d:
+        blocks.append(_lidar_3d(g, own_iou, "lidar_3d", unknown))
+    if cameras:
+        block, evidence = _camera_blocks(g, code, cameras, rows, iou, wh5, prepared.thresholds,
+                                         bool(features.matched_flag))  # fmt: skip
         blocks.append(block)
-        evidence.append(g.unsqueeze(seen, 1))
     if features.class_feature:
         arange = g.const([np.arange(len(vocabulary))], np.int64)
         column = g.once(("column", code), lambda: g.unsqueeze(code, 1))
         blocks.append(g.op("Cast", g.op("Equal", column, arange), to=11))
     X = g.op("Concat", *blocks, axis=1, out="features")
+    g.same_rows(X, box)
     if hasattr(verifier, "part_models_"):  # each class its part's trees
         slack = _split_slack([str(n) for n in features.get_feature_names_out()])
         p = _part_trees(g, X, code, verifier, vocabulary, slack)
@@ -262,21 +311,14 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         k = float(getattr(verifier, "floor_2d_", 0.0))
         image = a > 0 or k > 0
         models = [(verifier.model_, None)] + ([(verifier.model_2d_, None)] if image else [])
-        ps = _trees(g, X, models, slack)
-        p = g.col(ps, 0)
-        if image:  # verifiers.mix_2d
-            p2 = g.col(ps, 1)
-            if a > 0:
-                p = g.op("Mul", g.op("Pow", p, g.const(1.0 - a)), g.op("Pow", p2, g.const(a)))
-            if k > 0:
-                p = g.op("Max", p, g.op("Mul", g.const(k), p2))
+        p = _mixed(g, _trees(g, X, models, slack), a, k)
     else:
         p = _network(g, X, verifier)
     rules = _class_rules(verifier, vocabulary, threshold)
     rules = {name: _per_class(g, code, values) for name, values in rules.items()}
-    n_cameras = len(prepared.thresholds)
+    n_cameras = len(cameras)
     if not label_free:
-        p = g.op("Identity", p, out="p_valid")
+        p = g.name(p, "p_valid")
         accepted = g.op("GreaterOrEqual", p, rules["threshold"], out="accepted")
         _final_score(g, verifier, rules, score, p, accepted)
     else:  # a class it or its reference lacks, or its guard keeps: the detector's score
@@ -287,10 +329,10 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         g.op("Or", accepted, own, out="accepted")
         g.where(unknown, g.const(np.nan), p, out="p_valid")
         if n_cameras:
-            column = g.unsqueeze(g.unsqueeze(unknown, 1), 2)
-            evidence = [g.where(column, g.const(0.0), g.op("Concat", *evidence, axis=1))]
+            column = g.op("Unsqueeze", unknown, g.const([1, 2], np.int64))
+            evidence = g.where(column, g.const(0.0), evidence)
     if n_cameras:
-        g.op("Concat", *evidence, axis=1, out="evidence")
+        g.name(evidence, "evidence")
     else:
         g.op("Reshape", _rows_of(g, box, 0.0, 0), g.const([-1, 0, 2], np.int64), out="evidence")
     return graph_model(g, "valid_sklearn", "VaLID: a LiDAR box verified by the camera boxes "

@@ -130,10 +130,12 @@ def _network(g: _Builder, X: str, verifier) -> str:
     h = g.op("Div", g.op("Sub", X, g.const(verifier.mean_)), g.const(verifier.scale_))
     layers = plain_layers(verifier.net_.module_)
     for k, (weight_t, bias) in enumerate(layers):
+        if k == len(layers) - 1:  # its one unit's weights a vector: the logits (n,)
+            weight_t, bias = weight_t[:, 0], bias[:1]
         h = g.op("Add", g.op("MatMul", h, g.const(weight_t)), g.const(bias))
         if k < len(layers) - 1:
             h = g.op("Relu", h)
-    return _sigmoid(g, g.col(h, 0))
+    return _sigmoid(g, h)
 
 
 def exportable(verifier) -> str | None:
