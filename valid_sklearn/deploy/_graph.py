@@ -28,7 +28,10 @@ ML_OPSET = 5
 #: A class code no LiDAR box has: a label-free model's camera boxes of the classes its
 #: reference's camera never wrote.
 _NO_CLASS = -(2**40)
-#: The key of the frame's padding row: no box's, its class code within +-2**40.
+#: Camera ``k``'s boxes are keyed by their class code plus ``k`` times this: a LiDAR box's
+#: key for each camera sees that camera's boxes of its class alone (codes within +-2**40).
+_CAMERA_STRIDE = 2**41
+#: The key of the frame's padding row: no box's.
 _NO_KEY = -(2**62)
 
 
@@ -51,25 +54,24 @@ def _normalised(g: _Builder, box: str, wh: str, corners=_CORNERS_TO_CENTRE) -> s
     return g.op("Div", g.op("MatMul", box, matrix), wh)
 
 
-def _sides(g: _Builder, boxes: str, axis: int, width: int = 4) -> tuple[str, str, str]:
+def _sides(g: _Builder, boxes: str, axis: int) -> tuple[str, str, str]:
     """A box tensor's (x1, y1) and (x2, y2) pairs and its areas, ready to broadcast: (n, 1,
-    2), (n, 1, 2), (n, 1) at ``axis`` 1, (1, m, 2), (1, m, 2), (1, m) at ``axis`` 0 (the
-    columns past ``width`` 4 unused)."""
+    2), (n, 1, 2), (n, 1) at ``axis`` 1; (m, 2), (m, 2), (m,) at ``axis`` 0, which broadcast
+    as (1, m, ...)."""
 
     def make():
-        widths = (2, 2) if width == 4 else (2, 2, width - 4)
-        lo, hi = g.split(g.unsqueeze(boxes, axis), widths, axis=2)[:2]
-        area = g.op("ReduceProd", g.op("Sub", hi, lo), g.const([2], np.int64), keepdims=0)
+        lo, hi = g.split(g.unsqueeze(boxes, 1) if axis == 1 else boxes, (2, 2), axis=-1)
+        area = g.op("ReduceProd", g.op("Sub", hi, lo), g.const([-1], np.int64), keepdims=0)
         return lo, hi, area
 
     return g.once(("sides", boxes, axis), make)
 
 
-def _iou(g: _Builder, a: str, b: str, b_width: int = 4) -> str:
+def _iou(g: _Builder, a: str, b: str) -> str:
     """``geometry.iou_2d(a[:, None], b[None])`` of (n, 4) and (m, 4) boxes: (n, m); each
-    element the same operations in the same order (``b``'s columns past 4 unused)."""
+    element the same operations in the same order."""
     a_lo, a_hi, area_a = _sides(g, a, 1)
-    b_lo, b_hi, area_b = _sides(g, b, 0, b_width)
+    b_lo, b_hi, area_b = _sides(g, b, 0)
     zero = g.once(("zero",), lambda: g.const(0.0))
     # (min(x2, x2') - max(x1, x1'), min(y2, y2') - max(y1, y1')), each clipped at 0: their
     # product is w * h where both are positive, else 0 (inputs hold no NaN)
@@ -130,18 +132,13 @@ def _camera_blocks(g, code, cameras, rows, iou, wh5, thresholds, matched_flag: b
     """Every camera's features (``_feature_arrays.best_matches`` and its zero-filled block,
     (n, cameras x width)) and evidence (matched IoU, score: (n, cameras, 2)), all cameras
     at once: row ``k`` of the (n, cameras, T) tensors sees camera ``k``'s boxes of the LiDAR
-    box's class. A box's key is its class code times the number of cameras plus its
-    camera's position; the padding row's key is no box's (codes within +-2**40)."""
+    box's class, by their keys (:data:`_CAMERA_STRIDE`)."""
     count = len(cameras)
-    keys = []
-    for k, (_, _, ccode) in enumerate(cameras):
-        key = ccode if count == 1 else g.op("Mul", ccode, g.const(count, np.int64))
-        keys.append(key if k == 0 else g.op("Add", key, g.const(k, np.int64)))
+    keys = [ccode if k == 0 else g.op("Add", ccode, g.const(k * _CAMERA_STRIDE, np.int64))
+            for k, (_, _, ccode) in enumerate(cameras)]  # fmt: skip
     keys = g.op("Concat", *keys, g.const([_NO_KEY], np.int64), axis=0)  # (T,)
-    lidar = g.op("Unsqueeze", code, g.const([1, 2], np.int64))
-    if count > 1:
-        lidar = g.op("Mul", lidar, g.const(count, np.int64))
-    wanted = g.op("Add", lidar, g.const(np.arange(count)[:, None], np.int64))  # (n, C, 1)
+    strides = g.const(np.arange(count)[:, None] * _CAMERA_STRIDE, np.int64)
+    wanted = g.op("Add", g.op("Unsqueeze", code, g.const([1, 2], np.int64)), strides)  # (n, C, 1)
     same = g.op("Equal", wanted, keys)  # (n, C, T)
     masked = g.where(same, g.unsqueeze(iou, 1), g.const(-1.0))
     # the best IoU among the class's boxes is the best of those >= the threshold when it is
