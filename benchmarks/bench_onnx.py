@@ -13,8 +13,9 @@ to back, one thread, after a warm-up of 50 frames. Per frame, median and p99 of:
   their ratio timed frame by frame in turn (paired: the VM's drift cancels);
 
 and the largest difference of ``p_valid`` / ``score`` between the graph and the Python path
-and how many ``accepted`` differ, over every frame; and the VM's speed as the cell began
-(``control ms``, :func:`control_ms`: the shared host slows every number with it).
+and how many ``accepted`` differ, over every frame; and the VM's speed around the cell
+(``control ms``, :func:`control_ms` before the first timed pass and after each, lowest to
+highest: the shared host slows every number with it, and changes speed within a cell).
 
     python benchmarks/bench_onnx.py [--lidars pointgnn pointrcnn ted_s] [--frames N]
 """
@@ -45,6 +46,13 @@ def control_ms() -> float:
     for _ in range(20000):
         np.add(a, a)
     return (time.perf_counter() - t) * 1e3
+
+
+def spread(controls: list[float]) -> str:
+    """The control's lowest and highest reading around a cell's timed passes (before the
+    first, after each): a cell whose VM changed speed reads e.g. ``7-13``."""
+    low, high = round(min(controls)), round(max(controls))
+    return f"{low}" if low == high else f"{low}-{high}"
 
 
 def quantiles(seconds: np.ndarray) -> str:
@@ -97,7 +105,7 @@ def main() -> None:
             def verify_python(boxes, cams, frame, fv=python):
                 fv.verify(boxes, cams, frame=frame)
 
-            timed, control = {}, control_ms()
+            timed, control = {}, [control_ms()]
             for label, fn, work in (
                 ("run", run, feeds),
                 ("graph", verify, items),
@@ -106,6 +114,7 @@ def main() -> None:
             ):
                 latencies(fn, work[:WARM_UP], 0)
                 timed[label] = latencies(fn, work, 0)
+                control.append(control_ms())
             # the two Python inputs frame by frame in turn: their ratio whatever the VM does
             paired = np.array([
                 [latencies(verify_python, [n], 0)[0], latencies(verify_python, [d], 0)[0]]
@@ -126,7 +135,7 @@ def main() -> None:
                 f"| {name} ({boxes:.1f} boxes/frame), {kind} | {len(graph.graph.node)} | "
                 f"{quantiles(timed['run'])} | {quantiles(timed['graph'])} | "
                 f"{quantiles(timed['numpy'])} | {quantiles(timed['frames'])} | {ratio:.2f}x | "
-                f"{worst_p:.1e} / {worst_s:.1e} | {flips} | {control:.0f} |"
+                f"{worst_p:.1e} / {worst_s:.1e} | {flips} | {spread(control)} |"
             )
             sys.stdout.flush()
     # the shipped label-free model given a reference of 300 frames of the detector's outputs
@@ -143,7 +152,7 @@ def main() -> None:
         graph_verifier = FrameVerifier.load(path, image_sizes=data.image_sizes)
         items = [(b, c, f) for f, b, c in iter_frames(lidar, {"rgb": cam}, frames=frames)]
         feeds = [graph_verifier.inputs(b, c, frame=f) for b, c, f in items]
-        timed, control = {}, control_ms()
+        timed, control = {}, [control_ms()]
         for label, fn, work in (
             ("run", lambda fd, s=graph_verifier._session: s.run(None, fd), [(x,) for x in feeds]),
             ("graph", lambda b, c, f, v=graph_verifier: v.verify(b, c, frame=f), items),
@@ -151,6 +160,7 @@ def main() -> None:
         ):
             latencies(fn, work[:WARM_UP], 0)
             timed[label] = latencies(fn, work, 0)
+            control.append(control_ms())
         worst = max(
             (float(np.nanmax(np.abs(python.verify(b, c, frame=f)["score"]
                                     - graph_verifier.verify(b, c, frame=f)["score"])))
@@ -160,7 +170,7 @@ def main() -> None:
         print(
             f"| {name}, pretrained:kitti + 300-frame reference (Frustum-PointNets) | "
             f"{len(graph.graph.node)} | {quantiles(timed['run'])} | {quantiles(timed['graph'])} "
-            f"| {quantiles(timed['numpy'])} | - | - | - / {worst:.1e} | - | {control:.0f} |"
+            f"| {quantiles(timed['numpy'])} | - | - | - / {worst:.1e} | - | {spread(control)} |"
         )
         sys.stdout.flush()
     print(f"control at the end: {control_ms():.0f} ms")
