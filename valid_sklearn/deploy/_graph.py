@@ -41,16 +41,12 @@ _NO_KEY = -(2**62)
 _CORNERS_TO_CENTRE = np.array(
     [[0.5, 0.0, -1.0, 0.0], [0.0, 0.5, 0.0, -1.0], [0.5, 0.0, 1.0, 0.0], [0.0, 0.5, 0.0, 1.0]]
 )
-#: The same for a camera box and its score: (x1, y1, x2, y2, score) -> (cx, cy, w, h, score).
-_BOX_AND_SCORE = np.eye(5)
-_BOX_AND_SCORE[:4, :4] = _CORNERS_TO_CENTRE
 
 
-def _normalised(g: _Builder, box: str, wh: str, corners=_CORNERS_TO_CENTRE) -> str:
-    """``_feature_arrays._normalised_boxes``: (x1, y1, x2, y2) -> (cx, cy, w, h) / (W, H),
-    ``wh`` the (1, 4) row ``W, H, W, H`` (``corners`` and ``wh`` one column wider: a
-    camera's score passes through as it is, times 1 and divided by 1)."""
-    matrix = g.once(("corners", len(corners)), lambda: g.const(corners))
+def _normalised(g: _Builder, box: str, wh: str) -> str:
+    """``_feature_arrays._normalised_boxes``: (..., 4) boxes (x1, y1, x2, y2) -> (cx, cy, w,
+    h) / (W, H), ``wh`` the vector ``W, H, W, H``."""
+    matrix = g.once(("corners",), lambda: g.const(_CORNERS_TO_CENTRE))
     return g.op("Div", g.op("MatMul", box, matrix), wh)
 
 
@@ -111,24 +107,23 @@ def _frame_ious(g: _Builder, box: str, cameras: list, lidar_too: bool) -> tuple[
     """Each LiDAR box's IoU with every 2D box of the frame, in one tensor: the LiDAR's own
     boxes first where ``lidar_too`` (the crowding), then each camera's in order and one row
     that matches nothing (the arg max has a column without camera boxes). -> the camera
-    rows (T, 5: box and score), their IoUs (n, T) and the LiDAR's own IoUs (n, n) or
+    boxes (T, 4) and scores (T, 1), their IoUs (n, T) and the LiDAR's own IoUs (n, n) or
     ``None``; each element ``geometry.iou_2d``'s operations in its order."""
     if not cameras:
-        return None, None, _iou(g, box, box) if lidar_too else None
+        return None, None, None, _iou(g, box, box) if lidar_too else None
     pad = g.const(np.zeros((1, 4)))
     boxes = g.op("Concat", *(cbox for cbox, _, _ in cameras), pad, axis=0)
-    scores = g.op("Concat", *(s for _, s, _ in cameras), g.const([0.0]), axis=0)
-    rows = g.op("Concat", boxes, g.unsqueeze(scores, 1), axis=1)
+    scores = g.unsqueeze(g.op("Concat", *(s for _, s, _ in cameras), g.const([0.0]), axis=0), 1)
     if not lidar_too:
-        return rows, _iou(g, box, boxes), None
+        return boxes, scores, _iou(g, box, boxes), None
     n = g.dims(box)
     iou = _iou(g, box, g.op("Concat", box, boxes, axis=0))
     axis = g.const([1], np.int64)
     own = g.op("Slice", iou, g.const([0], np.int64), n, axis)
-    return rows, g.op("Slice", iou, n, g.const([2**62], np.int64), axis), own
+    return boxes, scores, g.op("Slice", iou, n, g.const([2**62], np.int64), axis), own
 
 
-def _camera_blocks(g, code, cameras, rows, iou, wh5, thresholds, matched_flag: bool):
+def _camera_blocks(g, code, cameras, boxes, scores, iou, wh, thresholds, matched_flag: bool):
     """Every camera's features (``_feature_arrays.best_matches`` and its zero-filled block,
     (n, cameras x width)) and evidence (matched IoU, score: (n, cameras, 2)), all cameras
     at once: row ``k`` of the (n, cameras, T) tensors sees camera ``k``'s boxes of the LiDAR
@@ -147,7 +142,8 @@ def _camera_blocks(g, code, cameras, rows, iou, wh5, thresholds, matched_flag: b
     best_iou = g.op("ReduceMax", masked, g.const([2], np.int64), keepdims=1)  # (n, C, 1)
     cut = g.const(np.asarray(thresholds, dtype=np.float64)[:, None])
     hit = g.op("GreaterOrEqual", best_iou, cut)
-    parts = [_normalised(g, g.op("Gather", rows, best, axis=0), wh5, _BOX_AND_SCORE), best_iou]
+    parts = [_normalised(g, g.op("Gather", boxes, best, axis=0), wh),
+             g.op("Gather", scores, best, axis=0), best_iou]  # fmt: skip
     if matched_flag:  # 1 where the block is kept, as it is kept only where it matched
         parts.append(g.op("Cast", hit, to=11))
     block = g.where(hit, g.op("Concat", *parts, axis=2), g.const(0.0))  # (n, C, width)
@@ -271,9 +267,8 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
     box, code = "lidar_boxes", "lidar_classes"
     if prepared.normalised:
         wh = g.op("Concat", "image_size", "image_size", axis=0)  # (4,): W, H, W, H
-        wh5 = g.op("Concat", wh, g.const([1.0]), axis=0)
     else:
-        wh, wh5 = g.const([1.0] * 4), g.const([1.0] * 5)
+        wh = g.const([1.0] * 4)
     score, unknown = "lidar_scores", None
     if label_free:
         score = lf.quantiles(g, score, code, label_free["lidar"], _per_class)
@@ -286,12 +281,14 @@ def build_graph(prepared, metadata: dict, threshold: float | None = None, label_
         ranked = lf.camera(g, k, label_free, _per_class, _NO_CLASS) if label_free else {}
         cameras.append((f"camera{k}_boxes", ranked.get("cscore", f"camera{k}_scores"),
                         ranked.get("ccode", f"camera{k}_classes")))  # fmt: skip
-    rows, iou, own_iou = _frame_ious(g, box, cameras, bool(features.lidar_3d))
+    boxes, scores, iou, own_iou = _frame_ious(g, box, cameras, bool(features.lidar_3d))
     if features.lidar_3d:
         blocks.append(_lidar_3d(g, own_iou, "lidar_3d", unknown))
     if cameras:
-        block, evidence = _camera_blocks(g, code, cameras, rows, iou, wh5, prepared.thresholds,
-                                         bool(features.matched_flag))  # fmt: skip
+        flag = bool(features.matched_flag)
+        block, evidence = _camera_blocks(
+            g, code, cameras, boxes, scores, iou, wh, prepared.thresholds, flag
+        )
         blocks.append(block)
     if features.class_feature:
         arange = g.const([np.arange(len(vocabulary))], np.int64)
