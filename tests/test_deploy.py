@@ -217,7 +217,9 @@ def test_the_graphs_logistic_is_scipys_to_the_last_place():
     z = np.concatenate([np.linspace(-745.0, 40.0, 100_001), [-23.2, -0.0, 5e-324]])
     want = expit(z)
     runtime = InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
-    for got in (runtime.run(None, {"z": z})[0], ReferenceEvaluator(model).run(None, {"z": z})[0]):
+    with np.errstate(over="ignore"):  # exp(-z) is inf below -709, as expit's: 1 / inf is 0
+        reference = ReferenceEvaluator(model).run(None, {"z": z})[0]
+    for got in (runtime.run(None, {"z": z})[0], reference):
         assert np.abs(got - want).max() <= 2.3e-16
         np.testing.assert_allclose(got[want > 0], want[want > 0], rtol=1e-15, atol=0)
 

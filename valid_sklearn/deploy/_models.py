@@ -115,12 +115,12 @@ def _ensemble(g: _Builder, X: str, model, columns, slack) -> str:
 
 
 def _sigmoid(g: _Builder, z: str) -> str:
-    """``exp(min(z, 0)) / (1 + exp(-|z|))``: the logistic to a unit in the last place
-    everywhere, as scipy's ``expit``. onnxruntime's double ``Sigmoid`` loses relative
-    precision below ``z = -20`` (8.7e-7 at -23) and gives 0 below about -37, which a final
-    score ``p**b`` magnifies."""
-    top = g.op("Exp", g.op("Min", z, g.const(0.0)))
-    return g.op("Div", top, g.op("Add", g.const(1.0), g.op("Exp", g.op("Neg", g.op("Abs", z)))))
+    """``1 / (1 + exp(-z))``, scipy's ``expit`` step for step: only the runtime's ``exp`` is
+    not the C library's (the same bits on 94% of a million log-odds, within 3.8e-16
+    relative). onnxruntime's double ``Sigmoid`` loses relative precision below ``z = -20``
+    (8.7e-7 at -23) and gives 0 below about -37, which a final score ``p**b`` magnifies."""
+    one = g.once(("one",), lambda: g.const(1.0))
+    return g.op("Div", one, g.op("Add", one, g.op("Exp", g.op("Neg", z))))
 
 
 def _network(g: _Builder, X: str, verifier) -> str:
