@@ -103,7 +103,7 @@ def _lidar_3d(g: _Builder, iou: str, box_3d: str, absent: str | None = None) -> 
     return g.where(g.op("IsNaN", block), g.const(0.0), block)  # unknown: 0, as nan_to_num
 
 
-def _frame_ious(g: _Builder, box: str, cameras: list, lidar_too: bool) -> tuple[str, str, str]:
+def _frame_ious(g: _Builder, box: str, cameras: list, lidar_too: bool) -> tuple:
     """Each LiDAR box's IoU with every 2D box of the frame, in one tensor: the LiDAR's own
     boxes first where ``lidar_too`` (the crowding), then each camera's in order and one row
     that matches nothing (the arg max has a column without camera boxes). -> the camera
