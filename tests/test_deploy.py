@@ -193,6 +193,20 @@ def test_what_the_graph_cannot_hold_is_refused_by_name(pipe, kitti_val, train, t
     assert main(["export", "--model", "m.skops", "--out", str(tmp_path / "m.txt")]) == 2
 
 
+def test_a_graph_output_is_its_nodes_own_unless_something_reads_it():
+    from valid_sklearn.deploy._builder import _Builder
+
+    g = _Builder()
+    total = g.op("Add", "a", "b")
+    assert g.name(total, "out") == "out" and list(g.nodes[-1].output) == ["out"]
+    assert g.name("a", "copy") == "copy" and g.nodes[-1].op_type == "Identity"  # an input
+    read = g.op("Mul", "a", "b")
+    g.op("Neg", read)
+    assert g.name(read, "p") == "p"  # a later node reads it: an Identity, the reader kept
+    assert [n.op_type for n in g.nodes] == ["Add", "Identity", "Mul", "Neg", "Identity"]
+    assert list(g.nodes[3].input) == [read] and list(g.nodes[4].input) == [read]
+
+
 def test_the_graphs_logistic_is_scipys_to_the_last_place():
     # onnxruntime's own double Sigmoid is off by 8.7e-7 relative at -23 and 0 below -37: a
     # rejected box's p**b then moves its final score by 1e-10 (seen on TED-S's MLP)

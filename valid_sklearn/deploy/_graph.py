@@ -227,8 +227,8 @@ def _final_score(
         fused = g.op("Mul", score, g.op("Pow", p, rules["gamma"]))
     elif fusion == "product":
         fused = g.op("Mul", score, p)
-    else:  # 'lidar'
-        fused = g.op("Identity", score)
+    else:  # 'lidar': the score as it is (an Identity where it is named as the output)
+        fused = score
     if verifier.rejected == "demote":  # below every accepted box, in their own order
         demoted = g.op("Div", g.const(-1.0), g.op("Add", g.const(1.0), fused))
         fused = g.where(accepted, fused, demoted)
